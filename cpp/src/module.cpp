@@ -1,0 +1,20 @@
+// The one extension module, rheompm._core: each concept binds itself from its own file.
+#include <nanobind/nanobind.h>
+
+namespace nb = nanobind;
+
+void bind_gs4(nb::module_& m);
+void bind_viscosity(nb::module_& m);
+void bind_mpm(nb::module_& m);
+
+NB_MODULE(_core, m) {
+  m.doc() = "rheompm C++ core";
+#if defined(RHEOMPM_SCALAR_FLOAT)
+  m.attr("scalar") = "float32";
+#else
+  m.attr("scalar") = "float64";
+#endif
+  bind_gs4(m);
+  bind_viscosity(m);
+  bind_mpm(m);
+}
