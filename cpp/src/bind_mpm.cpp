@@ -1,4 +1,137 @@
-// Placeholder until this concept lands.
+// Python access to the MPM solver: construction from plain values, particle arrays as numpy
+// views (no copies), one step at a time, and per-phase timings.
 #include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+#include <nanobind/stl/array.h>
+
+#include <array>
+#include <stdexcept>
+
+#include "mpm_solver.hpp"
+
 namespace nb = nanobind;
-void bind_mpm(nb::module_&) {}
+using namespace rheompm;
+
+namespace {
+
+template <class T>
+nb::ndarray<nb::numpy, T> view(std::vector<T>& data, size_t n, size_t cols) {
+  if (cols == 1) return nb::ndarray<nb::numpy, T>(data.data(), {n}, nb::handle());
+  return nb::ndarray<nb::numpy, T>(data.data(), {n, cols}, nb::handle());
+}
+
+Real get(const nb::dict& d, const char* key) {
+  if (!d.contains(key)) throw std::invalid_argument(std::string("material is missing '") + key + "'");
+  return nb::cast<Real>(d[key]);
+}
+
+Material material_from_dict(const nb::dict& d) {
+  Material m;
+  m.viscosity.model = static_cast<int>(get(d, "model"));
+  m.viscosity.mu = get(d, "mu");
+  m.viscosity.fv = get(d, "fv");
+  m.viscosity.lambda_b = get(d, "lambda_b");
+  m.viscosity.lambda_0s = get(d, "lambda_0s");
+  m.viscosity.alpha = get(d, "alpha");
+  m.viscosity.q = get(d, "q");
+  m.viscosity.g0 = get(d, "g0");
+  m.eos.rho0 = get(d, "rho0");
+  m.eos.c0 = get(d, "c0");
+  m.eos.gamma = get(d, "gamma");
+  return m;
+}
+
+Boundary boundary_from_dict(const nb::dict& d) {
+  Boundary b;
+  const auto point = nb::cast<std::array<Real, 3>>(d["point"]);
+  const auto normal = nb::cast<std::array<Real, 3>>(d["normal"]);
+  for (int a = 0; a < 3; ++a) {
+    b.point[a] = point[a];
+    b.normal[a] = normal[a];
+  }
+  b.type = nb::cast<int>(d["type"]);
+  b.friction = nb::cast<Real>(d["friction"]);
+  return b;
+}
+
+}  // namespace
+
+void bind_mpm(nb::module_& root) {
+  nb::module_ m = root.def_submodule("mpm", "Explicit GS4 MPM solver");
+  m.attr("STICKY") = int(kSticky);
+  m.attr("SLIP") = int(kSlip);
+  m.attr("SEPARATE") = int(kSeparate);
+  m.attr("DENSITY_FROM_J") = int(kDensityFromJ);
+  m.attr("DENSITY_CONTINUITY") = int(kDensityContinuity);
+
+  nb::class_<Solver>(m, "Solver")
+      .def(
+          "__init__",
+          [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,
+             const Gs4First& stress, Real flip, std::array<Real, 3> gravity, int density_mode, nb::list materials,
+             nb::list boundaries) {
+            GridSpec grid;
+            SolverParams params;
+            for (int a = 0; a < 3; ++a) {
+              grid.origin[a] = origin[a];
+              grid.size[a] = size[a];
+              params.gravity[a] = gravity[a];
+            }
+            grid.dx = dx;
+            params.dynamics = dynamics;
+            params.stress = stress;
+            params.flip = flip;
+            params.density_mode = density_mode;
+            std::vector<Material> mats;
+            for (nb::handle h : materials) mats.push_back(material_from_dict(nb::cast<nb::dict>(h)));
+            std::vector<Boundary> walls;
+            for (nb::handle h : boundaries) walls.push_back(boundary_from_dict(nb::cast<nb::dict>(h)));
+            new (self) Solver(grid, params, std::move(mats), std::move(walls));
+          },
+          nb::arg("origin"), nb::arg("size"), nb::arg("dx"), nb::arg("dynamics"), nb::arg("stress"),
+          nb::arg("flip"), nb::arg("gravity"), nb::arg("density_mode"), nb::arg("materials"),
+          nb::arg("boundaries"))
+      .def("resize", [](Solver& s, size_t n) { s.particles.resize(n); }, nb::arg("n"),
+           "Resize the particle arrays (invalidates views obtained before).")
+      .def_prop_ro("num_particles", [](const Solver& s) { return s.particles.size(); })
+      .def_prop_ro("nodes", [](const Solver& s) { return std::array<int, 3>{s.nodes()[0], s.nodes()[1], s.nodes()[2]}; })
+      .def("step",
+           [](Solver& s, Real dt) {
+             StepReport r;
+             {
+               nb::gil_scoped_release release;
+               r = s.step(dt);
+             }
+             nb::dict d;
+             d["ok"] = r.ok;
+             d["quantity"] = r.quantity;
+             d["particle"] = r.particle;
+             d["max_speed"] = r.max_speed;
+             d["min_J"] = r.min_J;
+             d["max_sound_speed"] = r.max_sound_speed;
+             d["clamped"] = r.clamped;
+             return d;
+           },
+           nb::arg("dt"))
+      .def("grid_volume", &Solver::grid_volume)
+      .def("occupied_nodes", &Solver::occupied_cells)
+      .def("phase_seconds",
+           [](const Solver& s) {
+             nb::dict d;
+             const auto& names = Solver::phase_names();
+             for (size_t i = 0; i < names.size(); ++i) d[names[i].c_str()] = s.phase_seconds()[i];
+             return d;
+           })
+      .def("reset_timers", &Solver::reset_timers)
+#define RHEOMPM_VIEW(name, cols)                                                                     \
+  .def_prop_ro(                                                                                      \
+      #name, [](Solver& s) { return view(s.particles.name, s.particles.size(), cols); },           \
+      nb::rv_policy::reference_internal)
+      RHEOMPM_VIEW(x, 3) RHEOMPM_VIEW(v, 3) RHEOMPM_VIEW(a, 3) RHEOMPM_VIEW(F, 9) RHEOMPM_VIEW(sigma_nl, 6)
+          RHEOMPM_VIEW(sigma_nl_rate, 6) RHEOMPM_VIEW(sigma_l, 6) RHEOMPM_VIEW(mass, 1) RHEOMPM_VIEW(volume0, 1)
+              RHEOMPM_VIEW(J, 1) RHEOMPM_VIEW(pressure, 1) RHEOMPM_VIEW(density, 1)
+                  RHEOMPM_VIEW(density_rate, 1) RHEOMPM_VIEW(material, 1);
+#undef RHEOMPM_VIEW
+}

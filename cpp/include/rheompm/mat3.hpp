@@ -22,6 +22,11 @@ struct Mat3 {
 };
 RHEOMPM_HD Mat3 identity3() { return {{1, 0, 0, 0, 1, 0, 0, 0, 1}}; }
 RHEOMPM_HD Mat3 zero3() { return {{0, 0, 0, 0, 0, 0, 0, 0, 0}}; }
+RHEOMPM_HD Mat3 operator+(const Mat3& a, const Mat3& b) {
+  Mat3 c;
+  for (int e = 0; e < 9; ++e) c.m[e] = a.m[e] + b.m[e];
+  return c;
+}
 RHEOMPM_HD Mat3 matmul(const Mat3& a, const Mat3& b) {
   Mat3 c;
   for (int i = 0; i < 3; ++i)

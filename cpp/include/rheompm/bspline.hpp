@@ -1,0 +1,33 @@
+// Quadratic B-spline interpolation weights (paper sec. 6.1) for one particle, per axis.
+#pragma once
+#include <cmath>
+
+#include "rheompm/real.hpp"
+
+namespace rheompm {
+
+// Weights w[a][k] and derivatives dw[a][k] (per unit length) along axis a for nodes base[a] + k.
+struct Stencil {
+  int base[3];
+  Real w[3][3];
+  Real dw[3][3];
+};
+
+// X is the particle position in grid units relative to node 0.
+RHEOMPM_HD Stencil quadratic_stencil(const Real X[3], Real inv_dx) {
+  Stencil s;
+  for (int a = 0; a < 3; ++a) {
+    const int b = static_cast<int>(std::floor(X[a] - Real(0.5)));
+    const Real fx = X[a] - b;  // in [0.5, 1.5)
+    s.base[a] = b;
+    s.w[a][0] = Real(0.5) * (Real(1.5) - fx) * (Real(1.5) - fx);
+    s.w[a][1] = Real(0.75) - (fx - 1) * (fx - 1);
+    s.w[a][2] = Real(0.5) * (fx - Real(0.5)) * (fx - Real(0.5));
+    s.dw[a][0] = (fx - Real(1.5)) * inv_dx;
+    s.dw[a][1] = -2 * (fx - 1) * inv_dx;
+    s.dw[a][2] = (fx - Real(0.5)) * inv_dx;
+  }
+  return s;
+}
+
+}  // namespace rheompm

@@ -1,0 +1,32 @@
+// Weakly compressible equation of state (Tait, paper eq. 27) and the GS4-I continuity update
+// of the density (paper Appendix D, rederived in docs/derivations.md).
+#pragma once
+#include <cmath>
+
+#include "rheompm/gs4.hpp"
+
+namespace rheompm {
+
+struct EosParams {
+  Real rho0;   // reference density [kg/m^3]
+  Real c0;     // speed of sound at rest [m/s]
+  Real gamma;  // Tait exponent (7 for water-like liquids)
+};
+
+RHEOMPM_HD Real tait_pressure(const EosParams& e, Real rho) {
+  return e.rho0 * e.c0 * e.c0 / e.gamma * (std::pow(rho / e.rho0, e.gamma) - 1);
+}
+
+// Local sound speed dp/drho^(1/2) = c0 (rho/rho0)^((gamma-1)/2): the acoustic time-step limit uses it.
+RHEOMPM_HD Real tait_sound_speed(const EosParams& e, Real rho) {
+  return e.c0 * std::pow(rho / e.rho0, Real(0.5) * (e.gamma - 1));
+}
+
+// Explicit GS4-I step of D(rho)/Dt = -rho div(v) along the particle path.
+RHEOMPM_HD void continuity_update(const Gs4First& p, Real& rho, Real& rho_rate, Real div_v, Real dt) {
+  const Real rho_pred = gs4_predict(p, rho, rho_rate, dt);
+  const Real d = gs4_rate_increment(p, -rho_pred * div_v, rho_rate);
+  gs4_update(p, rho, rho_rate, d, dt);
+}
+
+}  // namespace rheompm

@@ -1,0 +1,479 @@
+// One explicit GS4 MPM step (paper sec. 6.1, with the deviations listed in docs/derivations.md):
+//   predict -> sort -> P2G -> normalize -> stress+force -> grid update -> boundaries -> G2P -> clamp
+// Scatter phases run over 4^3-cell blocks in 8 colours so that no two threads write one node:
+// no atomics, and sums happen in a fixed order, so results do not depend on the thread count.
+#include "mpm_solver.hpp"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <stdexcept>
+
+#include "rheompm/bspline.hpp"
+
+namespace rheompm {
+
+namespace {
+constexpr int kBlock = 4;  // cells per block edge; >= 2 keeps same-colour stencils disjoint
+constexpr int kPad = 2;    // grid cells outside each wall
+
+struct PhaseTimer {
+  std::vector<double>& acc;
+  int phase;
+  double t0;
+  PhaseTimer(std::vector<double>& a, int p) : acc(a), phase(p), t0(omp_get_wtime()) {}
+  ~PhaseTimer() { acc[phase] += omp_get_wtime() - t0; }
+};
+enum Phase { kPredict, kSort, kP2G, kNormalize, kStress, kGridUpdate, kBoundaries, kG2P, kCollide, kNumPhases };
+}  // namespace
+
+void Particles::resize(size_t n) {
+  x.resize(3 * n);
+  v.resize(3 * n);
+  a.resize(3 * n);
+  F.resize(9 * n);
+  sigma_nl.resize(6 * n);
+  sigma_nl_rate.resize(6 * n);
+  sigma_l.resize(6 * n);
+  mass.resize(n);
+  volume0.resize(n);
+  J.resize(n);
+  pressure.resize(n);
+  density.resize(n);
+  density_rate.resize(n);
+  material.resize(n);
+}
+
+const std::vector<std::string>& Solver::phase_names() {
+  static const std::vector<std::string> names = {"predict", "sort", "p2g", "normalize", "stress",
+                                                 "grid_update", "boundaries", "g2p", "collide"};
+  return names;
+}
+
+Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material> materials,
+               std::vector<Boundary> boundaries)
+    : params(p), grid_(grid), materials_(std::move(materials)), boundaries_(std::move(boundaries)) {
+  if (!(grid.dx > 0)) throw std::invalid_argument("grid spacing dx must be positive");
+  if (boundaries_.size() > 254) throw std::invalid_argument("at most 254 boundaries");
+  inv_dx_ = 1 / grid.dx;
+  for (int a = 0; a < 3; ++a) {
+    if (!(grid.size[a] > 0)) throw std::invalid_argument("domain size must be positive");
+    const int cells = static_cast<int>(std::ceil(grid.size[a] * inv_dx_ - 1e-9));
+    n_[a] = cells + 2 * kPad + 1;
+    grid_origin_[a] = grid.origin[a] - kPad * grid.dx;
+    blocks_[a] = (n_[a] + kBlock - 1) / kBlock;
+  }
+  nodes_.resize(size_t(n_[0]) * n_[1] * n_[2]);
+  constrained_.assign(nodes_.size(), 0);
+  // A node takes the first boundary whose half-space contains it.
+  for (int i = 0; i < n_[0]; ++i)
+    for (int j = 0; j < n_[1]; ++j)
+      for (int k = 0; k < n_[2]; ++k) {
+        const Real xi[3] = {grid_origin_[0] + i * grid.dx, grid_origin_[1] + j * grid.dx, grid_origin_[2] + k * grid.dx};
+        for (size_t b = 0; b < boundaries_.size(); ++b) {
+          const Boundary& w = boundaries_[b];
+          const Real d = (xi[0] - w.point[0]) * w.normal[0] + (xi[1] - w.point[1]) * w.normal[1] +
+                         (xi[2] - w.point[2]) * w.normal[2];
+          if (d <= Real(1e-9) * grid.dx) {
+            constrained_[node_index(i, j, k)] = static_cast<uint8_t>(b + 1);
+            break;
+          }
+        }
+      }
+  block_start_.resize(size_t(blocks_[0]) * blocks_[1] * blocks_[2] + 1);
+  phase_seconds_.assign(kNumPhases, 0.0);
+}
+
+void Solver::reset_timers() { std::fill(phase_seconds_.begin(), phase_seconds_.end(), 0.0); }
+
+template <class Body>
+void Solver::for_each_block_colored(Body&& body) {
+  for (int color = 0; color < 8; ++color) {
+    const int c[3] = {color & 1, (color >> 1) & 1, (color >> 2) & 1};
+    int nb[3];
+    for (int a = 0; a < 3; ++a) nb[a] = (blocks_[a] - c[a] + 1) / 2;
+    const int64_t count = int64_t(nb[0]) * nb[1] * nb[2];
+#pragma omp parallel for schedule(dynamic, 8)
+    for (int64_t t = 0; t < count; ++t) {
+      const int bz = c[2] + 2 * int(t % nb[2]);
+      const int by = c[1] + 2 * int((t / nb[2]) % nb[1]);
+      const int bx = c[0] + 2 * int(t / (int64_t(nb[2]) * nb[1]));
+      const size_t b = (size_t(bx) * blocks_[1] + by) * blocks_[2] + bz;
+      for (uint32_t q = block_start_[b]; q < block_start_[b + 1]; ++q) body(order_[q]);
+    }
+  }
+}
+
+// ---- phase: predict the algorithmic position x~ (eq. 30) --------------------------------------
+void Solver::predict(Real dt) {
+  PhaseTimer timer(phase_seconds_, kPredict);
+  const size_t np = particles.size();
+  x_pred_.resize(3 * np);
+  block_of_.resize(np);
+  const Gs4Second& g = params.dynamics;
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < int64_t(np); ++p) {
+    int blk[3];
+    for (int a = 0; a < 3; ++a) {
+      const Real xp = particles.x[3 * p + a] + g.W1L1 * dt * particles.v[3 * p + a] +
+                      g.W2L2 * dt * dt * particles.a[3 * p + a];
+      // The prediction may leave the domain by a fraction of a cell; keep its stencil on the grid.
+      const Real lo = grid_.origin[a] - Real(0.5) * grid_.dx, hi = grid_.origin[a] + grid_.size[a] + Real(0.5) * grid_.dx;
+      x_pred_[3 * p + a] = std::min(std::max(xp, lo), hi);
+      const int base = static_cast<int>(std::floor((x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - Real(0.5)));
+      blk[a] = base / kBlock;
+    }
+    block_of_[p] = static_cast<uint32_t>((size_t(blk[0]) * blocks_[1] + blk[1]) * blocks_[2] + blk[2]);
+  }
+}
+
+// ---- phase: counting sort of particles by block (stable, so the order is deterministic) -------
+void Solver::sort_by_block() {
+  PhaseTimer timer(phase_seconds_, kSort);
+  const size_t np = particles.size();
+  std::fill(block_start_.begin(), block_start_.end(), 0u);
+  for (size_t p = 0; p < np; ++p) ++block_start_[block_of_[p] + 1];
+  for (size_t b = 1; b < block_start_.size(); ++b) block_start_[b] += block_start_[b - 1];
+  order_.resize(np);
+  std::vector<uint32_t> cursor(block_start_.begin(), block_start_.end() - 1);
+  for (size_t p = 0; p < np; ++p) order_[cursor[block_of_[p]]++] = static_cast<uint32_t>(p);
+}
+
+// ---- phase: P2G of m, m v^n, m a^n and m rho at the predicted weights (eq. 31) ----------------
+void Solver::p2g() {
+  PhaseTimer timer(phase_seconds_, kP2G);
+  std::memset(static_cast<void*>(nodes_.data()), 0, nodes_.size() * sizeof(Node));
+  for_each_block_colored([&](uint32_t p) {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Real m = particles.mass[p], rho = particles.density[p];
+    const Real* v = &particles.v[3 * p];
+    const Real* acc = &particles.a[3 * p];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        const Real wij = s.w[0][i] * s.w[1][j];
+        Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
+        for (int k = 0; k < 3; ++k) {
+          const Real wm = wij * s.w[2][k] * m;
+          Node& n = row[k];
+          n.m += wm;
+          n.v[0] += wm * v[0];
+          n.v[1] += wm * v[1];
+          n.v[2] += wm * v[2];
+          n.a[0] += wm * acc[0];
+          n.a[1] += wm * acc[1];
+          n.a[2] += wm * acc[2];
+          n.rho_m += wm * rho;
+        }
+      }
+  });
+}
+
+// ---- phase: momentum sums to nodal v^n, a^n ----------------------------------------------------
+void Solver::normalize_grid(Real) {
+  PhaseTimer timer(phase_seconds_, kNormalize);
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+    Node& n = nodes_[i];
+    if (n.m <= 0) continue;
+    const Real inv_m = 1 / n.m;
+    for (int a = 0; a < 3; ++a) {
+      n.v[a] *= inv_m;
+      n.a[a] *= inv_m;
+    }
+  }
+}
+
+// ---- phase: gradients, F~, pressure, viscous stresses, sigma_NL update, force scatter ----------
+// (eqs. 32-35 and the first half of eq. 36; sigma_NL is advanced per particle, see derivations)
+void Solver::stress_and_force(Real dt, StepReport& report) {
+  PhaseTimer timer(phase_seconds_, kStress);
+  const Gs4Second& g = params.dynamics;
+  const Gs4First& gs = params.stress;
+  int64_t bad = std::numeric_limits<int64_t>::max();
+  std::string bad_what;
+  for_each_block_colored([&](uint32_t p) {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    const Stencil s = quadratic_stencil(X, inv_dx_);
+    Mat3 Lv = zero3(), La = zero3();  // grad v^n and grad a^n at the predicted weights
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
+                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) {
+              Lv(r, c) += n.v[r] * gw[c];
+              La(r, c) += n.a[r] * gw[c];
+            }
+        }
+    Mat3 Lpred, dF;  // velocity gradient at t_{n+W1}, and the increment of F to x~
+    for (int e = 0; e < 9; ++e) {
+      Lpred.m[e] = Lv.m[e] + g.W1L4 * dt * La.m[e];
+      dF.m[e] = g.W1L1 * dt * Lv.m[e] + g.W2L2 * dt * dt * La.m[e];
+    }
+    Mat3 Fn;
+    for (int e = 0; e < 9; ++e) Fn.m[e] = particles.F[9 * p + e];
+    const Mat3 Fpred = matmul(identity3() + dF, Fn);
+    const Real Jpred = det3(Fpred);
+    const Material& mat = materials_[particles.material[p]];
+    Real rho_pred;
+    if (params.density_mode == kDensityContinuity) {
+      rho_pred = gs4_predict(gs, particles.density[p], particles.density_rate[p], dt);
+      continuity_update(gs, particles.density[p], particles.density_rate[p],
+                        Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2), dt);
+    } else {
+      rho_pred = mat.eos.rho0 / Jpred;
+    }
+    const Real pressure = tait_pressure(mat.eos, rho_pred);
+    const Sym3 sl = local_viscous_stress(mat.viscosity, sym_part(Lpred));
+    Sym3 snl = zero_sym();
+    if (has_nonlocal_stress(mat.viscosity)) {
+      Sym3 s_n, r_n;
+      for (int c = 0; c < 6; ++c) {
+        s_n.s[c] = particles.sigma_nl[6 * p + c];
+        r_n.s[c] = particles.sigma_nl_rate[6 * p + c];
+      }
+      snl = gs4_predict(gs, s_n, r_n, dt);
+      Sym3 rate;
+      const int status = nonlocal_stress_rate(mat.viscosity, snl, Lpred, rate);
+      if (status != kStressOk) {
+#pragma omp critical(rheompm_bad_stress)
+        if (int64_t(p) < bad) {
+          bad = p;
+          bad_what = status == kStretchNonPositive ? "sigma_nl (backbone stretch Lambda^2 <= 0)"
+                                                   : "sigma_nl (non-finite stress rate)";
+        }
+        return;
+      }
+      gs4_update(gs, s_n, r_n, gs4_rate_increment(gs, rate, r_n), dt);
+      for (int c = 0; c < 6; ++c) {
+        particles.sigma_nl[6 * p + c] = s_n.s[c];
+        particles.sigma_nl_rate[6 * p + c] = r_n.s[c];
+      }
+    }
+    for (int c = 0; c < 6; ++c) particles.sigma_l[6 * p + c] = sl.s[c];
+    particles.pressure[p] = pressure;
+    // Cauchy stress at t_{n+W1}; force f_i = -sum_p V_p sigma grad w with V_p = V0 J~.
+    Sym3 sigma = sl + snl;
+    sigma.s[0] -= pressure;
+    sigma.s[1] -= pressure;
+    sigma.s[2] -= pressure;
+    const Real vol = particles.volume0[p] * Jpred;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
+                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          for (int r = 0; r < 3; ++r)
+            n.f[r] -= vol * (sym_at(sigma, r, 0) * gw[0] + sym_at(sigma, r, 1) * gw[1] + sym_at(sigma, r, 2) * gw[2]);
+        }
+  });
+  if (bad != std::numeric_limits<int64_t>::max()) {
+    report.ok = false;
+    report.particle = bad;
+    report.quantity = bad_what;
+  }
+}
+
+// ---- phase: nodal acceleration increment and the GS4 update (eqs. 36, 38) ----------------------
+// Gravity is an acceleration: it is added after dividing the force by the mass.
+void Solver::grid_update(Real dt) {
+  PhaseTimer timer(phase_seconds_, kGridUpdate);
+  const Gs4Second& g = params.dynamics;
+  (void)dt;
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+    Node& n = nodes_[i];
+    if (n.m <= 0) continue;
+    const Real inv_m = 1 / n.m;
+    for (int a = 0; a < 3; ++a) {
+      const Real da = gs4_acceleration_increment(g, n.f[a] * inv_m + params.gravity[a], n.a[a]);
+      n.da_v[a] = da;
+      n.da_a[a] = da;
+    }
+  }
+}
+
+// ---- phase: walls and ground on the new nodal velocity and acceleration ------------------------
+// The constrained v^{n+1} and a^{n+1} are turned back into increments, so that the particle
+// updates (FLIP and positions) see the boundary too.
+void Solver::apply_boundaries(Real dt) {
+  PhaseTimer timer(phase_seconds_, kBoundaries);
+  if (boundaries_.empty()) return;
+  const Gs4Second& g = params.dynamics;
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+    const int b = constrained_[i];
+    Node& n = nodes_[i];
+    if (b == 0 || n.m <= 0) continue;
+    const Boundary& w = boundaries_[b - 1];
+    Real vn[3], an[3];
+    for (int a = 0; a < 3; ++a) {
+      vn[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * n.da_v[a];
+      an[a] = n.a[a] + n.da_a[a];
+    }
+    if (w.type == kSticky) {
+      for (int a = 0; a < 3; ++a) vn[a] = an[a] = 0;
+    } else {
+      const Real vnorm = vn[0] * w.normal[0] + vn[1] * w.normal[1] + vn[2] * w.normal[2];
+      if (w.type == kSlip || vnorm < 0) {
+        Real vt[3];
+        for (int a = 0; a < 3; ++a) vt[a] = vn[a] - vnorm * w.normal[a];
+        if (w.type == kSeparate && w.friction > 0) {  // Coulomb: tangential slip slowed by mu |v_n|
+          const Real speed_t = std::sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2]);
+          const Real scale = speed_t > 0 ? std::max(Real(0), 1 + w.friction * vnorm / speed_t) : 0;
+          for (int a = 0; a < 3; ++a) vt[a] *= scale;
+        }
+        const Real anorm = an[0] * w.normal[0] + an[1] * w.normal[1] + an[2] * w.normal[2];
+        for (int a = 0; a < 3; ++a) {
+          vn[a] = vt[a];
+          if (w.type == kSlip || anorm < 0) an[a] -= anorm * w.normal[a];
+        }
+      }
+    }
+    for (int a = 0; a < 3; ++a) {
+      n.da_v[a] = (vn[a] - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
+      n.da_a[a] = an[a] - n.a[a];
+    }
+  }
+}
+
+// ---- phase: G2P with PIC/FLIP blend, positions and F (eqs. 42-45) ------------------------------
+void Solver::g2p(Real dt, StepReport& report) {
+  PhaseTimer timer(phase_seconds_, kG2P);
+  const Gs4Second& g = params.dynamics;
+  const Real flip = params.flip;
+  const size_t np = particles.size();
+  Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0;
+  int64_t bad = std::numeric_limits<int64_t>::max();
+#pragma omp parallel for schedule(static) reduction(max : max_speed2, max_c) reduction(min : min_J, bad)
+  for (int64_t p = 0; p < int64_t(np); ++p) {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    const Stencil s = quadratic_stencil(X, inv_dx_);
+    Real v_pic[3] = {0, 0, 0}, a_pic[3] = {0, 0, 0}, dav[3] = {0, 0, 0}, daa[3] = {0, 0, 0};
+    Mat3 dF = zero3();  // l1 dt grad v^n + l2 dt^2 grad a^n + l3 dt^2 grad da
+    const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
+          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
+                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          for (int r = 0; r < 3; ++r) {
+            v_pic[r] += w * (n.v[r] + g.l4 * dt * n.a[r] + g.l5 * dt * n.da_v[r]);
+            a_pic[r] += w * (n.a[r] + n.da_a[r]);
+            dav[r] += w * n.da_v[r];
+            daa[r] += w * n.da_a[r];
+            const Real u = c1 * n.v[r] + c2 * n.a[r] + c3 * n.da_v[r];
+            for (int c = 0; c < 3; ++c) dF(r, c) += u * gw[c];
+          }
+        }
+    Real* x = &particles.x[3 * p];
+    Real* v = &particles.v[3 * p];
+    Real* acc = &particles.a[3 * p];
+    Real speed2 = 0;
+    bool finite = true;
+    for (int r = 0; r < 3; ++r) {
+      x[r] += c1 * v[r] + c2 * acc[r] + c3 * dav[r];
+      const Real v_flip = v[r] + g.l4 * dt * acc[r] + g.l5 * dt * dav[r];
+      const Real a_flip = acc[r] + daa[r];
+      v[r] = (1 - flip) * v_pic[r] + flip * v_flip;
+      acc[r] = (1 - flip) * a_pic[r] + flip * a_flip;
+      speed2 += v[r] * v[r];
+      finite = finite && std::isfinite(x[r]) && std::isfinite(v[r]) && std::isfinite(acc[r]);
+    }
+    Mat3 Fn;
+    for (int e = 0; e < 9; ++e) Fn.m[e] = particles.F[9 * p + e];
+    const Mat3 F1 = matmul(identity3() + dF, Fn);
+    for (int e = 0; e < 9; ++e) particles.F[9 * p + e] = F1.m[e];
+    const Real J = det3(F1);
+    particles.J[p] = J;
+    const Material& mat = materials_[particles.material[p]];
+    if (params.density_mode == kDensityFromJ) particles.density[p] = mat.eos.rho0 / J;
+    finite = finite && std::isfinite(J) && J > 0;
+    if (!finite) bad = std::min(bad, p);
+    max_speed2 = std::max(max_speed2, speed2);
+    min_J = std::min(min_J, J);
+    max_c = std::max(max_c, tait_sound_speed(mat.eos, particles.density[p]));
+  }
+  report.max_speed = std::sqrt(max_speed2);
+  report.min_J = min_J;
+  report.max_sound_speed = max_c;
+  if (bad != std::numeric_limits<int64_t>::max() && report.ok) {
+    report.ok = false;
+    report.particle = bad;
+    const Real J = particles.J[bad];
+    report.quantity = (std::isfinite(J) && !(J > 0)) ? "J (volume ratio <= 0: the particle inverted)"
+                                                      : "x/v/a (non-finite position, velocity or acceleration)";
+  }
+}
+
+// ---- phase: keep particles inside the domain; count the clamps ---------------------------------
+void Solver::clamp_to_domain(StepReport& report) {
+  PhaseTimer timer(phase_seconds_, kCollide);
+  const size_t np = particles.size();
+  int64_t clamped = 0;
+#pragma omp parallel for schedule(static) reduction(+ : clamped)
+  for (int64_t p = 0; p < int64_t(np); ++p) {
+    bool moved = false;
+    for (int a = 0; a < 3; ++a) {
+      Real& x = particles.x[3 * p + a];
+      const Real lo = grid_.origin[a], hi = grid_.origin[a] + grid_.size[a];
+      if (x < lo || x > hi) {
+        x = std::min(std::max(x, lo), hi);
+        Real& v = particles.v[3 * p + a];
+        if ((x == lo && v < 0) || (x == hi && v > 0)) v = 0;
+        moved = true;
+      }
+    }
+    clamped += moved;
+  }
+  report.clamped = clamped;
+}
+
+StepReport Solver::step(Real dt) {
+  StepReport report;
+  if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("time step must be positive and finite");
+  if (particles.size() == 0) return report;
+  predict(dt);
+  sort_by_block();
+  p2g();
+  normalize_grid(dt);
+  stress_and_force(dt, report);
+  if (!report.ok) return report;
+  grid_update(dt);
+  apply_boundaries(dt);
+  g2p(dt, report);
+  if (!report.ok) return report;
+  clamp_to_domain(report);
+  return report;
+}
+
+Real Solver::grid_volume() const {
+  Real vol = 0;
+#pragma omp parallel for reduction(+ : vol)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+    const Node& n = nodes_[i];
+    if (n.m > 0 && n.rho_m > 0) vol += n.m * n.m / n.rho_m;
+  }
+  return vol;
+}
+
+int64_t Solver::occupied_cells() const {
+  int64_t count = 0;
+#pragma omp parallel for reduction(+ : count)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) count += nodes_[i].m > 0;
+  return count;
+}
+
+}  // namespace rheompm

@@ -1,0 +1,134 @@
+// The explicit GS4 Material Point Method (paper sec. 6.1): particle and grid state, and one
+// time step as a list of named phases. The physics of each phase lives in the headers of
+// cpp/include/rheompm; this file owns the data layout and the parallel loops.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "rheompm/eos.hpp"
+#include "rheompm/gs4.hpp"
+#include "rheompm/mat3.hpp"
+#include "rheompm/viscosity.hpp"
+
+namespace rheompm {
+
+// Structure of arrays; vector quantities are stored per particle (x of particle p at 3p..3p+2).
+struct Particles {
+  std::vector<Real> x, v, a;                       // 3 per particle
+  std::vector<Real> F;                             // 9 per particle, row-major
+  std::vector<Real> sigma_nl, sigma_nl_rate;       // 6 per particle (xx, yy, zz, xy, xz, yz)
+  std::vector<Real> sigma_l;                       // 6, local viscous stress at the last step
+  std::vector<Real> mass, volume0, J, pressure;    // 1 per particle
+  std::vector<Real> density, density_rate;         // 1, used when density comes from continuity
+  std::vector<int32_t> material;                   // index into the material table
+  size_t size() const { return mass.size(); }
+  void resize(size_t n);
+};
+
+struct Material {
+  ViscosityParams viscosity;
+  EosParams eos;
+};
+
+enum WallType : int { kSticky = 0, kSlip = 1, kSeparate = 2 };
+
+// A half-space boundary: nodes with dot(x - point, normal) <= 0 are constrained.
+struct Boundary {
+  Real point[3];
+  Real normal[3];  // unit, pointing into the liquid
+  int type;
+  Real friction;
+};
+
+struct GridSpec {
+  Real origin[3];  // domain corner (the walls)
+  Real size[3];
+  Real dx;
+};
+
+enum DensityMode : int { kDensityFromJ = 0, kDensityContinuity = 1 };
+
+struct SolverParams {
+  Gs4Second dynamics;   // GS4-II for x, v, a
+  Gs4First stress;      // GS4-I for sigma_NL and the density
+  Real flip;            // FLIP fraction in [0, 1]
+  Real gravity[3];
+  int density_mode;
+};
+
+// What one step measured; failure fields are set when ok == false.
+struct StepReport {
+  bool ok = true;
+  std::string quantity;
+  int64_t particle = -1;
+  Real max_speed = 0;
+  Real min_J = 1;
+  Real max_sound_speed = 0;
+  int64_t clamped = 0;
+};
+
+class Solver {
+ public:
+  Solver(const GridSpec& grid, const SolverParams& params, std::vector<Material> materials,
+         std::vector<Boundary> boundaries);
+
+  Particles particles;
+  const GridSpec& grid() const { return grid_; }
+  const int* nodes() const { return n_; }
+  const std::vector<Material>& materials() const { return materials_; }
+  SolverParams params;
+
+  StepReport step(Real dt);
+
+  // Seconds spent in each phase since construction, in phase order.
+  static const std::vector<std::string>& phase_names();
+  const std::vector<double>& phase_seconds() const { return phase_seconds_; }
+  void reset_timers();
+
+  // Grid diagnostics: sum over nodes of m_i / rho_i (the paper's volume measure), from the
+  // last P2G, with rho_i the mass-weighted particle density.
+  Real grid_volume() const;
+  int64_t occupied_cells() const;
+
+ private:
+  void predict(Real dt);
+  void sort_by_block();
+  void p2g();
+  void normalize_grid(Real dt);
+  void stress_and_force(Real dt, StepReport& report);
+  void grid_update(Real dt);
+  void apply_boundaries(Real dt);
+  void g2p(Real dt, StepReport& report);
+  void clamp_to_domain(StepReport& report);
+
+  template <class Body>
+  void for_each_block_colored(Body&& body);
+
+  GridSpec grid_;
+  Real inv_dx_;
+  Real grid_origin_[3];  // node 0, kPad cells outside the domain
+  int n_[3];             // nodes per axis
+  int blocks_[3];
+  std::vector<Material> materials_;
+  std::vector<Boundary> boundaries_;
+
+  // Grid node: mass, v^n, a^n (first momentum sums during P2G), internal force, and the
+  // acceleration increments seen by the velocity (da_v) and by the acceleration (da_a).
+  struct alignas(64) Node {
+    Real m, v[3], a[3], f[3], da_v[3], da_a[3], rho_m;
+    Real pad_[1];
+  };
+  std::vector<Node> nodes_;
+  std::vector<uint8_t> constrained_;  // per node: index+1 of the boundary acting there, 0 if none
+
+  std::vector<Real> x_pred_;           // predicted positions x~ (3 per particle)
+  std::vector<uint32_t> block_of_;     // block index of each particle
+  std::vector<uint32_t> order_;        // particle indices sorted by block
+  std::vector<uint32_t> block_start_;  // offsets into order_, one past the end for the last block
+  std::vector<double> phase_seconds_;
+
+  size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
+};
+
+}  // namespace rheompm
