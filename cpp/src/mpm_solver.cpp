@@ -45,6 +45,37 @@ void Particles::resize(size_t n) {
   density.resize(n);
   density_rate.resize(n);
   material.resize(n);
+  id.resize(n);
+}
+
+namespace {
+template <class T>
+void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, size_t cols) {
+  std::vector<T> out(data.size());
+  const int64_t n = int64_t(order.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t q = 0; q < n; ++q)
+    for (size_t c = 0; c < cols; ++c) out[q * cols + c] = data[size_t(order[q]) * cols + c];
+  data.swap(out);
+}
+}  // namespace
+
+void Particles::permute(const std::vector<uint32_t>& order) {
+  permute_array(x, order, 3);
+  permute_array(v, order, 3);
+  permute_array(a, order, 3);
+  permute_array(F, order, 9);
+  permute_array(sigma_nl, order, 6);
+  permute_array(sigma_nl_rate, order, 6);
+  permute_array(sigma_l, order, 6);
+  permute_array(mass, order, 1);
+  permute_array(volume0, order, 1);
+  permute_array(J, order, 1);
+  permute_array(pressure, order, 1);
+  permute_array(density, order, 1);
+  permute_array(density_rate, order, 1);
+  permute_array(material, order, 1);
+  permute_array(id, order, 1);
 }
 
 const std::vector<std::string>& Solver::phase_names() {
@@ -142,7 +173,7 @@ void Solver::sort_by_block() {
   for (size_t p = 0; p < np; ++p) order_[cursor[block_of_[p]]++] = static_cast<uint32_t>(p);
 }
 
-// ---- phase: P2G of m, m v^n, m a^n and m rho at the predicted weights (eq. 31) ----------------
+// ---- phase: P2G of m, m v^n, m a^n at the predicted weights (eq. 31) ----------------
 void Solver::p2g() {
   PhaseTimer timer(phase_seconds_, kP2G);
   std::memset(static_cast<void*>(nodes_.data()), 0, nodes_.size() * sizeof(Node));
@@ -150,7 +181,7 @@ void Solver::p2g() {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
-    const Real m = particles.mass[p], rho = particles.density[p];
+    const Real m = particles.mass[p];
     const Real* v = &particles.v[3 * p];
     const Real* acc = &particles.a[3 * p];
     for (int i = 0; i < 3; ++i)
@@ -167,7 +198,6 @@ void Solver::p2g() {
           n.a[0] += wm * acc[0];
           n.a[1] += wm * acc[1];
           n.a[2] += wm * acc[2];
-          n.rho_m += wm * rho;
         }
       }
   });
@@ -266,15 +296,19 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     sigma.s[1] -= pressure;
     sigma.s[2] -= pressure;
     const Real vol = particles.volume0[p] * Jpred;
+    Real vs[3][3];  // -V_p sigma, expanded once outside the stencil loop
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) vs[r][c] = -vol * sym_at(sigma, r, c);
     for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
+      for (int j = 0; j < 3; ++j) {
+        Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
         for (int k = 0; k < 3; ++k) {
-          Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
                               s.w[0][i] * s.w[1][j] * s.dw[2][k]};
-          for (int r = 0; r < 3; ++r)
-            n.f[r] -= vol * (sym_at(sigma, r, 0) * gw[0] + sym_at(sigma, r, 1) * gw[1] + sym_at(sigma, r, 2) * gw[2]);
+          Node& n = row[k];
+          for (int r = 0; r < 3; ++r) n.f[r] += vs[r][0] * gw[0] + vs[r][1] * gw[1] + vs[r][2] * gw[2];
         }
+      }
   });
   if (bad != std::numeric_limits<int64_t>::max()) {
     report.ok = false;
@@ -346,6 +380,20 @@ void Solver::apply_boundaries(Real dt) {
   }
 }
 
+// Part of the grid update: the nodal displacement increment l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da_v
+// (eq. 45) replaces the force, which is no longer needed, so that G2P gathers it once.
+void Solver::store_displacement_increments(Real dt) {
+  PhaseTimer timer(phase_seconds_, kGridUpdate);
+  const Gs4Second& g = params.dynamics;
+  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+    Node& n = nodes_[i];
+    if (n.m <= 0) continue;
+    for (int a = 0; a < 3; ++a) n.f[a] = c1 * n.v[a] + c2 * n.a[a] + c3 * n.da_v[a];
+  }
+}
+
 // ---- phase: G2P with PIC/FLIP blend, positions and F (eqs. 42-45) ------------------------------
 void Solver::g2p(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kG2P);
@@ -359,30 +407,36 @@ void Solver::g2p(Real dt, StepReport& report) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
-    Real v_pic[3] = {0, 0, 0}, a_pic[3] = {0, 0, 0}, dav[3] = {0, 0, 0}, daa[3] = {0, 0, 0};
-    Mat3 dF = zero3();  // l1 dt grad v^n + l2 dt^2 grad a^n + l3 dt^2 grad da
-    const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
+    Real vn[3] = {0, 0, 0}, an[3] = {0, 0, 0}, dav[3] = {0, 0, 0}, daa[3] = {0, 0, 0};
+    Mat3 dF = zero3();  // sum of (l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da_v) grad w, stored per node in f
     for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
+      for (int j = 0; j < 3; ++j) {
+        const Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
         for (int k = 0; k < 3; ++k) {
-          const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const Node& n = row[k];
           const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
           const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
                               s.w[0][i] * s.w[1][j] * s.dw[2][k]};
           for (int r = 0; r < 3; ++r) {
-            v_pic[r] += w * (n.v[r] + g.l4 * dt * n.a[r] + g.l5 * dt * n.da_v[r]);
-            a_pic[r] += w * (n.a[r] + n.da_a[r]);
+            vn[r] += w * n.v[r];
+            an[r] += w * n.a[r];
             dav[r] += w * n.da_v[r];
             daa[r] += w * n.da_a[r];
-            const Real u = c1 * n.v[r] + c2 * n.a[r] + c3 * n.da_v[r];
-            for (int c = 0; c < 3; ++c) dF(r, c) += u * gw[c];
+            for (int c = 0; c < 3; ++c) dF(r, c) += n.f[r] * gw[c];
           }
         }
+      }
+    Real v_pic[3], a_pic[3];
+    for (int r = 0; r < 3; ++r) {
+      v_pic[r] = vn[r] + g.l4 * dt * an[r] + g.l5 * dt * dav[r];
+      a_pic[r] = an[r] + daa[r];
+    }
     Real* x = &particles.x[3 * p];
     Real* v = &particles.v[3 * p];
     Real* acc = &particles.a[3 * p];
     Real speed2 = 0;
     bool finite = true;
+    const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
     for (int r = 0; r < 3; ++r) {
       x[r] += c1 * v[r] + c2 * acc[r] + c3 * dav[r];
       const Real v_flip = v[r] + g.l4 * dt * acc[r] + g.l5 * dt * dav[r];
@@ -447,29 +501,62 @@ StepReport Solver::step(Real dt) {
   if (particles.size() == 0) return report;
   predict(dt);
   sort_by_block();
+  if (steps % kReorderInterval == 0) {
+    // Memory order = block order keeps the scatter/gather loops streaming through memory.
+    PhaseTimer timer(phase_seconds_, kSort);
+    particles.permute(order_);
+    permute_array(x_pred_, order_, 3);
+    for (size_t q = 0; q < order_.size(); ++q) order_[q] = static_cast<uint32_t>(q);
+  }
+  ++steps;
   p2g();
   normalize_grid(dt);
   stress_and_force(dt, report);
   if (!report.ok) return report;
   grid_update(dt);
   apply_boundaries(dt);
+  store_displacement_increments(dt);
   g2p(dt, report);
   if (!report.ok) return report;
   clamp_to_domain(report);
   return report;
 }
 
-Real Solver::grid_volume() const {
+Real Solver::grid_volume() {
+  const size_t np = particles.size();
+  if (np == 0) return 0;
+  std::vector<Real> mass(nodes_.size(), 0), rho_mass(nodes_.size(), 0);
+  // Reuse the block sort with the current positions as the "prediction".
+  x_pred_ = particles.x;
+  block_of_.resize(np);
+  for (size_t p = 0; p < np; ++p) {
+    int blk[3];
+    for (int a = 0; a < 3; ++a)
+      blk[a] = static_cast<int>(std::floor((x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - Real(0.5))) / kBlock;
+    block_of_[p] = static_cast<uint32_t>((size_t(blk[0]) * blocks_[1] + blk[1]) * blocks_[2] + blk[2]);
+  }
+  sort_by_block();
+  for_each_block_colored([&](uint32_t p) {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    const Stencil s = quadratic_stencil(X, inv_dx_);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+          const Real wm = s.w[0][i] * s.w[1][j] * s.w[2][k] * particles.mass[p];
+          mass[idx] += wm;
+          rho_mass[idx] += wm * particles.density[p];
+        }
+  });
   Real vol = 0;
 #pragma omp parallel for reduction(+ : vol)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
-    const Node& n = nodes_[i];
-    if (n.m > 0 && n.rho_m > 0) vol += n.m * n.m / n.rho_m;
-  }
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i)
+    if (mass[i] > 0 && rho_mass[i] > 0) vol += mass[i] * mass[i] / rho_mass[i];
   return vol;
 }
 
-int64_t Solver::occupied_cells() const {
+int64_t Solver::occupied_nodes() const {
   int64_t count = 0;
 #pragma omp parallel for reduction(+ : count)
   for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) count += nodes_[i].m > 0;

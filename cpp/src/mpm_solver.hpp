@@ -22,8 +22,11 @@ struct Particles {
   std::vector<Real> mass, volume0, J, pressure;    // 1 per particle
   std::vector<Real> density, density_rate;         // 1, used when density comes from continuity
   std::vector<int32_t> material;                   // index into the material table
+  std::vector<int64_t> id;                         // stable particle id (arrays are reordered)
   size_t size() const { return mass.size(); }
   void resize(size_t n);
+  // Reorder every array so that new position q holds old particle order[q].
+  void permute(const std::vector<uint32_t>& order);
 };
 
 struct Material {
@@ -80,16 +83,20 @@ class Solver {
   SolverParams params;
 
   StepReport step(Real dt);
+  // Steps taken so far; the particle arrays are reordered by block every kReorderInterval steps.
+  int64_t steps = 0;
+  static constexpr int kReorderInterval = 16;
 
   // Seconds spent in each phase since construction, in phase order.
   static const std::vector<std::string>& phase_names();
   const std::vector<double>& phase_seconds() const { return phase_seconds_; }
   void reset_timers();
 
-  // Grid diagnostics: sum over nodes of m_i / rho_i (the paper's volume measure), from the
-  // last P2G, with rho_i the mass-weighted particle density.
-  Real grid_volume() const;
-  int64_t occupied_cells() const;
+  // The paper's volume measure: sum over nodes of m_i / rho_i, with m_i and rho_i (mass-weighted
+  // particle density) transferred from the current particle positions.
+  Real grid_volume();
+  // Nodes that received mass in the last step.
+  int64_t occupied_nodes() const;
 
  private:
   void predict(Real dt);
@@ -99,6 +106,7 @@ class Solver {
   void stress_and_force(Real dt, StepReport& report);
   void grid_update(Real dt);
   void apply_boundaries(Real dt);
+  void store_displacement_increments(Real dt);
   void g2p(Real dt, StepReport& report);
   void clamp_to_domain(StepReport& report);
 
@@ -113,11 +121,12 @@ class Solver {
   std::vector<Material> materials_;
   std::vector<Boundary> boundaries_;
 
-  // Grid node: mass, v^n, a^n (first momentum sums during P2G), internal force, and the
+  // Grid node, two cache lines: P2G writes only the first (mass, v^n, a^n). The second holds the
+  // internal force, then (after the grid update) the displacement increment used for F, and the
   // acceleration increments seen by the velocity (da_v) and by the acceleration (da_a).
   struct alignas(64) Node {
-    Real m, v[3], a[3], f[3], da_v[3], da_a[3], rho_m;
-    Real pad_[1];
+    Real m, v[3], a[3], pad0_;
+    Real f[3], da_v[3], da_a[3], pad1_;
   };
   std::vector<Node> nodes_;
   std::vector<uint8_t> constrained_;  // per node: index+1 of the boundary acting there, 0 if none
