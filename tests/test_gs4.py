@@ -206,3 +206,18 @@ def test_invalid_rho_rejected():
         gs4.second_order(0.3, 0.5)
     with pytest.raises(ValueError, match="design"):
         gs4.second_order(0.5, 0.5, "magic")
+
+
+def test_explicit_damping_and_relaxation_limits():
+    # Symplectic / forward Euler: kappa dt < 2 and lambda dt < 2 (classical results).
+    assert gs4.explicit_damping_limit(gs4.symplectic_euler()) == pytest.approx(2.0, abs=1e-6)
+    assert gs4.explicit_relaxation_limit(gs4.forward_euler_first()) == pytest.approx(2.0, abs=1e-6)
+    for rho in (0.0, 0.5, 0.8):
+        damping = gs4.explicit_damping_limit(gs4.second_order(rho, rho))
+        relax = gs4.explicit_relaxation_limit(gs4.first_order(rho, rho))
+        p = gs4.first_order(rho, rho)
+        # just below the relaxation limit the C++ stepper decays, just above it grows
+        below = gs4.integrate_first_order(p, "linear", 1.0, 1.0, 0.98 * relax, 3000, False)
+        above = gs4.integrate_first_order(p, "linear", 1.0, 1.0, 1.02 * relax, 3000, False)
+        assert abs(below[-1, 1]) < 1e-3 and abs(above[-1, 1]) > 1e3
+        assert 0.3 < damping < 2.0

@@ -138,6 +138,7 @@ void bind_gs4(nb::module_& root) {
 
   m.def("_first_order", &gs4_first, nb::arg("rho_inf"), nb::arg("rho_inf_s"));
   m.def("_backward_euler_first", &backward_euler_first);
+  m.def("_forward_euler_first", &forward_euler_first);
   m.def("_second_order", &gs4_second, nb::arg("rho_inf"), nb::arg("rho_inf_s"));
   m.def("_second_order_paper", &gs4_second_paper, nb::arg("rho_inf"), nb::arg("rho_inf_s"));
   m.def("_backward_euler_second", &backward_euler_second);

@@ -9,6 +9,8 @@
 #include <array>
 #include <stdexcept>
 
+#include <omp.h>
+
 #include "mpm_solver.hpp"
 
 namespace nb = nanobind;
@@ -60,6 +62,8 @@ Boundary boundary_from_dict(const nb::dict& d) {
 
 void bind_mpm(nb::module_& root) {
   nb::module_ m = root.def_submodule("mpm", "Explicit GS4 MPM solver");
+  m.def("set_num_threads", [](int n) { omp_set_num_threads(n); }, nb::arg("n"));
+  m.def("max_threads", [] { return omp_get_max_threads(); });
   m.attr("STICKY") = int(kSticky);
   m.attr("SLIP") = int(kSlip);
   m.attr("SEPARATE") = int(kSeparate);

@@ -51,6 +51,11 @@ def backward_euler_first() -> FirstOrderParams:
     return _gs4._backward_euler_first()
 
 
+def forward_euler_first() -> FirstOrderParams:
+    """Forward Euler for first-order systems (the stress update of the symplectic-Euler baseline)."""
+    return _gs4._forward_euler_first()
+
+
 def backward_euler_second() -> SecondOrderParams:
     """Backward Euler for second-order systems, in GS4-II variables."""
     return _gs4._backward_euler_second()
@@ -107,6 +112,19 @@ def symplectic_euler_stability_limit() -> float:
     """omega dt limit of the symplectic Euler update (2 in theory)."""
     p = symplectic_euler()
     return _first_unstable(lambda h: spectral_radius(amplification_second_order(p, h, implicit=False)))
+
+
+def explicit_damping_limit(p: SecondOrderParams) -> float:
+    """Largest kappa dt for which the explicit form is stable on pure damping x'' = -kappa x' (viscosity)."""
+    tiny = 1e-6  # omega dt -> 0 with 2 zeta omega dt = kappa dt held
+    return _first_unstable(
+        lambda k: spectral_radius(amplification_second_order(p, tiny, zeta=k / (2 * tiny), implicit=False)), h_max=6.0
+    )
+
+
+def explicit_relaxation_limit(p: FirstOrderParams) -> float:
+    """Largest lambda dt for which the explicit GS4-I form is stable on u' = -lambda u (stress relaxation)."""
+    return _first_unstable(lambda k: spectral_radius(amplification_first_order(p, k, implicit=False)), h_max=6.0)
 
 
 def _first_unstable(radius, h_max: float = 4.0, tol: float = 1e-9) -> float:

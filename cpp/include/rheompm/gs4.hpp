@@ -89,6 +89,10 @@ RHEOMPM_HD Gs4Second backward_euler_second() { return {1, 1, 1, 1, 1, 1, 1, 1, 1
 // a_{n+1} = F(x_n, v_n), v_{n+1} = v_n + dt a_{n+1}, x_{n+1} = x_n + dt v_{n+1}.
 RHEOMPM_HD Gs4Second symplectic_euler_second() { return {0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1}; }
 
+// Forward Euler in GS4-I variables, the stress update paired with symplectic Euler:
+// u'_{n+1} = f(u_n), u_{n+1} = u_n + dt f(u_n).
+RHEOMPM_HD Gs4First forward_euler_first() { return {0, 0, 1, 0, 1, 1}; }
+
 // ---- First-order update formulas (T: any type with +, - and Real * T) ----
 template <class T>
 RHEOMPM_HD T gs4_predict(const Gs4First& p, const T& u, const T& udot, Real dt) {

@@ -1,0 +1,125 @@
+"""The model: every parameter of a simulation, resolved from a scene, and nothing that changes
+while it runs (that is the state, held by the solver)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import gs4
+from ._core import mpm as _mpm
+from .timestep import MaterialRates, StepLimits
+
+MODEL_CODES = {"newtonian": 0, "oldroyd-b": 1, "ucm": 2, "xpp": 3}
+WALL_CODES = {"sticky": _mpm.STICKY, "slip": _mpm.SLIP, "separate": _mpm.SEPARATE}
+DENSITY_CODES = {"J": _mpm.DENSITY_FROM_J, "continuity": _mpm.DENSITY_CONTINUITY}
+SCHEMES = ("explicit-gs4", "symplectic-euler")
+
+
+@dataclass(frozen=True)
+class MaterialModel:
+    name: str
+    model: str
+    mu: float
+    fv: float
+    lambda_b: float
+    lambda_0s: float
+    alpha: float
+    q: float
+    g0: float
+    density: float
+    sound_speed: float
+    gamma: float = 7.0
+
+    @property
+    def nonlocal_(self) -> bool:
+        return self.model != "newtonian" and self.fv < 1.0
+
+    def core_dict(self) -> dict:
+        return dict(
+            model=MODEL_CODES[self.model], mu=self.mu, fv=self.fv, lambda_b=self.lambda_b,
+            lambda_0s=self.lambda_0s, alpha=self.alpha, q=self.q, g0=self.g0,
+            rho0=self.density, c0=self.sound_speed, gamma=self.gamma,
+        )
+
+
+@dataclass(frozen=True)
+class BodyModel:
+    shape: str
+    params: dict
+    material: int
+    particles_per_cell: int
+    velocity: tuple
+
+
+@dataclass(frozen=True)
+class Model:
+    origin: tuple
+    size: tuple
+    dx: float
+    gravity: tuple
+    scheme: str
+    rho_inf: float
+    rho_inf_s: float
+    design: str
+    flip: float
+    cfl: float
+    max_dt: float
+    density_mode: str
+    frame_dt: float
+    end_time: float
+    materials: tuple
+    bodies: tuple
+    boundaries: tuple = field(default_factory=tuple)  # dicts for the core
+
+    @property
+    def num_frames(self) -> int:
+        return int(round(self.end_time / self.frame_dt))
+
+    def integrators(self) -> tuple[gs4.SecondOrderParams, gs4.FirstOrderParams]:
+        if self.scheme == "symplectic-euler":
+            return gs4.symplectic_euler(), gs4.forward_euler_first()
+        return gs4.second_order(self.rho_inf, self.rho_inf_s, self.design), gs4.first_order(self.rho_inf, self.rho_inf_s)
+
+    def step_limits(self) -> StepLimits:
+        return StepLimits.for_integrators(*self.integrators())
+
+    def material_rates(self) -> MaterialRates:
+        nu = max(m.fv * m.mu / m.density for m in self.materials)
+        elastic = max((math.sqrt(max(m.g0, 0.0) / m.density) for m in self.materials if m.nonlocal_), default=0.0)
+        relax = min(
+            (1.0 / (1.0 / m.lambda_b + 2.0 / m.lambda_0s if m.model == "xpp" else 1.0 / m.lambda_b)
+             for m in self.materials if m.nonlocal_),
+            default=math.inf,
+        )
+        return MaterialRates(nu, elastic, relax)
+
+    def wall_boundaries(self) -> list[dict]:
+        return list(self.boundaries)
+
+
+def box_walls(origin, size, walls: dict) -> list[dict]:
+    """Core boundary dicts for the six domain walls; walls maps 'x_min' etc. to (type, friction)."""
+    out = []
+    for a, axis in enumerate("xyz"):
+        for side in ("min", "max"):
+            kind, friction = walls[f"{axis}_{side}"]
+            point = list(origin)
+            normal = [0.0, 0.0, 0.0]
+            if side == "min":
+                normal[a] = 1.0
+            else:
+                point[a] = origin[a] + size[a]
+                normal[a] = -1.0
+            out.append(dict(point=point, normal=normal, type=WALL_CODES[kind], friction=float(friction)))
+    return out
+
+
+def ground_plane(height: float, kind: str, friction: float) -> dict:
+    return dict(point=[0.0, height, 0.0], normal=[0.0, 1.0, 0.0], type=WALL_CODES[kind], friction=float(friction))
+
+
+def as_vec3(v) -> tuple:
+    arr = np.asarray(v, dtype=float).reshape(3)
+    return tuple(float(x) for x in arr)

@@ -1,0 +1,188 @@
+"""A running simulation: the model (parameters), the state (particle arrays held by the C++ solver)
+and the stepper (``step``, ``advance_frame``). Usable from a notebook::
+
+    sim = Simulation.from_scene(load_scene("scenes/cube_impact_1.toml"))
+    sim.advance_frame()
+    positions = sim.particles["x"]          # numpy view, (N, 3)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._core import mpm as _mpm
+from .errors import SimulationError
+from .model import DENSITY_CODES, Model
+from .sampling import sample_body
+from .timestep import stable_dt
+
+PARTICLE_ARRAYS = (
+    "x", "v", "a", "F", "sigma_nl", "sigma_nl_rate", "sigma_l", "mass", "volume0", "J",
+    "pressure", "density", "density_rate", "material", "id",
+)
+
+
+@dataclass
+class FrameStats:
+    frame: int
+    t: float
+    substeps: int
+    dt_min: float
+    dt_max: float
+    clamped: int
+    wall_s: float = 0.0
+
+
+def set_threads(threads: int | None) -> int:
+    """Set the OpenMP thread count (None keeps the default); returns the count in use."""
+    if threads is not None:
+        if threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        _mpm.set_num_threads(int(threads))
+    return int(_mpm.max_threads())
+
+
+class Simulation:
+    def __init__(self, model: Model):
+        self.model = model
+        dynamics, stress = model.integrators()
+        self.solver = _mpm.Solver(
+            list(model.origin), list(model.size), model.dx, dynamics, stress, model.flip, list(model.gravity),
+            DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
+        )
+        self.limits = model.step_limits()
+        self.rates = model.material_rates()
+        self.time = 0.0
+        self.frame = 0
+        # Speeds measured by the last step; they set the next step's size (saved in checkpoints).
+        self.last_max_speed: float | None = None
+        self.last_sound_speed: float | None = None
+        self.speed_limit = math.inf
+
+    # ---- construction ----------------------------------------------------------------------------
+    @classmethod
+    def from_model(cls, model: Model) -> "Simulation":
+        sim = cls(model)
+        sim.seed_bodies()
+        return sim
+
+    @classmethod
+    def from_scene(cls, scene) -> "Simulation":
+        from .scene_model import model_from_scene
+
+        return cls.from_model(model_from_scene(scene))
+
+    def seed_bodies(self) -> None:
+        """Fill the particle arrays from the model's bodies (at rest in F, stress-free)."""
+        chunks = []
+        for body in self.model.bodies:
+            pts, vol = sample_body(body.shape, body.params, self.model.dx, body.particles_per_cell, self.model.origin)
+            chunks.append((pts, vol, body))
+        n = sum(len(c[0]) for c in chunks)
+        self.solver.resize(n)
+        p = self.particles
+        for name in PARTICLE_ARRAYS:
+            p[name][...] = 0
+        p["F"][:, [0, 4, 8]] = 1.0
+        p["J"][:] = 1.0
+        start = 0
+        for pts, vol, body in chunks:
+            sl = slice(start, start + len(pts))
+            mat = self.model.materials[body.material]
+            p["x"][sl] = pts
+            p["v"][sl] = body.velocity
+            p["volume0"][sl] = vol
+            p["mass"][sl] = vol * mat.density
+            p["density"][sl] = mat.density
+            p["material"][sl] = body.material
+            start += len(pts)
+        p["id"][:] = np.arange(n)
+        self._set_speed_limit()
+
+    def _set_speed_limit(self) -> None:
+        """A speed no liquid here can reach: beyond it the run has blown up."""
+        v = self.particles["v"]
+        v0 = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
+        g = float(np.linalg.norm(self.model.gravity))
+        fall = math.sqrt(2.0 * g * max(self.model.size))
+        waves = max(m.sound_speed for m in self.model.materials) + self.rates.elastic_speed
+        self.speed_limit = 10.0 * max(v0, fall, waves)
+
+    # ---- state -----------------------------------------------------------------------------------
+    @property
+    def particles(self) -> dict[str, np.ndarray]:
+        """Numpy views of the particle arrays (valid until the particle count changes)."""
+        return {name: getattr(self.solver, name) for name in PARTICLE_ARRAYS}
+
+    @property
+    def num_particles(self) -> int:
+        return int(self.solver.num_particles)
+
+    # ---- stepping --------------------------------------------------------------------------------
+    def stable_dt(self) -> float:
+        if self.last_max_speed is None:
+            v = self.particles["v"]
+            self.last_max_speed = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
+            self.last_sound_speed = max(m.sound_speed for m in self.model.materials)
+        max_dt = self.model.max_dt if self.model.max_dt > 0 else self.model.frame_dt
+        return stable_dt(
+            self.model.dx, self.last_max_speed, self.last_sound_speed, self.rates, self.limits, self.model.cfl, max_dt
+        )
+
+    def step(self, dt: float) -> dict:
+        report = self.solver.step(dt)
+        if not report["ok"]:
+            self._fail(report["quantity"], int(report["particle"]))
+        self.time += dt
+        self.last_max_speed = float(report["max_speed"])
+        self.last_sound_speed = float(report["max_sound_speed"])
+        if self.last_max_speed > self.speed_limit:
+            speeds = np.linalg.norm(self.particles["v"], axis=1)
+            self._fail(f"speed {self.last_max_speed:.4g} m/s above the runaway limit {self.speed_limit:.4g} m/s",
+                       int(np.argmax(speeds)))
+        return report
+
+    def _fail(self, quantity: str, index: int) -> None:
+        pid = int(self.particles["id"][index]) if 0 <= index < self.num_particles else index
+        raise SimulationError(
+            f"unstable at frame {self.frame + 1}, t = {self.time:.6g} s: particle {pid} has {quantity}. "
+            "Lower solver.cfl or set solver.max_dt, or raise the resolution; the last checkpoint is kept."
+        )
+
+    def advance_frame(self) -> FrameStats:
+        """Step until the next frame time, landing on it exactly."""
+        target = (self.frame + 1) * self.model.frame_dt
+        substeps, dt_min, dt_max, clamped = 0, math.inf, 0.0, 0
+        while target - self.time > 1e-12 * max(1.0, target):
+            dt = self.stable_dt()
+            remaining = target - self.time
+            if dt >= remaining:
+                dt = remaining
+            elif dt > 0.5 * remaining:
+                dt = 0.5 * remaining  # two even steps rather than a sliver at the end
+            if dt < 1e-14 * self.model.frame_dt:
+                self._fail(f"a collapsing time step ({dt:.3g} s)", -1)
+            report = self.step(dt)
+            substeps += 1
+            dt_min, dt_max = min(dt_min, dt), max(dt_max, dt)
+            clamped += int(report["clamped"])
+        self.time = target
+        self.frame += 1
+        return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped)
+
+    # ---- measurements ----------------------------------------------------------------------------
+    def diagnostics(self) -> dict:
+        p = self.particles
+        m, v = p["mass"], p["v"]
+        momentum = (m[:, None] * v).sum(axis=0)
+        speed = np.linalg.norm(v, axis=1)
+        return dict(
+            particles=self.num_particles,
+            mass=float(m.sum()),
+            volume=float(self.solver.grid_volume()),
+            kinetic_energy=float(0.5 * np.sum(m * speed**2)),
+            px=float(momentum[0]), py=float(momentum[1]), pz=float(momentum[2]),
+            max_speed=float(speed.max()) if len(speed) else 0.0,
+        )
