@@ -58,6 +58,18 @@ Boundary boundary_from_dict(const nb::dict& d) {
   return b;
 }
 
+nb::dict report_dict(const StepReport& r) {
+  nb::dict d;
+  d["ok"] = r.ok;
+  d["quantity"] = r.quantity;
+  d["particle"] = r.particle;
+  d["max_speed"] = r.max_speed;
+  d["min_J"] = r.min_J;
+  d["max_sound_speed"] = r.max_sound_speed;
+  d["clamped"] = r.clamped;
+  return d;
+}
+
 }  // namespace
 
 void bind_mpm(nb::module_& root) {
@@ -108,18 +120,20 @@ void bind_mpm(nb::module_& root) {
                nb::gil_scoped_release release;
                r = s.step(dt);
              }
-             nb::dict d;
-             d["ok"] = r.ok;
-             d["quantity"] = r.quantity;
-             d["particle"] = r.particle;
-             d["max_speed"] = r.max_speed;
-             d["min_J"] = r.min_J;
-             d["max_sound_speed"] = r.max_sound_speed;
-             d["clamped"] = r.clamped;
-             return d;
+             return report_dict(r);
            },
            nb::arg("dt"))
-      .def("grid_volume", &Solver::grid_volume)
+      .def("initialize_rates",
+           [](Solver& s) {
+             StepReport r;
+             {
+               nb::gil_scoped_release release;
+               r = s.initialize_rates();
+             }
+             return report_dict(r);
+           })
+      .def("grid_mass_and_volume", &Solver::grid_mass_and_volume,
+           "(sum m_i, sum m_i / rho_i) on the grid from the current particle positions")
       .def("occupied_nodes", &Solver::occupied_nodes)
       .def("phase_seconds",
            [](const Solver& s) {

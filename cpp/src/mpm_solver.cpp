@@ -7,6 +7,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -255,9 +256,12 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     const Material& mat = materials_[particles.material[p]];
     Real rho_pred;
     if (params.density_mode == kDensityContinuity) {
+      const Real div_v = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);
       rho_pred = gs4_predict(gs, particles.density[p], particles.density_rate[p], dt);
-      continuity_update(gs, particles.density[p], particles.density_rate[p],
-                        Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2), dt);
+      if (initializing_)
+        particles.density_rate[p] = -particles.density[p] * div_v;
+      else
+        continuity_update(gs, particles.density[p], particles.density_rate[p], div_v, dt);
     } else {
       rho_pred = mat.eos.rho0 / Jpred;
     }
@@ -282,7 +286,10 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
         }
         return;
       }
-      gs4_update(gs, s_n, r_n, gs4_rate_increment(gs, rate, r_n), dt);
+      if (initializing_)
+        r_n = rate;
+      else
+        gs4_update(gs, s_n, r_n, gs4_rate_increment(gs, rate, r_n), dt);
       for (int c = 0; c < 6; ++c) {
         particles.sigma_nl[6 * p + c] = s_n.s[c];
         particles.sigma_nl_rate[6 * p + c] = r_n.s[c];
@@ -495,6 +502,55 @@ void Solver::clamp_to_domain(StepReport& report) {
   report.clamped = clamped;
 }
 
+// Consistent initial rates ("acceleration from equilibrium"): a_0 = f(x_0)/m + g interpolated to
+// the particles (with the walls' constraints), sigma_NL'_0 and rho'_0 from the initial velocity field.
+// Without this, GS4 starts from a_0 = 0 and the first steps carry an O(1) acceleration error.
+StepReport Solver::initialize_rates() {
+  StepReport report;
+  if (particles.size() == 0) return report;
+  initializing_ = true;
+  predict(0);
+  sort_by_block();
+  p2g();
+  normalize_grid(0);
+  stress_and_force(0, report);
+  initializing_ = false;
+  if (!report.ok) return report;
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+    Node& n = nodes_[i];
+    if (n.m <= 0) continue;
+    Real acc[3];
+    for (int a = 0; a < 3; ++a) acc[a] = n.f[a] / n.m + params.gravity[a];
+    if (const int b = constrained_[i]) {
+      const Boundary& w = boundaries_[b - 1];
+      const Real anorm = acc[0] * w.normal[0] + acc[1] * w.normal[1] + acc[2] * w.normal[2];
+      for (int a = 0; a < 3; ++a) {
+        if (w.type == kSticky) acc[a] = 0;
+        else if (w.type == kSlip || anorm < 0) acc[a] -= anorm * w.normal[a];
+      }
+    }
+    for (int a = 0; a < 3; ++a) n.da_a[a] = acc[a];
+  }
+  const int64_t np = int64_t(particles.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < np; ++p) {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    const Stencil s = quadratic_stencil(X, inv_dx_);
+    Real acc[3] = {0, 0, 0};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
+          for (int r = 0; r < 3; ++r) acc[r] += w * n.da_a[r];
+        }
+    for (int r = 0; r < 3; ++r) particles.a[3 * p + r] = acc[r];
+  }
+  return report;
+}
+
 StepReport Solver::step(Real dt) {
   StepReport report;
   if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("time step must be positive and finite");
@@ -522,9 +578,9 @@ StepReport Solver::step(Real dt) {
   return report;
 }
 
-Real Solver::grid_volume() {
+std::array<Real, 2> Solver::grid_mass_and_volume() {
   const size_t np = particles.size();
-  if (np == 0) return 0;
+  if (np == 0) return {0, 0};
   std::vector<Real> mass(nodes_.size(), 0), rho_mass(nodes_.size(), 0);
   // Reuse the block sort with the current positions as the "prediction".
   x_pred_ = particles.x;
@@ -549,11 +605,13 @@ Real Solver::grid_volume() {
           rho_mass[idx] += wm * particles.density[p];
         }
   });
-  Real vol = 0;
-#pragma omp parallel for reduction(+ : vol)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i)
+  Real vol = 0, total = 0;
+#pragma omp parallel for reduction(+ : vol, total)
+  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+    total += mass[i];
     if (mass[i] > 0 && rho_mass[i] > 0) vol += mass[i] * mass[i] / rho_mass[i];
-  return vol;
+  }
+  return {total, vol};
 }
 
 int64_t Solver::occupied_nodes() const {

@@ -2,6 +2,7 @@
 // time step as a list of named phases. The physics of each phase lives in the headers of
 // cpp/include/rheompm; this file owns the data layout and the parallel loops.
 #pragma once
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -83,6 +84,8 @@ class Solver {
   SolverParams params;
 
   StepReport step(Real dt);
+  // Sets a, sigma_NL' and rho' consistent with the current positions, velocities and stresses.
+  StepReport initialize_rates();
   // Steps taken so far; the particle arrays are reordered by block every kReorderInterval steps.
   int64_t steps = 0;
   static constexpr int kReorderInterval = 16;
@@ -94,7 +97,8 @@ class Solver {
 
   // The paper's volume measure: sum over nodes of m_i / rho_i, with m_i and rho_i (mass-weighted
   // particle density) transferred from the current particle positions.
-  Real grid_volume();
+  // Also returns the total grid mass (equal to the particle mass: the weights are a partition of unity).
+  std::array<Real, 2> grid_mass_and_volume();
   // Nodes that received mass in the last step.
   int64_t occupied_nodes() const;
 
@@ -136,6 +140,7 @@ class Solver {
   std::vector<uint32_t> order_;        // particle indices sorted by block
   std::vector<uint32_t> block_start_;  // offsets into order_, one past the end for the last block
   std::vector<double> phase_seconds_;
+  bool initializing_ = false;
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
 };

@@ -100,6 +100,13 @@ class Simulation:
             start += len(pts)
         p["id"][:] = np.arange(n)
         self._set_speed_limit()
+        self.initialize_rates()
+
+    def initialize_rates(self) -> None:
+        """Acceleration and stress/density rates consistent with the current state (GS4 needs them)."""
+        report = self.solver.initialize_rates()
+        if not report["ok"]:
+            self._fail(report["quantity"], int(report["particle"]))
 
     def _set_speed_limit(self) -> None:
         """A speed no liquid here can reach: beyond it the run has blown up."""
@@ -178,10 +185,11 @@ class Simulation:
         m, v = p["mass"], p["v"]
         momentum = (m[:, None] * v).sum(axis=0)
         speed = np.linalg.norm(v, axis=1)
+        _, volume = self.solver.grid_mass_and_volume()
         return dict(
             particles=self.num_particles,
             mass=float(m.sum()),
-            volume=float(self.solver.grid_volume()),
+            volume=volume,
             kinetic_energy=float(0.5 * np.sum(m * speed**2)),
             px=float(momentum[0]), py=float(momentum[1]), pz=float(momentum[2]),
             max_speed=float(speed.max()) if len(speed) else 0.0,
