@@ -15,13 +15,19 @@ std::string failure(int status, double t, const ViscosityParams& p, const Sym3& 
   char buf[256];
   switch (status) {
     case kStepStretchNonPositive:
-      std::snprintf(buf, sizeof buf, "backbone stretch Lambda^2 = %.6g <= 0 at t = %.9g", xpp_stretch_squared(p, s), t);
+      std::snprintf(buf, sizeof buf, "backbone stretch Lambda^2 = %.6g <= 0 in the step from t = %.9g", xpp_stretch_squared(p, s), t);
+      break;
+    case kStepConformationNotPositive:
+      std::snprintf(buf, sizeof buf,
+                    "the conformation tensor I + sigma_NL/G0 loses positive definiteness in the step from t = %.9g, "
+                    "also with up to 65536 substeps: the model has no bounded solution here, or --dt is too large",
+                    t);
       break;
     case kStepNonFinite:
-      std::snprintf(buf, sizeof buf, "non-finite stress at t = %.9g", t);
+      std::snprintf(buf, sizeof buf, "non-finite stress in the step from t = %.9g", t);
       break;
     default:
-      std::snprintf(buf, sizeof buf, "Newton iterations of the implicit GS4-I step did not converge at t = %.9g", t);
+      std::snprintf(buf, sizeof buf, "Newton iterations of the implicit GS4-I step from t = %.9g did not converge, also with up to 65536 substeps", t);
   }
   return buf;
 }
@@ -30,6 +36,17 @@ void push_total(std::vector<double>& out, double t, const ViscosityParams& p, co
   const Sym3 total = local_viscous_stress(p, D) + s;
   out.push_back(t);
   out.insert(out.end(), total.s, total.s + 6);
+}
+
+// One implicit step; where Newton fails or finds a root outside the model's domain, the step is
+// retried as two half steps (up to 2^16 substeps), so large steps stay usable where the solution is smooth.
+int implicit_step_split(const ViscosityParams& p, const Gs4First& g, Sym3& s, Sym3& sdot, const Mat3& L, double dt,
+                        int depth = 0) {
+  const int st = implicit_stress_step(g, p, s, sdot, L, dt);
+  if (st == kStepOk || depth == 16) return st;
+  if (st != kStepNewtonFailed && st != kStepConformationNotPositive) return st;
+  if (int st1 = implicit_step_split(p, g, s, sdot, L, dt / 2, depth + 1)) return st1;
+  return implicit_step_split(p, g, s, sdot, L, dt / 2, depth + 1);
 }
 
 }  // namespace
@@ -45,8 +62,10 @@ std::vector<double> rheometer_startup(const ViscosityParams& p, const Gs4First& 
   push_total(out, 0, p, D, s);
   for (long k = 0; k < n; ++k) {
     const double t0 = k * dt, t1 = k + 1 == n ? t_end : (k + 1) * dt;
-    const int st = implicit ? implicit_stress_step(g, p, s, sdot, L, t1 - t0) : explicit_stress_step(g, p, s, sdot, L, t1 - t0);
-    if (st != kStepOk || !all_finite(s)) throw RheometerError(failure(st ? st : kStepNonFinite, t0, p, s));
+    const int st = implicit ? implicit_step_split(p, g, s, sdot, L, t1 - t0) : explicit_stress_step(g, p, s, sdot, L, t1 - t0);
+    if (st != kStepOk) throw RheometerError(failure(st, t0, p, s));
+    if (!all_finite(s)) throw RheometerError(failure(kStepNonFinite, t0, p, s));
+    if (!conformation_positive(p, s)) throw RheometerError(failure(kStepConformationNotPositive, t0, p, s));
     push_total(out, t1, p, D, s);
   }
   return out;
@@ -66,7 +85,7 @@ SteadyState rheometer_steady(const ViscosityParams& p, const Gs4First& g, const 
   while (t < t_max) {
     Sym3 s1 = s, sdot1 = sdot;
     const int st = implicit_stress_step(g, p, s1, sdot1, L, dt);
-    if (st == kStepNewtonFailed && dt > 1e-12 * lambda_ref) {
+    if ((st == kStepNewtonFailed || st == kStepConformationNotPositive) && dt > 1e-12 * lambda_ref) {
       dt *= 0.25;
       continue;
     }

@@ -9,12 +9,29 @@
 
 namespace rheompm {
 
-enum StepStatus : int { kStepOk = 0, kStepStretchNonPositive = 1, kStepNonFinite = 2, kStepNewtonFailed = 3 };
+enum StepStatus : int {
+  kStepOk = 0,
+  kStepStretchNonPositive = 1,
+  kStepNonFinite = 2,
+  kStepNewtonFailed = 3,
+  kStepConformationNotPositive = 4
+};
 
 RHEOMPM_HD Real max_abs(const Sym3& a) {
   Real m = 0;
   for (int k = 0; k < 6; ++k) m = std::fmax(m, std::fabs(a.s[k]));
   return m;
+}
+
+// The conformation tensor c = I + sigma_NL / G0 of a non-local model must stay positive definite
+// (Sylvester's criterion); an implicit step may have spurious roots that violate it.
+RHEOMPM_HD bool conformation_positive(const ViscosityParams& p, const Sym3& s) {
+  if (!has_nonlocal_stress(p)) return true;
+  const Sym3 c = identity_sym() + (1 / p.g0) * s;
+  const Real xx = c.s[0], yy = c.s[1], zz = c.s[2], xy = c.s[3], xz = c.s[4], yz = c.s[5];
+  const Real m2 = xx * yy - xy * xy;
+  const Real m3 = xx * (yy * zz - yz * yz) - xy * (xy * zz - yz * xz) + xz * (xy * yz - yy * xz);
+  return xx > 0 && m2 > 0 && m3 > 0;
 }
 
 // Explicit GS4-I: the rate is evaluated at the prediction s~ = s_n + W1L4 dt s'_n.
@@ -30,16 +47,20 @@ RHEOMPM_HD int explicit_stress_step(const Gs4First& g, const ViscosityParams& p,
 // Implicit GS4-I: Newton on the 6 rate increments d of
 //   r(d) = s'_n + W1L6 d - rate(s_n + W1L4 dt s'_n + W2L5 dt d) = 0,
 // with a finite-difference Jacobian (its error only slows convergence, the converged d is exact)
-// and step halving when a trial state leaves the model's domain (Lambda^2 <= 0).
+// and step halving when a trial state leaves the model's domain (Lambda^2 <= 0 or c not positive definite).
+// s and s' are changed only on success.
 RHEOMPM_HD int implicit_stress_step(const Gs4First& g, const ViscosityParams& p, Sym3& s, Sym3& sdot,
                                     const Mat3& L, Real dt, int max_iter = 40) {
   if (!has_nonlocal_stress(p)) return explicit_stress_step(g, p, s, sdot, L, dt);
   const Sym3 pred = gs4_predict(g, s, sdot, dt);
   const Real c = g.W2L5 * dt;
   auto residual = [&](const Sym3& d, Sym3& r, Sym3& rate) {
-    const int st = nonlocal_stress_rate(p, pred + c * d, L, rate);
-    if (st == kStressOk) r = sdot + g.W1L6 * d - rate;
-    return st;
+    const Sym3 trial = pred + c * d;
+    const int st = nonlocal_stress_rate(p, trial, L, rate);
+    if (st != kStressOk) return st;
+    if (!conformation_positive(p, trial)) return int(kStepConformationNotPositive);
+    r = sdot + g.W1L6 * d - rate;
+    return int(kStressOk);
   };
   Sym3 d = zero_sym(), r, rate;
   if (int st = residual(d, r, rate)) return st;
@@ -100,8 +121,13 @@ RHEOMPM_HD int implicit_stress_step(const Gs4First& g, const ViscosityParams& p,
     d = dn;
     const Real scale = std::fmax(std::fmax(rate_scale, max_abs(d)), max_abs(rate));
     if (lam == 1 && max_abs(step) <= Real(1e-12) * scale) {
-      gs4_update(g, s, sdot, d, dt);
-      return all_finite(s) ? kStepOk : kStepNonFinite;
+      Sym3 s1 = s, sdot1 = sdot;
+      gs4_update(g, s1, sdot1, d, dt);
+      if (!all_finite(s1)) return kStepNonFinite;
+      if (!conformation_positive(p, s1)) return kStepConformationNotPositive;
+      s = s1;
+      sdot = sdot1;
+      return kStepOk;
     }
   }
   return kStepNewtonFailed;
