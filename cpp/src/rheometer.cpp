@@ -83,15 +83,8 @@ SteadyState rheometer_steady(const ViscosityParams& p, const Gs4First& g, const 
   double dt = 0.05 * std::min(lambda_ref, rate > 0 ? 1 / rate : lambda_ref), t = 0, res = INFINITY;
   int quiet_steps = 0;  // consecutive steps below tol, so a stress overshoot's turning point is not taken as steady
   while (t < t_max) {
-    Sym3 s1 = s, sdot1 = sdot;
-    const int st = implicit_stress_step(g, p, s1, sdot1, L, dt);
-    if ((st == kStepNewtonFailed || st == kStepConformationNotPositive) && dt > 1e-12 * lambda_ref) {
-      dt *= 0.25;
-      continue;
-    }
+    const int st = implicit_step_split(p, g, s, sdot, L, dt);
     if (st != kStepOk) throw RheometerError(failure(st, t, p, s));
-    s = s1;
-    sdot = sdot1;
     t += dt;
     Sym3 r;
     if (int st2 = nonlocal_stress_rate(p, s, L, r)) throw RheometerError(failure(st2, t, p, s));

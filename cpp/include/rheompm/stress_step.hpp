@@ -71,7 +71,11 @@ RHEOMPM_HD int implicit_stress_step(const Gs4First& g, const ViscosityParams& p,
     r = r_guess;
     rate = rate_guess;
   }
-  const Real rate_scale = std::fmax(max_abs(sdot), 2 * p.g0 * max_abs(sym_part(L)));
+  // Rate scale for the stopping test; its floor covers the round-off of the relaxation terms
+  // (G0 (f - 1) / lambda with f close to 1), which does not vanish as the flow rate goes to zero.
+  const Real inv_time = p.model == kXPP ? std::fmax(1 / p.lambda_b, 1 / p.lambda_0s) : 1 / p.lambda_b;
+  const Real rate_scale = std::fmax(std::fmax(max_abs(sdot), 2 * p.g0 * max_abs(sym_part(L))),
+                                    Real(1e-2) * (p.g0 + max_abs(pred)) * inv_time);
   for (int it = 0; it < max_iter; ++it) {
     // J = W1L6 I - c d(rate)/ds, by forward differences on the stress.
     const Sym3 st = pred + c * d;
