@@ -1,0 +1,208 @@
+"""The scene-file schema (pydantic v2). Field-level rules live here; rules that relate several sections
+(bodies inside the domain, material names) live in rheompm/scene/checks.py. docs/scene-format.md documents
+every field; keep the two in step."""
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+# strict: a TOML string "1.0" is not silently accepted as a number; ints are still accepted as floats.
+# allow_inf_nan=False: TOML has inf/nan literals, and no scene quantity may be non-finite.
+_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, validate_default=True)
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+PositiveVec3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3, max_length=3)]
+
+#: Particle attributes a frame file can hold. Writers and the integrator may add names here; scene
+#: validation accepts exactly this list.
+PARTICLE_ATTRIBUTES = ("x", "v", "pressure", "stress_norm", "J", "material")
+#: Quantities the preview can colour by: "speed" = |v|, "height" = y, or a scalar attribute.
+PREVIEW_COLORS = ("speed", "height", "pressure", "stress_norm", "J", "material")
+VISCOSITY_FIELDS = ("model", "mu", "fv", "lambda_b", "lambda_0s", "alpha", "q", "g0")
+WALL_NAMES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
+
+
+class Section(BaseModel):
+    model_config = _STRICT
+
+
+class Domain(Section):
+    size: PositiveVec3
+    origin: Vec3 = [0.0, 0.0, 0.0]
+    cells: Annotated[int, Field(ge=1)] | None = None
+    dx: Annotated[float, Field(gt=0)] | None = None
+
+    @model_validator(mode="after")
+    def _one_resolution(self) -> Domain:
+        if (self.cells is None) == (self.dx is None):
+            raise ValueError("give exactly one of `cells` (cells along the longest axis) or `dx` [m]")
+        return self
+
+    @property
+    def lo(self) -> tuple[float, float, float]:
+        return tuple(self.origin)
+
+    @property
+    def hi(self) -> tuple[float, float, float]:
+        return tuple(o + s for o, s in zip(self.origin, self.size))
+
+    @property
+    def cell_size(self) -> float:
+        """Grid spacing [m], whichever of cells/dx was given."""
+        return self.dx if self.dx is not None else max(self.size) / self.cells
+
+    @property
+    def grid_cells(self) -> tuple[int, int, int]:
+        """Cells per axis; the domain is covered, so the last cell may reach past domain.hi."""
+        # The tolerance keeps 1.0/0.1 from becoming 11 cells through round-off.
+        return tuple(max(1, math.ceil(s / self.cell_size - 1e-9)) for s in self.size)
+
+
+class Time(Section):
+    end: Annotated[float, Field(gt=0)]
+    fps: Annotated[float, Field(gt=0)] = 30.0
+
+
+class Solver(Section):
+    scheme: Literal["explicit-gs4", "symplectic-euler"] = "explicit-gs4"
+    rho_inf: Annotated[float, Field(ge=0, le=1)] = 0.5
+    rho_inf_s: Annotated[float, Field(ge=0, le=1)] = 0.5
+    gs4_design: Literal["designed", "paper"] = "designed"
+    flip: Annotated[float, Field(ge=0, le=1)] = 0.95
+    cfl: Annotated[float, Field(gt=0, le=1)] = 0.5
+    max_dt: Annotated[float, Field(gt=0)] | None = None
+    density: Literal["J", "continuity"] = "J"
+
+    @model_validator(mode="after")
+    def _spurious_root_not_above_principal(self) -> Solver:
+        if self.rho_inf_s > self.rho_inf:
+            raise ValueError(
+                f"rho_inf_s = {self.rho_inf_s} exceeds rho_inf = {self.rho_inf}; "
+                "GS4 needs 0 <= rho_inf_s <= rho_inf <= 1"
+            )
+        return self
+
+
+class Material(Section):
+    name: Annotated[str, Field(min_length=1)]
+    preset: str | None = None
+    model: Literal["newtonian", "oldroyd-b", "ucm", "xpp"] | None = None
+    mu: float | None = None
+    fv: float | None = None
+    lambda_b: float | None = None
+    lambda_0s: float | None = None
+    alpha: float | None = None
+    q: float | None = None
+    g0: float | None = None
+    density: Annotated[float, Field(gt=0)] = 1000.0
+    sound_speed: Annotated[float, Field(gt=0)]
+    tait_gamma: Annotated[float, Field(ge=1)] = 7.0
+
+    @model_validator(mode="after")
+    def _has_viscosity(self) -> Material:
+        if self.preset is None and self.model is None:
+            raise ValueError("give a `preset` (a paper Table 4 name such as \"cube-impact-1\") or a `model`")
+        return self
+
+    def viscosity_fields(self) -> dict:
+        """Keyword arguments for rheompm.materials.viscosity(): the preset plus explicit overrides."""
+        fields = {name: getattr(self, name) for name in VISCOSITY_FIELDS if getattr(self, name) is not None}
+        return {"preset": self.preset, **fields}
+
+
+class _Body(Section):
+    shape: str  # each shape narrows this to its Literal tag; declared here so it leads in resolved_toml()
+    material: str
+    particles_per_cell: Literal[1, 8, 27] = 8
+    velocity: Vec3 = [0.0, 0.0, 0.0]
+    center: Vec3
+
+
+class Box(_Body):
+    shape: Literal["box"]
+    size: PositiveVec3
+
+    def bounds(self) -> tuple[list[float], list[float]]:
+        return ([c - s / 2 for c, s in zip(self.center, self.size)],
+                [c + s / 2 for c, s in zip(self.center, self.size)])
+
+
+class Sphere(_Body):
+    shape: Literal["sphere"]
+    radius: Annotated[float, Field(gt=0)]
+
+    def bounds(self) -> tuple[list[float], list[float]]:
+        return [c - self.radius for c in self.center], [c + self.radius for c in self.center]
+
+
+class Cylinder(_Body):
+    shape: Literal["cylinder"]
+    radius: Annotated[float, Field(gt=0)]
+    height: Annotated[float, Field(gt=0)]
+    axis: Literal["x", "y", "z"] = "y"
+
+    def bounds(self) -> tuple[list[float], list[float]]:
+        half = [self.radius] * 3
+        half["xyz".index(self.axis)] = self.height / 2
+        return [c - h for c, h in zip(self.center, half)], [c + h for c, h in zip(self.center, half)]
+
+
+Body = Annotated[Union[Box, Sphere, Cylinder], Field(discriminator="shape")]
+
+
+class Wall(Section):
+    type: Literal["sticky", "slip", "separate"] = "separate"
+    friction: Annotated[float, Field(ge=0)] = 0.0
+
+
+class Ground(Wall):
+    height: float
+
+
+class Boundaries(Section):
+    x_min: Wall = Wall()
+    x_max: Wall = Wall()
+    y_min: Wall = Wall()
+    y_max: Wall = Wall()
+    z_min: Wall = Wall()
+    z_max: Wall = Wall()
+    ground: Ground | None = None
+
+
+class Output(Section):
+    attributes: list[Literal[PARTICLE_ATTRIBUTES]] = ["x", "v", "pressure", "J", "material"]
+    frame_stride: Annotated[int, Field(ge=1)] = 1
+    checkpoint_every: Annotated[int, Field(ge=0)] = 10
+    preview: bool = True
+    preview_color: Literal[PREVIEW_COLORS] = "speed"
+    preview_resolution: Annotated[list[Annotated[int, Field(ge=16, le=8192)]], Field(min_length=2, max_length=2)] = [800, 600]
+
+    @model_validator(mode="after")
+    def _no_repeated_attributes(self) -> Output:
+        repeated = sorted({a for a in self.attributes if self.attributes.count(a) > 1})
+        if repeated:
+            raise ValueError(f"attributes listed more than once: {', '.join(repeated)}")
+        return self
+
+
+class Scene(Section):
+    domain: Domain
+    gravity: Vec3 = [0.0, -9.81, 0.0]
+    time: Time
+    solver: Solver = Solver()
+    materials: Annotated[list[Material], Field(min_length=1)]
+    bodies: Annotated[list[Body], Field(min_length=1)]
+    boundaries: Boundaries = Boundaries()
+    output: Output = Output()
+
+    def material(self, name: str) -> Material:
+        return next(m for m in self.materials if m.name == name)
+
+    def resolved_toml(self) -> str:
+        """The scene with every default filled in; load_scene() reads it back to an equal Scene."""
+        import tomli_w
+
+        # TOML has no null: unset optionals (dx or cells, max_dt, ground, viscosity fields) are left out.
+        return tomli_w.dumps(self.model_dump(exclude_none=True))
