@@ -1,0 +1,54 @@
+"""Atomic file replacement: readers see the old file or the complete new one, never a partial write.
+
+Data goes to a temporary file in the destination's directory (os.replace is only atomic within one file
+system), which replaces the destination once complete and is removed if anything fails before that."""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import IO, Iterator
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+    """Yield a temporary path next to ``path`` for any writer (e.g. an external program) to fill.
+
+    ``suffix`` lets tools that choose a format by extension (ffmpeg) see the right one."""
+    target = Path(path)
+    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        # mkstemp creates 0600 files; give the result the permissions a plain open() would.
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "wb", fsync: bool = False, **open_kwargs) -> Iterator[IO]:
+    """Stream into ``path`` atomically. ``fsync=True`` also makes the new file survive a power loss
+    (checkpoints); frames and previews skip it, since a crash there costs only a re-run frame."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open writes whole files; mode must be 'w' or 'wb', got {mode!r}")
+    with atomic_path(path) as tmp:
+        with open(tmp, mode, **open_kwargs) as f:
+            yield f
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str, fsync: bool = False) -> None:
+    """Replace ``path`` with ``data`` (str is written as UTF-8)."""
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    with atomic_open(path, "wb", fsync=fsync) as f:
+        f.write(data)
