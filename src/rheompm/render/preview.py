@@ -20,11 +20,12 @@ _FLOOR_CHECKERS = 10  # checkers across the longer horizontal side of the domain
 
 
 def _auto_particle_radius(positions: np.ndarray, lo, hi) -> float:
-    """Half the mean particle spacing, judged from the volume the particles occupy."""
+    """0.7 x the mean particle spacing (judged from the volume the particles occupy): neighbouring discs
+    overlap, so surfaces read as closed rather than as a lattice."""
     if len(positions) == 0:
         return 0.0
     extent = np.maximum(np.ptp(positions, axis=0), 1e-3 * np.max(np.asarray(hi) - np.asarray(lo)))
-    return 0.5 * float(np.prod(extent) / len(positions)) ** (1 / 3)
+    return 0.7 * float(np.prod(extent) / len(positions)) ** (1 / 3)
 
 
 def _background(width: int, height: int) -> np.ndarray:
@@ -191,7 +192,7 @@ def render_particles(path_png, positions, values, domain_lo, domain_hi, colormap
     """Render particles coloured by ``values`` to a PNG of exactly ``size`` = (width, height) pixels,
     with a colour bar (captioned ``label``) and an optional ``title``; written atomically.
 
-    ``particle_radius`` [m] defaults to half the mean particle spacing."""
+    ``particle_radius`` [m] defaults to 0.7 x the mean particle spacing."""
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
