@@ -170,3 +170,13 @@ def test_missing_file_is_input_error(tmp_path):
 def test_example_file_parses_as_plain_toml():
     data = tomllib.loads(EXAMPLE.read_text())
     assert {b["material"] for b in data["bodies"]} == {m["name"] for m in data["materials"]}
+
+
+def test_examples_in_the_format_doc_validate():
+    import re
+
+    doc = (EXAMPLE.parents[1] / "docs" / "scene-format.md").read_text()
+    blocks = re.findall(r"```toml\n(.*?)```", doc, re.S)
+    assert len(blocks) >= 2
+    for block in blocks:
+        scene_from_dict(tomllib.loads(block))
