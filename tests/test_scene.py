@@ -180,3 +180,20 @@ def test_examples_in_the_format_doc_validate():
     assert len(blocks) >= 2
     for block in blocks:
         scene_from_dict(tomllib.loads(block))
+
+
+def test_viscosity_physics_is_validated_with_the_material_path(tmp_path):
+    from rheompm.errors import InputError
+    from rheompm.scene import load_scene
+
+    text = (Path(__file__).resolve().parents[1] / "scenes" / "example_two_cubes.toml").read_text()
+    bad = text.replace('preset = "cube-impact-1"', 'preset = "cube-impact-1"\nmu = -2.0', 1)
+    assert bad != text
+    path = tmp_path / "bad.toml"
+    path.write_text(bad)
+    with pytest.raises(InputError, match=r"materials\[0\].*mu = -2"):
+        load_scene(path)
+    unknown = text.replace('preset = "cube-impact-1"', 'preset = "cube-impact-9"', 1)
+    path.write_text(unknown)
+    with pytest.raises(InputError, match=r"materials\[0\].*cube-impact-9"):
+        load_scene(path)

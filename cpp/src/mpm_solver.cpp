@@ -414,7 +414,7 @@ void Solver::g2p(Real dt, StepReport& report) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
-    Real vn[3] = {0, 0, 0}, an[3] = {0, 0, 0}, dav[3] = {0, 0, 0}, daa[3] = {0, 0, 0};
+    Real vn[3] = {0, 0, 0}, an[3] = {0, 0, 0}, dav[3] = {0, 0, 0}, daa[3] = {0, 0, 0}, dx[3] = {0, 0, 0};
     Mat3 dF = zero3();  // sum of (l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da_v) grad w, stored per node in f
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
@@ -429,6 +429,7 @@ void Solver::g2p(Real dt, StepReport& report) {
             an[r] += w * n.a[r];
             dav[r] += w * n.da_v[r];
             daa[r] += w * n.da_a[r];
+            dx[r] += w * n.f[r];
             for (int c = 0; c < 3; ++c) dF(r, c) += n.f[r] * gw[c];
           }
         }
@@ -443,10 +444,11 @@ void Solver::g2p(Real dt, StepReport& report) {
     Real* acc = &particles.a[3 * p];
     Real speed2 = 0;
     bool finite = true;
-    const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
     for (int r = 0; r < 3; ++r) {
-      x[r] += c1 * v[r] + c2 * acc[r] + c3 * dav[r];
-      const Real v_flip = v[r] + g.l4 * dt * acc[r] + g.l5 * dt * dav[r];
+      x[r] += dx[r];
+      // FLIP adds the grid's velocity change; eq. (43) adds l4 dt a_p instead, which lets the part of
+      // a_p that the grid cannot see accumulate in v_p (a static column then explodes).
+      const Real v_flip = v[r] + (v_pic[r] - vn[r]);
       const Real a_flip = acc[r] + daa[r];
       v[r] = (1 - flip) * v_pic[r] + flip * v_flip;
       acc[r] = (1 - flip) * a_pic[r] + flip * a_flip;

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from collections import Counter
 
+from ..errors import InputError
+from ..materials import viscosity
 from .schema import Scene
 
 # Bodies may touch the domain walls; allow for round-off in sums like center + size/2.
@@ -16,6 +18,12 @@ def cross_section_problems(scene: Scene) -> list[str]:
         if count > 1:
             where = ", ".join(f"materials[{i}]" for i, n in enumerate(names) if n == name)
             problems.append(f"materials: name {name!r} is used {count} times ({where}); names must be unique")
+
+    for i, material in enumerate(scene.materials):
+        try:
+            viscosity(**material.viscosity_fields())
+        except InputError as err:
+            problems.append(f"materials[{i}] ({material.name!r}): {err}")
 
     lo, hi = scene.domain.lo, scene.domain.hi
     tol = _GEOMETRY_TOLERANCE * max(scene.domain.size)
