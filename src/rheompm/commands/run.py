@@ -1,6 +1,55 @@
-"""`rheompm run` (in progress)."""
+"""`rheompm run [SCENE] --out DIR`: simulate a scene file (or the built-in demo) into DIR."""
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from ..progress import FrameProgress
+from ..runner import Run
+from ..scene import grid_override
+
+DEMO_OUT = "rheompm-demo"
 
 
 def register(sub):
-    p = sub.add_parser("run", help="(in progress)")
-    p.set_defaults(func=lambda args: print("not yet available") or 1)
+    p = sub.add_parser(
+        "run", help="simulate a scene file into an output directory",
+        description="Simulate SCENE (a TOML scene file, docs/scene-format.md) and write frames, diagnostics, "
+                    "previews and checkpoints into --out. Without SCENE, runs the built-in demo: a Newtonian and "
+                    "a non-Newtonian cube dropped side by side.",
+    )
+    p.add_argument("scene", nargs="?", help="scene file (omit for the built-in demo)")
+    p.add_argument("--out", help=f"output directory (default: the scene's name, or ./{DEMO_OUT} for the demo)")
+    p.add_argument("--frames", type=int, help="stop after this many frames in all (default: the scene's end time)")
+    p.add_argument("--grid", type=int, metavar="N", help="cells along the longest axis (overrides domain.cells)")
+    p.add_argument("--threads", type=int, help="OpenMP threads (default: all cores)")
+    p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (0: only at the end)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    overrides = {}
+    if args.grid is not None:
+        overrides.update(grid_override(args.grid))
+    if args.checkpoint_every is not None:
+        overrides["output.checkpoint_every"] = args.checkpoint_every
+    if args.scene is None:
+        scene_path = resources.files("rheompm") / "data" / "demo.toml"
+        out = Path(args.out or DEMO_OUT)
+    else:
+        scene_path = Path(args.scene)
+        out = Path(args.out or scene_path.stem)
+    run = Run.start(scene_path, out, overrides, threads=args.threads)
+    print(f"rheompm: {run.sim.num_particles} particles, grid {tuple(run.sim.solver.nodes)} nodes, "
+          f"dx = {run.sim.model.dx:.4g} m, {run.sim.model.num_frames} frames -> {out}/")
+    summary = run.run_to(args.frames, FrameProgress(args.quiet))
+    print_summary(summary)
+    return 0
+
+
+def print_summary(summary) -> None:
+    print(f"rheompm: {summary.frames} frames, t = {summary.sim_time:.4f} s simulated in {summary.wall_s:.1f} s "
+          f"({summary.substeps} steps, {summary.particle_steps_per_s / 1e6:.2f} M particle-steps/s)")
+    print(f"rheompm: files in {summary.out_dir}/ : frames/*.ply, diagnostics.csv, preview/*.png, preview.mp4, "
+          "checkpoints/, scene.resolved.toml, run.json")

@@ -1,0 +1,63 @@
+"""Checkpoints: every particle array and the stepper's own state, enough to continue a run
+bit-identically. One compressed .npz per checkpoint, written atomically and fsync'ed."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .io import atomic_open
+from .simulation import PARTICLE_ARRAYS, Simulation
+
+FORMAT = 1
+_NAME = re.compile(r"checkpoint_(\d{5,})\.npz$")
+
+
+def checkpoint_path(directory: Path, frame: int) -> Path:
+    return Path(directory) / f"checkpoint_{frame:05d}.npz"
+
+
+def save_checkpoint(sim: Simulation, directory: Path, keep: int = 2) -> Path:
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    meta = dict(
+        format=FORMAT, frame=sim.frame, time=sim.time, steps=int(sim.solver.steps),
+        last_max_speed=sim.last_max_speed, last_sound_speed=sim.last_sound_speed, speed_limit=sim.speed_limit,
+    )
+    arrays = {name: np.array(view) for name, view in sim.particles.items()}
+    path = checkpoint_path(directory, sim.frame)
+    with atomic_open(path, "wb", fsync=True) as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+    for old in list_checkpoints(directory)[:-keep]:
+        old.unlink()
+    return path
+
+
+def list_checkpoints(directory: Path) -> list[Path]:
+    found = [p for p in Path(directory).glob("checkpoint_*.npz") if _NAME.search(p.name)]
+    return sorted(found, key=lambda p: int(_NAME.search(p.name).group(1)))
+
+
+def load_checkpoint(sim: Simulation, path: Path) -> None:
+    """Restore a checkpoint into a simulation built from the same model."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            if meta.get("format") != FORMAT:
+                raise InputError(f"{path}: checkpoint format {meta.get('format')} is not {FORMAT}")
+            n = len(data["mass"])
+            sim.solver.resize(n)
+            views = sim.particles
+            for name in PARTICLE_ARRAYS:
+                views[name][...] = data[name]
+    except (OSError, KeyError, ValueError) as err:
+        raise InputError(f"cannot read checkpoint {path}: {err}") from None
+    sim.frame = int(meta["frame"])
+    sim.time = float(meta["time"])
+    sim.solver.steps = int(meta["steps"])
+    sim.last_max_speed = meta["last_max_speed"]
+    sim.last_sound_speed = meta["last_sound_speed"]
+    sim.speed_limit = float(meta["speed_limit"])
