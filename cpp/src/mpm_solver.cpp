@@ -172,12 +172,42 @@ void Solver::sort_by_block() {
   order_.resize(np);
   std::vector<uint32_t> cursor(block_start_.begin(), block_start_.end() - 1);
   for (size_t p = 0; p < np; ++p) order_[cursor[block_of_[p]]++] = static_cast<uint32_t>(p);
+  // Stencils of particles in block b reach into b and b + 1 along each axis: those blocks are active.
+  active_blocks_.clear();
+  for (int bx = 0; bx < blocks_[0]; ++bx)
+    for (int by = 0; by < blocks_[1]; ++by)
+      for (int bz = 0; bz < blocks_[2]; ++bz) {
+        bool active = false;
+        for (int d = 0; d < 8 && !active; ++d) {
+          const int sx = bx - (d & 1), sy = by - ((d >> 1) & 1), sz = bz - ((d >> 2) & 1);
+          if (sx < 0 || sy < 0 || sz < 0) continue;
+          const size_t b = (size_t(sx) * blocks_[1] + sy) * blocks_[2] + sz;
+          active = block_start_[b + 1] > block_start_[b];
+        }
+        if (active) active_blocks_.push_back(static_cast<uint32_t>((size_t(bx) * blocks_[1] + by) * blocks_[2] + bz));
+      }
+}
+
+template <class Body>
+void Solver::for_each_active_node(Body&& body) {
+  const int64_t count = int64_t(active_blocks_.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t t = 0; t < count; ++t) {
+    const uint32_t b = active_blocks_[t];
+    const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
+    for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
+      for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
+        for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) {
+          const size_t idx = node_index(i, j, k);
+          body(idx, nodes_[idx]);
+        }
+  }
 }
 
 // ---- phase: P2G of m, m v^n, m a^n at the predicted weights (eq. 31) ----------------
 void Solver::p2g() {
   PhaseTimer timer(phase_seconds_, kP2G);
-  std::memset(static_cast<void*>(nodes_.data()), 0, nodes_.size() * sizeof(Node));
+  for_each_active_node([](size_t, Node& n) { std::memset(static_cast<void*>(&n), 0, sizeof(Node)); });
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
@@ -207,16 +237,14 @@ void Solver::p2g() {
 // ---- phase: momentum sums to nodal v^n, a^n ----------------------------------------------------
 void Solver::normalize_grid(Real) {
   PhaseTimer timer(phase_seconds_, kNormalize);
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
-    Node& n = nodes_[i];
-    if (n.m <= 0) continue;
+  for_each_active_node([](size_t, Node& n) {
+    if (n.m <= 0) return;
     const Real inv_m = 1 / n.m;
     for (int a = 0; a < 3; ++a) {
       n.v[a] *= inv_m;
       n.a[a] *= inv_m;
     }
-  }
+  });
 }
 
 // ---- phase: gradients, F~, pressure, viscous stresses, sigma_NL update, force scatter ----------
@@ -330,17 +358,15 @@ void Solver::grid_update(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
   (void)dt;
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
-    Node& n = nodes_[i];
-    if (n.m <= 0) continue;
+  for_each_active_node([&](size_t, Node& n) {
+    if (n.m <= 0) return;
     const Real inv_m = 1 / n.m;
     for (int a = 0; a < 3; ++a) {
       const Real da = gs4_acceleration_increment(g, n.f[a] * inv_m + params.gravity[a], n.a[a]);
       n.da_v[a] = da;
       n.da_a[a] = da;
     }
-  }
+  });
 }
 
 // ---- phase: walls and ground on the new nodal velocity and acceleration ------------------------
@@ -350,11 +376,9 @@ void Solver::apply_boundaries(Real dt) {
   PhaseTimer timer(phase_seconds_, kBoundaries);
   if (boundaries_.empty()) return;
   const Gs4Second& g = params.dynamics;
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
+  for_each_active_node([&](size_t i, Node& n) {
     const int b = constrained_[i];
-    Node& n = nodes_[i];
-    if (b == 0 || n.m <= 0) continue;
+    if (b == 0 || n.m <= 0) return;
     const Boundary& w = boundaries_[b - 1];
     Real vn[3], an[3];
     for (int a = 0; a < 3; ++a) {
@@ -384,28 +408,33 @@ void Solver::apply_boundaries(Real dt) {
       n.da_v[a] = (vn[a] - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
       n.da_a[a] = an[a] - n.a[a];
     }
-  }
+  });
 }
 
-// Part of the grid update: the nodal displacement increment l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da_v
-// (eq. 45) replaces the force, which is no longer needed, so that G2P gathers it once.
-void Solver::store_displacement_increments(Real dt) {
+// Part of the grid update: each node keeps only what G2P gathers, so that G2P reads three
+// vectors per node. With the FLIP fraction alpha (eqs. 42-44, FLIP increment from the grid):
+//   v_p <- alpha v_p + sum w (v^{n+1} - alpha v^n),  a_p <- alpha a_p + sum w (a^{n+1} - alpha a^n),
+//   x_p <- x_p + sum w u,  F_p <- (I + sum u (x) grad w) F_p,  u = l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da_v.
+void Solver::prepare_transfer_back(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
-  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
-    Node& n = nodes_[i];
-    if (n.m <= 0) continue;
-    for (int a = 0; a < 3; ++a) n.f[a] = c1 * n.v[a] + c2 * n.a[a] + c3 * n.da_v[a];
-  }
+  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt, alpha = params.flip;
+  for_each_active_node([&](size_t, Node& n) {
+    if (n.m <= 0) return;
+    for (int a = 0; a < 3; ++a) {
+      const Real v_new = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * n.da_v[a];
+      const Real a_new = n.a[a] + n.da_a[a];
+      n.f[a] = c1 * n.v[a] + c2 * n.a[a] + c3 * n.da_v[a];
+      n.v[a] = v_new - alpha * n.v[a];
+      n.a[a] = a_new - alpha * n.a[a];
+    }
+  });
 }
 
 // ---- phase: G2P with PIC/FLIP blend, positions and F (eqs. 42-45) ------------------------------
-void Solver::g2p(Real dt, StepReport& report) {
+void Solver::g2p(Real, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kG2P);
-  const Gs4Second& g = params.dynamics;
-  const Real flip = params.flip;
+  const Real alpha = params.flip;
   const size_t np = particles.size();
   Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0;
   int64_t bad = std::numeric_limits<int64_t>::max();
@@ -414,31 +443,26 @@ void Solver::g2p(Real dt, StepReport& report) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
-    Real vn[3] = {0, 0, 0}, an[3] = {0, 0, 0}, dav[3] = {0, 0, 0}, daa[3] = {0, 0, 0}, dx[3] = {0, 0, 0};
-    Mat3 dF = zero3();  // sum of (l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da_v) grad w, stored per node in f
+    Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, dx[3] = {0, 0, 0};
+    Mat3 dF = zero3();
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
         const Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
+        const Real wij = s.w[0][i] * s.w[1][j], dwi_wj = s.dw[0][i] * s.w[1][j], wi_dwj = s.w[0][i] * s.dw[1][j];
         for (int k = 0; k < 3; ++k) {
           const Node& n = row[k];
-          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
-          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
-                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          const Real w = wij * s.w[2][k];
+          const Real gw[3] = {dwi_wj * s.w[2][k], wi_dwj * s.w[2][k], wij * s.dw[2][k]};
           for (int r = 0; r < 3; ++r) {
-            vn[r] += w * n.v[r];
-            an[r] += w * n.a[r];
-            dav[r] += w * n.da_v[r];
-            daa[r] += w * n.da_a[r];
+            gv[r] += w * n.v[r];
+            ga[r] += w * n.a[r];
             dx[r] += w * n.f[r];
-            for (int c = 0; c < 3; ++c) dF(r, c) += n.f[r] * gw[c];
+            dF(r, 0) += n.f[r] * gw[0];
+            dF(r, 1) += n.f[r] * gw[1];
+            dF(r, 2) += n.f[r] * gw[2];
           }
         }
       }
-    Real v_pic[3], a_pic[3];
-    for (int r = 0; r < 3; ++r) {
-      v_pic[r] = vn[r] + g.l4 * dt * an[r] + g.l5 * dt * dav[r];
-      a_pic[r] = an[r] + daa[r];
-    }
     Real* x = &particles.x[3 * p];
     Real* v = &particles.v[3 * p];
     Real* acc = &particles.a[3 * p];
@@ -446,12 +470,8 @@ void Solver::g2p(Real dt, StepReport& report) {
     bool finite = true;
     for (int r = 0; r < 3; ++r) {
       x[r] += dx[r];
-      // FLIP adds the grid's velocity change; eq. (43) adds l4 dt a_p instead, which lets the part of
-      // a_p that the grid cannot see accumulate in v_p (a static column then explodes).
-      const Real v_flip = v[r] + (v_pic[r] - vn[r]);
-      const Real a_flip = acc[r] + daa[r];
-      v[r] = (1 - flip) * v_pic[r] + flip * v_flip;
-      acc[r] = (1 - flip) * a_pic[r] + flip * a_flip;
+      v[r] = alpha * v[r] + gv[r];
+      acc[r] = alpha * acc[r] + ga[r];
       speed2 += v[r] * v[r];
       finite = finite && std::isfinite(x[r]) && std::isfinite(v[r]) && std::isfinite(acc[r]);
     }
@@ -518,10 +538,8 @@ StepReport Solver::initialize_rates() {
   stress_and_force(0, report);
   initializing_ = false;
   if (!report.ok) return report;
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
-    Node& n = nodes_[i];
-    if (n.m <= 0) continue;
+  for_each_active_node([&](size_t i, Node& n) {
+    if (n.m <= 0) return;
     Real acc[3];
     for (int a = 0; a < 3; ++a) acc[a] = n.f[a] / n.m + params.gravity[a];
     if (const int b = constrained_[i]) {
@@ -533,7 +551,7 @@ StepReport Solver::initialize_rates() {
       }
     }
     for (int a = 0; a < 3; ++a) n.da_a[a] = acc[a];
-  }
+  });
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) {
@@ -573,7 +591,7 @@ StepReport Solver::step(Real dt) {
   if (!report.ok) return report;
   grid_update(dt);
   apply_boundaries(dt);
-  store_displacement_increments(dt);
+  prepare_transfer_back(dt);
   g2p(dt, report);
   if (!report.ok) return report;
   clamp_to_domain(report);
@@ -618,8 +636,12 @@ std::array<Real, 2> Solver::grid_mass_and_volume() {
 
 int64_t Solver::occupied_nodes() const {
   int64_t count = 0;
-#pragma omp parallel for reduction(+ : count)
-  for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) count += nodes_[i].m > 0;
+  for (const uint32_t b : active_blocks_) {
+    const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
+    for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
+      for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
+        for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) count += nodes_[node_index(i, j, k)].m > 0;
+  }
   return count;
 }
 

@@ -110,12 +110,14 @@ class Solver {
   void stress_and_force(Real dt, StepReport& report);
   void grid_update(Real dt);
   void apply_boundaries(Real dt);
-  void store_displacement_increments(Real dt);
+  void prepare_transfer_back(Real dt);
   void g2p(Real dt, StepReport& report);
   void clamp_to_domain(StepReport& report);
 
   template <class Body>
   void for_each_block_colored(Body&& body);
+  template <class Body>
+  void for_each_active_node(Body&& body);  // body(node index, node) over the nodes of active blocks
 
   GridSpec grid_;
   Real inv_dx_;
@@ -138,6 +140,7 @@ class Solver {
   std::vector<Real> x_pred_;           // predicted positions x~ (3 per particle)
   std::vector<uint32_t> block_of_;     // block index of each particle
   std::vector<uint32_t> order_;        // particle indices sorted by block
+  std::vector<uint32_t> active_blocks_;  // blocks whose nodes some particle stencil reaches
   std::vector<uint32_t> block_start_;  // offsets into order_, one past the end for the last block
   std::vector<double> phase_seconds_;
   bool initializing_ = false;

@@ -1,6 +1,38 @@
-"""`rheompm bench` (in progress)."""
+"""`rheompm bench`: particle-steps per second of the MPM step, overall and per phase."""
+from __future__ import annotations
+
+import json
+
+from ..bench import BENCH_MATERIALS, run_bench
+from ..errors import InputError
+from ..io.run_info import cpu_model
 
 
 def register(sub):
-    p = sub.add_parser("bench", help="(in progress)")
-    p.set_defaults(func=lambda args: print("not yet available") or 1)
+    p = sub.add_parser("bench", help="measure MPM throughput (particle-steps per second, per phase)",
+                       description="A block of liquid at 8 particles per cell dropped in a box: K steps after a "
+                                   "3-step warm-up. With --json the last line of stdout is one JSON object.")
+    p.add_argument("--model", choices=sorted(BENCH_MATERIALS), default="newtonian")
+    p.add_argument("--particles", type=int, default=500_000, help="approximate particle count (default 500000)")
+    p.add_argument("--steps", type=int, default=20, help="timed steps (default 20)")
+    p.add_argument("--threads", type=int, help="OpenMP threads (default: all cores)")
+    p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    if args.particles < 8 or args.steps < 1:
+        raise InputError("--particles must be >= 8 and --steps >= 1")
+    result = run_bench(args.model, args.particles, args.steps, args.threads)
+    result["cpu"] = cpu_model()
+    if not args.json:
+        print(f"rheompm bench: {result['model']}, {result['particles']} particles, {result['steps']} steps, "
+              f"{result['threads']} threads on {result['cpu']}")
+        print(f"  {result['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
+              f"({result['seconds'] / result['steps'] * 1e3:.1f} ms per step), "
+              f"{result['bytes_per_particle']} bytes per particle, {result['grid_nodes']} grid nodes")
+        for name, sec in result["phases"].items():
+            print(f"  {name:12s} {sec * 1e3:8.2f} ms")
+    else:
+        print(json.dumps(result))
+    return 0

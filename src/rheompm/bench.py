@@ -1,0 +1,72 @@
+"""The fixed benchmark: a block of liquid at 8 particles per cell dropped in a box.
+Throughput is particle-steps per second over K steps after a warm-up, with seconds per phase."""
+from __future__ import annotations
+
+import time
+
+from .model import Model, box_walls
+from .scene_model import material_model
+from .simulation import Simulation, set_threads
+
+BENCH_MATERIALS = {
+    "newtonian": dict(model="newtonian", mu=1.0, fv=1.0),
+    "xpp": dict(preset="xpp"),
+}
+
+
+class _MaterialFields:
+    """Adapter giving rheompm.scene_model the fields of a scene material."""
+
+    def __init__(self, name: str, fields: dict):
+        self.name, self.fields = name, fields
+        self.density, self.sound_speed, self.tait_gamma = 1000.0, 20.0, 7.0
+
+    def viscosity_fields(self) -> dict:
+        return dict(self.fields)
+
+
+def bench_model(model_name: str, particles: int) -> Model:
+    if model_name not in BENCH_MATERIALS:
+        raise ValueError(f"--model must be one of {', '.join(BENCH_MATERIALS)}, got {model_name!r}")
+    cells_per_side = max(2, round((particles / 8) ** (1 / 3)))
+    dx = 1.0 / (2 * cells_per_side)  # block fills half of a unit box along each axis
+    block = cells_per_side * dx
+    from .model import BodyModel
+
+    body = BodyModel("box", dict(center=[0.5, 0.25 + 0.05, 0.5], size=[block, block, block]), 0, 8, (0.0, 0.0, 0.0))
+    walls = box_walls((0, 0, 0), (1, 1, 1), {f"{a}_{s}": ("separate", 0.0) for a in "xyz" for s in ("min", "max")})
+    return Model(
+        origin=(0.0, 0.0, 0.0), size=(1.0, 1.0, 1.0), dx=dx, gravity=(0.0, -9.81, 0.0), scheme="explicit-gs4",
+        rho_inf=0.5, rho_inf_s=0.5, design="designed", flip=0.95, cfl=0.5, max_dt=0.0, density_mode="J",
+        frame_dt=1.0, end_time=1.0, materials=(material_model(0, _MaterialFields(model_name, BENCH_MATERIALS[model_name])),),
+        bodies=(body,), boundaries=tuple(walls),
+    )
+
+
+def bytes_per_particle(sim: Simulation) -> int:
+    """Bytes the solver stores per particle: every particle array plus the step's scratch arrays."""
+    own = sum(v.dtype.itemsize * (v.size // max(1, sim.num_particles)) for v in sim.particles.values())
+    scratch = 3 * 8 + 4 + 4  # predicted position, block index, sort order
+    return int(own + scratch)
+
+
+def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: int = 20, threads: int | None = None,
+              warmup: int = 3) -> dict:
+    used = set_threads(threads)
+    sim = Simulation.from_model(bench_model(model_name, particles))
+    dt = sim.stable_dt()
+    for _ in range(warmup):
+        sim.step(dt)
+    sim.solver.reset_timers()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step(dt)
+    seconds = time.perf_counter() - t0
+    n = sim.num_particles
+    nodes = sim.solver.nodes
+    return dict(
+        model=model_name, particles=n, steps=steps, seconds=seconds, threads=used,
+        particle_steps_per_s=n * steps / seconds,
+        phases={k: v / steps for k, v in sim.solver.phase_seconds().items()},
+        bytes_per_particle=bytes_per_particle(sim), grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), dt=dt,
+    )
