@@ -1,6 +1,7 @@
 """Rules that relate several sections of a valid-looking scene: names and geometry."""
 from __future__ import annotations
 
+import warnings
 from collections import Counter
 
 from ..errors import InputError
@@ -21,7 +22,9 @@ def cross_section_problems(scene: Scene) -> list[str]:
 
     for i, material in enumerate(scene.materials):
         try:
-            viscosity(**material.viscosity_fields())
+            with warnings.catch_warnings():  # warnings are reported once, when the model is built
+                warnings.simplefilter("ignore")
+                viscosity(**material.viscosity_fields())
         except InputError as err:
             problems.append(f"materials[{i}] ({material.name!r}): {err}")
 

@@ -1,0 +1,145 @@
+"""End-to-end runs through the CLI: output files, resume bit-identical, bad input, blow-ups, bench."""
+import json
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from rheompm.cli import main
+from rheompm.io import read_particles_ply
+
+SCENE = """
+[domain]
+size = [0.4, 0.4, 0.4]
+cells = 12
+
+[time]
+end = 0.2
+fps = 20
+
+[[materials]]
+name = "honey"
+model = "newtonian"
+mu = 2.0
+fv = 1.0
+sound_speed = 20.0
+
+[[bodies]]
+shape = "box"
+material = "honey"
+center = [0.2, 0.16, 0.2]
+size = [0.12, 0.12, 0.12]
+velocity = [0.0, -1.0, 0.0]
+
+[output]
+attributes = ["x", "v", "pressure", "stress_norm", "J", "material"]
+preview_resolution = [160, 120]
+checkpoint_every = 1
+"""
+
+
+def write_scene(tmp_path, text=SCENE, name="scene.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_run_writes_every_output(tmp_path, capsys):
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    frames = sorted((out / "frames").glob("frame_*.ply"))
+    assert [f.name for f in frames] == [f"frame_{i:05d}.ply" for i in range(5)]
+    data = read_particles_ply(frames[-1])
+    for name in ("x", "y", "z", "vx", "vy", "vz", "pressure", "stress_norm", "J", "material", "id"):
+        assert name in data and np.all(np.isfinite(data[name]))
+    rows = (out / "diagnostics.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 5
+    assert len(list((out / "preview").glob("frame_*.png"))) == 5
+    assert (out / "preview.mp4").stat().st_size > 0
+    info = json.loads((out / "run.json").read_text())
+    assert info["threads"] >= 1 and "python" in json.dumps(info)
+    assert "[domain]" in (out / "scene.resolved.toml").read_text()
+    # nothing half-written is left behind
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+    assert "frames" in capsys.readouterr().out
+
+
+def checkpoint_arrays(path):
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}
+
+
+def test_resume_is_bit_identical(tmp_path):
+    scene = write_scene(tmp_path)
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    assert main(["run", str(scene), "--out", str(straight), "--quiet"]) == 0
+    assert main(["run", str(scene), "--out", str(split), "--frames", "2", "--quiet"]) == 0
+    assert main(["resume", str(split), "--quiet"]) == 0
+    a = checkpoint_arrays(straight / "checkpoints" / "checkpoint_00004.npz")
+    b = checkpoint_arrays(split / "checkpoints" / "checkpoint_00004.npz")
+    assert a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    drop_wall = lambda text: [line.rsplit(",", 2)[0] for line in text.splitlines()]  # noqa: E731
+    assert drop_wall((straight / "diagnostics.csv").read_text()) == drop_wall((split / "diagnostics.csv").read_text())
+
+
+@pytest.mark.parametrize(
+    "edit, expected",
+    [
+        (lambda s: s.replace("cells = 12", "cells = 12\ncells = 13"), "line"),  # malformed TOML
+        (lambda s: s.replace("fps = 20", "fsp = 20"), "fps"),  # typo: suggests the key
+        (lambda s: s.replace("mu = 2.0", "mu = -2.0"), "materials[0]"),  # negative viscosity
+        (lambda s: s.replace("center = [0.2, 0.16, 0.2]", "center = [0.39, 0.16, 0.2]"), "bodies[0]"),  # outside
+        (lambda s: s.replace("end = 0.2", 'end = "soon"'), "time.end"),  # wrong type
+    ],
+    ids=["toml-syntax", "unknown-key", "negative-viscosity", "body-outside", "wrong-type"],
+)
+def test_bad_scene_is_a_clear_error_and_writes_nothing(tmp_path, capsys, edit, expected):
+    scene = write_scene(tmp_path, edit(SCENE))
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_missing_scene_file(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "nope.toml" in capsys.readouterr().err
+
+
+def test_refuses_to_overwrite_a_run(tmp_path, capsys):
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--frames", "1", "--quiet"]) == 0
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
+    assert "resume" in capsys.readouterr().err
+
+
+def test_blow_up_names_frame_and_particle_and_keeps_good_files(tmp_path, capsys):
+    # The printed Table 4 row (alpha = 100) makes the XPP model ill-posed: it blows up at impact.
+    text = SCENE.replace('model = "newtonian"\nmu = 2.0\nfv = 1.0', 'preset = "cube-impact-3"').replace(
+        "velocity = [0.0, -1.0, 0.0]", "velocity = [0.0, -3.0, 0.0]").replace("end = 0.2", "end = 1.0")
+    scene = write_scene(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err
+    assert "frame" in err and "particle" in err and "t =" in err
+    frames = sorted((out / "frames").glob("*.ply"))
+    assert frames and (out / "checkpoints").glob("*.npz")
+    for f in frames:
+        data = read_particles_ply(f)
+        assert all(np.all(np.isfinite(v)) for v in data.values())
+
+
+def test_bench_json(capsys):
+    assert main(["bench", "--particles", "4000", "--steps", "3", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("particles", "steps", "seconds", "particle_steps_per_s", "phases", "bytes_per_particle"):
+        assert key in result
+    assert result["steps"] == 3 and result["particles"] >= 3000
+    assert math.isclose(result["particle_steps_per_s"], result["particles"] * 3 / result["seconds"])
+    assert set(result["phases"]) >= {"p2g", "stress", "g2p", "grid_update"}
