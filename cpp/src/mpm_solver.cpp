@@ -260,18 +260,24 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
     Mat3 Lv = zero3(), La = zero3();  // grad v^n and grad a^n at the predicted weights
+    Real gws[27][3];                  // weight gradients, reused by the force scatter below
     for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
+      for (int j = 0; j < 3; ++j) {
+        const Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
+        const Real wij = s.w[0][i] * s.w[1][j], dwi_wj = s.dw[0][i] * s.w[1][j], wi_dwj = s.w[0][i] * s.dw[1][j];
         for (int k = 0; k < 3; ++k) {
-          const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
-          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
-                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          const Node& n = row[k];
+          Real* gw = gws[9 * i + 3 * j + k];
+          gw[0] = dwi_wj * s.w[2][k];
+          gw[1] = wi_dwj * s.w[2][k];
+          gw[2] = wij * s.dw[2][k];
           for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) {
               Lv(r, c) += n.v[r] * gw[c];
               La(r, c) += n.a[r] * gw[c];
             }
         }
+      }
     Mat3 Lpred, dF;  // velocity gradient at t_{n+W1}, and the increment of F to x~
     for (int e = 0; e < 9; ++e) {
       Lpred.m[e] = Lv.m[e] + g.W1L4 * dt * La.m[e];
@@ -338,8 +344,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       for (int j = 0; j < 3; ++j) {
         Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
         for (int k = 0; k < 3; ++k) {
-          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
-                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          const Real* gw = gws[9 * i + 3 * j + k];
           Node& n = row[k];
           for (int r = 0; r < 3; ++r) n.f[r] += vs[r][0] * gw[0] + vs[r][1] * gw[1] + vs[r][2] * gw[2];
         }
