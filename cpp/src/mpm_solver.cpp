@@ -51,8 +51,8 @@ void Particles::resize(size_t n) {
 
 namespace {
 template <class T>
-void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, size_t cols) {
-  std::vector<T> out(data.size());
+void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, size_t cols, std::vector<T>& out) {
+  out.resize(data.size());  // the scratch is reused between calls: fresh pages cost more than the copy
   const int64_t n = int64_t(order.size());
 #pragma omp parallel for schedule(static)
   for (int64_t q = 0; q < n; ++q)
@@ -62,21 +62,21 @@ void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, siz
 }  // namespace
 
 void Particles::permute(const std::vector<uint32_t>& order) {
-  permute_array(x, order, 3);
-  permute_array(v, order, 3);
-  permute_array(a, order, 3);
-  permute_array(F, order, 9);
-  permute_array(sigma_nl, order, 6);
-  permute_array(sigma_nl_rate, order, 6);
-  permute_array(sigma_l, order, 6);
-  permute_array(mass, order, 1);
-  permute_array(volume0, order, 1);
-  permute_array(J, order, 1);
-  permute_array(pressure, order, 1);
-  permute_array(density, order, 1);
-  permute_array(density_rate, order, 1);
-  permute_array(material, order, 1);
-  permute_array(id, order, 1);
+  permute_array(x, order, 3, scratch_reals_);
+  permute_array(v, order, 3, scratch_reals_);
+  permute_array(a, order, 3, scratch_reals_);
+  permute_array(F, order, 9, scratch_reals_);
+  permute_array(sigma_nl, order, 6, scratch_reals_);
+  permute_array(sigma_nl_rate, order, 6, scratch_reals_);
+  permute_array(sigma_l, order, 6, scratch_reals_);
+  permute_array(mass, order, 1, scratch_reals_);
+  permute_array(volume0, order, 1, scratch_reals_);
+  permute_array(J, order, 1, scratch_reals_);
+  permute_array(pressure, order, 1, scratch_reals_);
+  permute_array(density, order, 1, scratch_reals_);
+  permute_array(density_rate, order, 1, scratch_reals_);
+  permute_array(material, order, 1, scratch_ints_);
+  permute_array(id, order, 1, scratch_ids_);
 }
 
 const std::vector<std::string>& Solver::phase_names() {
@@ -170,7 +170,8 @@ void Solver::sort_by_block() {
   for (size_t p = 0; p < np; ++p) ++block_start_[block_of_[p] + 1];
   for (size_t b = 1; b < block_start_.size(); ++b) block_start_[b] += block_start_[b - 1];
   order_.resize(np);
-  std::vector<uint32_t> cursor(block_start_.begin(), block_start_.end() - 1);
+  cursor_.assign(block_start_.begin(), block_start_.end() - 1);
+  std::vector<uint32_t>& cursor = cursor_;
   for (size_t p = 0; p < np; ++p) order_[cursor[block_of_[p]]++] = static_cast<uint32_t>(p);
   // Stencils of particles in block b reach into b and b + 1 along each axis: those blocks are active.
   active_blocks_.clear();
@@ -283,10 +284,8 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       Lpred.m[e] = Lv.m[e] + g.W1L4 * dt * La.m[e];
       dF.m[e] = g.W1L1 * dt * Lv.m[e] + g.W2L2 * dt * dt * La.m[e];
     }
-    Mat3 Fn;
-    for (int e = 0; e < 9; ++e) Fn.m[e] = particles.F[9 * p + e];
-    const Mat3 Fpred = matmul(identity3() + dF, Fn);
-    const Real Jpred = det3(Fpred);
+    // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
+    const Real Jpred = det3(identity3() + dF) * particles.J[p];
     const Material& mat = materials_[particles.material[p]];
     Real rho_pred;
     if (params.density_mode == kDensityContinuity) {
@@ -586,7 +585,7 @@ StepReport Solver::step(Real dt) {
     // Memory order = block order keeps the scatter/gather loops streaming through memory.
     PhaseTimer timer(phase_seconds_, kSort);
     particles.permute(order_);
-    permute_array(x_pred_, order_, 3);
+    permute_array(x_pred_, order_, 3, particles.scratch_reals_);
     for (size_t q = 0; q < order_.size(); ++q) order_[q] = static_cast<uint32_t>(q);
   }
   ++steps;

@@ -28,6 +28,10 @@ struct Particles {
   void resize(size_t n);
   // Reorder every array so that new position q holds old particle order[q].
   void permute(const std::vector<uint32_t>& order);
+  // Scratch buffers of permute(), kept so that reordering does not allocate.
+  std::vector<Real> scratch_reals_;
+  std::vector<int32_t> scratch_ints_;
+  std::vector<int64_t> scratch_ids_;
 };
 
 struct Material {
@@ -140,6 +144,7 @@ class Solver {
   std::vector<Real> x_pred_;           // predicted positions x~ (3 per particle)
   std::vector<uint32_t> block_of_;     // block index of each particle
   std::vector<uint32_t> order_;        // particle indices sorted by block
+  std::vector<uint32_t> cursor_;         // scratch of the counting sort
   std::vector<uint32_t> active_blocks_;  // blocks whose nodes some particle stencil reaches
   std::vector<uint32_t> block_start_;  // offsets into order_, one past the end for the last block
   std::vector<double> phase_seconds_;

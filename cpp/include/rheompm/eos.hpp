@@ -13,13 +13,26 @@ struct EosParams {
   Real gamma;  // Tait exponent (7 for water-like liquids)
 };
 
+// x^y, by repeated squaring when y is a small whole number (gamma = 7 is the usual case): pow() was
+// a tenth of the step's time.
+RHEOMPM_HD Real power(Real x, Real y) {
+  const int n = static_cast<int>(y);
+  if (Real(n) != y || n < 0 || n > 16) return std::pow(x, y);
+  Real result = 1, base = x;
+  for (int k = n; k > 0; k >>= 1) {
+    if (k & 1) result *= base;
+    base *= base;
+  }
+  return result;
+}
+
 RHEOMPM_HD Real tait_pressure(const EosParams& e, Real rho) {
-  return e.rho0 * e.c0 * e.c0 / e.gamma * (std::pow(rho / e.rho0, e.gamma) - 1);
+  return e.rho0 * e.c0 * e.c0 / e.gamma * (power(rho / e.rho0, e.gamma) - 1);
 }
 
 // Local sound speed dp/drho^(1/2) = c0 (rho/rho0)^((gamma-1)/2): the acoustic time-step limit uses it.
 RHEOMPM_HD Real tait_sound_speed(const EosParams& e, Real rho) {
-  return e.c0 * std::pow(rho / e.rho0, Real(0.5) * (e.gamma - 1));
+  return e.c0 * power(rho / e.rho0, Real(0.5) * (e.gamma - 1));
 }
 
 // Explicit GS4-I step of D(rho)/Dt = -rho div(v) along the particle path.
