@@ -356,26 +356,22 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
   }
 }
 
-// ---- phase: nodal acceleration increment and the GS4 update (eqs. 36, 38) ----------------------
-// Gravity is an acceleration: it is added after dividing the force by the mass.
-void Solver::grid_update(Real dt) {
+// ---- phase: the acceleration the algorithmic equation asks for (eq. 36) ------------------------
+// abar = f/m + g is the right-hand side of a~ = a_n + W1L6 da at each node. Gravity is an
+// acceleration: it is added after dividing the force by the mass.
+void Solver::grid_update(Real) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
-  const Gs4Second& g = params.dynamics;
-  (void)dt;
   for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     const Real inv_m = 1 / n.m;
-    for (int a = 0; a < 3; ++a) {
-      const Real da = gs4_acceleration_increment(g, n.f[a] * inv_m + params.gravity[a], n.a[a]);
-      n.da_v[a] = da;
-      n.da_a[a] = da;
-    }
+    for (int a = 0; a < 3; ++a) n.abar[a] = n.f[a] * inv_m + params.gravity[a];
   });
 }
 
-// ---- phase: walls and ground on the new nodal velocity and acceleration ------------------------
-// The constrained v^{n+1} and a^{n+1} are turned back into increments, so that the particle
-// updates (FLIP and positions) see the boundary too.
+// ---- phase: walls and ground ------------------------------------------------------------------
+// The node's new velocity v^{n+1} = v + l4 dt a + l5 dt (abar - a)/W1L6 is constrained, and abar is
+// replaced by the value that produces the constrained velocity, so that every particle update
+// (PIC, FLIP, positions) sees the wall.
 void Solver::apply_boundaries(Real dt) {
   PhaseTimer timer(phase_seconds_, kBoundaries);
   if (boundaries_.empty()) return;
@@ -384,13 +380,11 @@ void Solver::apply_boundaries(Real dt) {
     const int b = constrained_[i];
     if (b == 0 || n.m <= 0) return;
     const Boundary& w = boundaries_[b - 1];
-    Real vn[3], an[3];
-    for (int a = 0; a < 3; ++a) {
-      vn[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * n.da_v[a];
-      an[a] = n.a[a] + n.da_a[a];
-    }
+    Real vn[3];
+    for (int a = 0; a < 3; ++a)
+      vn[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * gs4_acceleration_increment(g, n.abar[a], n.a[a]);
     if (w.type == kSticky) {
-      for (int a = 0; a < 3; ++a) vn[a] = an[a] = 0;
+      for (int a = 0; a < 3; ++a) vn[a] = 0;
     } else {
       const Real vnorm = vn[0] * w.normal[0] + vn[1] * w.normal[1] + vn[2] * w.normal[2];
       if (w.type == kSlip || vnorm < 0) {
@@ -401,44 +395,39 @@ void Solver::apply_boundaries(Real dt) {
           const Real scale = speed_t > 0 ? std::max(Real(0), 1 + w.friction * vnorm / speed_t) : 0;
           for (int a = 0; a < 3; ++a) vt[a] *= scale;
         }
-        const Real anorm = an[0] * w.normal[0] + an[1] * w.normal[1] + an[2] * w.normal[2];
-        for (int a = 0; a < 3; ++a) {
-          vn[a] = vt[a];
-          if (w.type == kSlip || anorm < 0) an[a] -= anorm * w.normal[a];
-        }
+        for (int a = 0; a < 3; ++a) vn[a] = vt[a];
       }
     }
-    for (int a = 0; a < 3; ++a) {
-      n.da_v[a] = (vn[a] - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
-      n.da_a[a] = an[a] - n.a[a];
-    }
+    for (int a = 0; a < 3; ++a)
+      n.abar[a] = n.a[a] + g.W1L6 * (vn[a] - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
   });
 }
 
-// Part of the grid update: each node keeps only what G2P gathers, so that G2P reads three
-// vectors per node. With the FLIP fraction alpha (eqs. 42-44, FLIP increment from the grid):
-//   v_p <- alpha v_p + sum w (v^{n+1} - alpha v^n),  a_p <- alpha a_p + sum w (a^{n+1} - alpha a^n),
-//   x_p <- x_p + sum w u,  F_p <- (I + sum u (x) grad w) F_p,  u = l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da_v.
+// Part of the grid update: each node keeps what G2P gathers, pre-blended so G2P reads few values.
+// With the FLIP fraction alpha and the nodal increment da = (abar - a)/W1L6:
+//   v <- (1 - alpha) v^{n+1},  a <- (1 - alpha) a^{n+1}   (the PIC parts, eq. 42)
+//   f <- u = l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da          (the displacement whose gradient updates F)
 void Solver::prepare_transfer_back(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
-  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt, alpha = params.flip;
+  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt, pic = 1 - params.flip;
   for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     for (int a = 0; a < 3; ++a) {
-      const Real v_new = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * n.da_v[a];
-      const Real a_new = n.a[a] + n.da_a[a];
-      n.f[a] = c1 * n.v[a] + c2 * n.a[a] + c3 * n.da_v[a];
-      n.v[a] = v_new - alpha * n.v[a];
-      n.a[a] = a_new - alpha * n.a[a];
+      const Real da = gs4_acceleration_increment(g, n.abar[a], n.a[a]);
+      n.f[a] = c1 * n.v[a] + c2 * n.a[a] + c3 * da;
+      n.v[a] = pic * (n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * da);
+      n.a[a] = pic * (n.a[a] + da);
     }
   });
 }
 
 // ---- phase: G2P with PIC/FLIP blend, positions and F (eqs. 42-45) ------------------------------
-void Solver::g2p(Real, StepReport& report) {
+void Solver::g2p(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kG2P);
+  const Gs4Second& g = params.dynamics;
   const Real alpha = params.flip;
+  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
   const size_t np = particles.size();
   Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0;
   int64_t bad = std::numeric_limits<int64_t>::max();
@@ -447,7 +436,7 @@ void Solver::g2p(Real, StepReport& report) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
-    Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, dx[3] = {0, 0, 0};
+    Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, gabar[3] = {0, 0, 0};
     Mat3 dF = zero3();
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
@@ -460,7 +449,7 @@ void Solver::g2p(Real, StepReport& report) {
           for (int r = 0; r < 3; ++r) {
             gv[r] += w * n.v[r];
             ga[r] += w * n.a[r];
-            dx[r] += w * n.f[r];
+            gabar[r] += w * n.abar[r];
             dF(r, 0) += n.f[r] * gw[0];
             dF(r, 1) += n.f[r] * gw[1];
             dF(r, 2) += n.f[r] * gw[2];
@@ -473,9 +462,12 @@ void Solver::g2p(Real, StepReport& report) {
     Real speed2 = 0;
     bool finite = true;
     for (int r = 0; r < 3; ++r) {
-      x[r] += dx[r];
-      v[r] = alpha * v[r] + gv[r];
-      acc[r] = alpha * acc[r] + ga[r];
+      // The particle's own GS4 increment: its algorithmic equation a~_p = G2P(abar) (see
+      // docs/derivations.md: interpolating the nodal increments instead breaks second order).
+      const Real da = gs4_acceleration_increment(g, gabar[r], acc[r]);
+      x[r] += c1 * v[r] + c2 * acc[r] + c3 * da;  // eq. 45
+      v[r] = gv[r] + alpha * (v[r] + g.l4 * dt * acc[r] + g.l5 * dt * da);  // eqs. 42-44
+      acc[r] = ga[r] + alpha * (acc[r] + da);
       speed2 += v[r] * v[r];
       finite = finite && std::isfinite(x[r]) && std::isfinite(v[r]) && std::isfinite(acc[r]);
     }
@@ -554,7 +546,7 @@ StepReport Solver::initialize_rates() {
         else if (w.type == kSlip || anorm < 0) acc[a] -= anorm * w.normal[a];
       }
     }
-    for (int a = 0; a < 3; ++a) n.da_a[a] = acc[a];
+    for (int a = 0; a < 3; ++a) n.abar[a] = acc[a];
   });
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
@@ -568,7 +560,7 @@ StepReport Solver::initialize_rates() {
         for (int k = 0; k < 3; ++k) {
           const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
-          for (int r = 0; r < 3; ++r) acc[r] += w * n.da_a[r];
+          for (int r = 0; r < 3; ++r) acc[r] += w * n.abar[r];
         }
     for (int r = 0; r < 3; ++r) particles.a[3 * p + r] = acc[r];
   }

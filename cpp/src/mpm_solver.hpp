@@ -132,11 +132,11 @@ class Solver {
   std::vector<Boundary> boundaries_;
 
   // Grid node, two cache lines: P2G writes only the first (mass, v^n, a^n). The second holds the
-  // internal force, then (after the grid update) the displacement increment used for F, and the
-  // acceleration increments seen by the velocity (da_v) and by the acceleration (da_a).
+  // internal force (then the displacement whose gradient updates F) and abar = f/m + g, the
+  // acceleration the algorithmic equation asks for.
   struct alignas(64) Node {
     Real m, v[3], a[3], pad0_;
-    Real f[3], da_v[3], da_a[3], pad1_;
+    Real f[3], abar[3], pad1_[2];
   };
   std::vector<Node> nodes_;
   std::vector<uint8_t> constrained_;  // per node: index+1 of the boundary acting there, 0 if none
