@@ -1,0 +1,145 @@
+"""Physics checks of the explicit MPM against known answers (small grids, short times).
+
+Each test compares the simulation with a physical law or with a second run that differs in one physical
+parameter; none compares with stored outputs. Whole file: about a minute on 2 cores.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from rheompm.scene import scene_from_dict
+from rheompm.simulation import Simulation
+
+G = 9.81
+
+
+def make_sim(d: dict) -> Simulation:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # e.g. alpha outside 0..1 in a preset we override
+        return Simulation.from_scene(scene_from_dict(d))
+
+
+def scene(size, cells, materials, bodies, *, end, fps, gravity=(0.0, -G, 0.0), solver=None, boundaries=None):
+    return {
+        "domain": {"size": list(size), "cells": cells},
+        "gravity": list(gravity),
+        "time": {"end": end, "fps": fps},
+        "solver": dict(solver or {}),
+        "materials": materials,
+        "bodies": bodies,
+        "boundaries": dict(boundaries or {}),
+        "output": {"preview": False},
+    }
+
+
+def newtonian(mu=1.0, rho=1000.0, c0=20.0, name="liquid"):
+    return {"name": name, "model": "newtonian", "mu": mu, "density": rho, "sound_speed": c0}
+
+
+# ---- mass -------------------------------------------------------------------------------------------
+
+def test_mass_is_conserved_exactly_on_particles_and_grid():
+    d = scene((1.0, 1.0, 1.0), 16, [newtonian(mu=0.5, c0=20.0)],
+              [{"shape": "sphere", "material": "liquid", "center": [0.5, 0.35, 0.5], "radius": 0.2,
+                "velocity": [0.5, -1.0, 0.2]}],
+              end=0.3, fps=20, boundaries={"y_min": {"type": "separate", "friction": 0.3}})
+    sim = make_sim(d)
+    m0 = sim.particles["mass"].copy()
+    total0 = math.fsum(m0)
+    for _ in range(6):  # through the impact
+        sim.advance_frame()
+        np.testing.assert_array_equal(sim.particles["mass"], m0)
+        grid_mass, _ = sim.solver.grid_mass_and_volume()
+        assert abs(grid_mass - total0) <= 1e-12 * total0
+    assert sim.particles["x"][:, 1].min() < 0.5 * 0.0625 + 1e-3  # it did reach the floor
+
+
+# ---- free fall --------------------------------------------------------------------------------------
+
+def test_free_fall_is_exact_parabola_and_momentum_grows_as_Mgt():
+    g = np.array([0.3, -G, 0.0])  # tilted gravity exercises all components
+    v0 = np.array([0.4, 1.5, -0.3])
+    d = scene((2.0, 2.0, 2.0), 16, [newtonian(mu=0.2, c0=10.0)],
+              [{"shape": "box", "material": "liquid", "center": [0.9, 1.2, 1.1], "size": [0.4, 0.3, 0.5],
+                "velocity": v0.tolist()}],
+              gravity=g, end=0.3, fps=10)
+    sim = make_sim(d)
+    x0 = sim.particles["x"].copy()
+    M = sim.particles["mass"].sum()
+    p0 = M * v0
+    for _ in range(3):
+        sim.advance_frame()
+        t = sim.time
+        x = sim.particles["x"]
+        expect = x0 + v0 * t + 0.5 * g * t**2
+        # Contact-free rigid translation: every grid field is uniform, so the only error is round-off.
+        assert np.max(np.abs(x - expect)) < 1e-10 * (1 + np.max(np.abs(x0)))
+        np.testing.assert_allclose(sim.particles["v"], np.broadcast_to(v0 + g * t, x.shape), atol=1e-10)
+        diag = sim.diagnostics()
+        np.testing.assert_allclose([diag["px"], diag["py"], diag["pz"]], p0 + M * g * t,
+                                   rtol=1e-10, atol=1e-10 * M)
+        assert x[:, 1].min() > 0.2  # never touched the floor
+    np.testing.assert_allclose(sim.particles["J"], 1.0, atol=1e-10)
+
+
+# ---- hydrostatics -----------------------------------------------------------------------------------
+
+def test_settled_column_is_hydrostatic():
+    rho, c0, H = 1000.0, 20.0, 0.3
+    dx = 0.5 / 16
+    slip = {"type": "slip"}
+    d = scene((0.25, 0.5, 0.25), 16, [newtonian(mu=300.0, rho=rho, c0=c0)],
+              [{"shape": "box", "material": "liquid", "center": [0.125, H / 2, 0.125], "size": [0.25, H, 0.25]}],
+              end=0.6, fps=10, boundaries={w: slip for w in ("x_min", "x_max", "y_min", "z_min", "z_max")})
+    sim = make_sim(d)
+    for _ in range(6):
+        sim.advance_frame()
+    p = sim.particles
+    y, pr = p["x"][:, 1], p["pressure"]
+    top = y.max()
+    interior = (y > dx) & (y < top - dx)  # first cell at the floor and the free-surface cell excluded
+    slope, _ = np.polyfit(y[interior], pr[interior], 1)
+    # dp/dy = -rho g; the liquid is compressed by g H / c0^2 = 0.7 %, so rho exceeds rho0 by < 1 %.
+    # Measured: -9.87e3 Pa/m vs -rho0 g = -9.81e3 (0.6 %); 3 % leaves room for the settling residue.
+    assert slope == pytest.approx(-rho * G, rel=0.03)
+    # The column is at rest: speeds far below the free-fall speed over its height.
+    assert np.max(np.linalg.norm(p["v"], axis=1)) < 0.01 * math.sqrt(G * H)
+
+
+# ---- Newtonian vs non-Newtonian cube (paper Fig. 3) -------------------------------------------------
+
+def cube_scene(preset: str, rho: float) -> dict:
+    mat = {"name": "cube", "preset": preset, "density": rho, "sound_speed": 50.0}
+    if preset != "cube-impact-1":
+        mat["alpha"] = 1.0  # alpha = 100 (Table 4) makes the XPP ill-posed; see docs/derivations.md
+    return scene((2.0, 1.0, 2.0), 32, [mat],
+                 [{"shape": "box", "material": "cube", "center": [1.0, 0.3125, 1.0], "size": [0.5, 0.5, 0.5],
+                   "velocity": [0.0, -5.0, 0.0]}],
+                 end=0.6, fps=40, boundaries={"y_min": {"type": "separate", "friction": 0.3}})
+
+
+def heights(d: dict) -> np.ndarray:
+    sim = make_sim(d)
+    out = []
+    for _ in range(int(round(d["time"]["end"] * d["time"]["fps"]))):
+        sim.advance_frame()
+        out.append(np.percentile(sim.particles["x"][:, 1], 99.5))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("rho", [4.0])
+def test_newtonian_cube_spreads_while_non_newtonian_rebounds(rho):
+    h_newt = heights(cube_scene("cube-impact-1", rho))
+    h_visco = heights(cube_scene("cube-impact-2", rho))
+    # Newtonian: after the impact the height only decreases (viscous spreading, no elastic recoil).
+    assert np.all(np.diff(h_newt) < 1e-3)
+    # Non-Newtonian (We = 10): squashed at impact, then the stored elastic stress lifts it again.
+    i_min = int(np.argmin(h_visco[: len(h_visco) // 2]))
+    rebound = h_visco[i_min:].max() - h_visco[i_min]
+    assert rebound > 0.3 * h_visco[i_min]
+    assert rebound > 10 * max(0.0, np.max(np.diff(h_newt)))
