@@ -143,3 +143,83 @@ def test_newtonian_cube_spreads_while_non_newtonian_rebounds(rho):
     rebound = h_visco[i_min:].max() - h_visco[i_min]
     assert rebound > 0.3 * h_visco[i_min]
     assert rebound > 10 * max(0.0, np.max(np.diff(h_newt)))
+
+
+# ---- volume preservation vs sound speed (paper Figs. 7, 10) -----------------------------------------
+
+def ball_volume_error(c0: float) -> float:
+    mat = {"name": "ball", "preset": "ball-impact", "alpha": 1.0, "density": 10.0, "sound_speed": c0}
+    d = scene((1.2, 0.6, 1.2), 24, [mat],
+              [{"shape": "sphere", "material": "ball", "center": [0.6, 0.3, 0.6], "radius": 0.2,
+                "velocity": [0.0, -2.0, 0.0]}],
+              end=0.4, fps=20, boundaries={"y_min": {"type": "separate", "friction": 0.3}})
+    sim = make_sim(d)
+    v0 = sim.diagnostics()["volume"]
+    worst = 0.0
+    for _ in range(8):
+        sim.advance_frame()
+        worst = max(worst, abs(sim.diagnostics()["volume"] / v0 - 1.0))
+    return worst
+
+
+def test_soft_equation_of_state_loses_ball_volume():
+    soft, stiff = ball_volume_error(1.0), ball_volume_error(10.0)
+    # Mach 2.4 and g D / c0^2 = 3.9 against Mach 0.24 and 0.039: the Tait density change scales as
+    # 1/c0^2, so the c0 = 1 ball should be compressed by tens of percent and the c0 = 10 ball by a few.
+    assert soft > 0.2
+    assert stiff < 0.05
+    assert soft > 5 * stiff
+
+
+# ---- time convergence of GS4 ------------------------------------------------------------------------
+
+def blob_state(scheme: str, dt: float, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """A liquid ball in zero gravity with a smooth velocity field, far from every wall.
+
+    flip = 1 (pure FLIP): any PIC fraction replaces part of v_p by the grid interpolant every step, a
+    filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
+    O(1) and no step size converges to a dt -> 0 limit at order 2. cfl = 1 and max_dt = dt make every
+    step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame.
+    """
+    mat = newtonian(mu=2.0, rho=1000.0, c0=2.0, name="blob")
+    d = scene((1.0, 1.0, 1.0), 16, [mat],
+              [{"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}],
+              gravity=(0.0, 0.0, 0.0), end=T, fps=1.0 / T,
+              solver={"scheme": scheme, "flip": 1.0, "cfl": 1.0, "max_dt": dt})
+    sim = make_sim(d)
+    x = sim.particles["x"]
+    c = x - 0.5
+    # Smooth, divergent and rotational: compresses the blob (pressure waves) and shears it (viscosity).
+    sim.particles["v"][:] = 0.2 * np.stack([np.sin(2 * c[:, 1]) + c[:, 0],
+                                            np.cos(3 * c[:, 2]) - 1.0 - c[:, 1],
+                                            np.sin(2.5 * c[:, 0]) + 0.5 * c[:, 2]], axis=1)
+    sim.initialize_rates()  # the acceleration consistent with the new velocity field
+    stats = sim.advance_frame()
+    assert stats.substeps == round(T / dt) and abs(stats.dt_max - dt) < 1e-12 and abs(stats.dt_min - dt) < 1e-12
+    return sim.particles["x"].copy(), sim.particles["v"].copy()
+
+
+def convergence_order(scheme: str, T: float = 0.08) -> tuple[float, float, list]:
+    steps = [8, 16, 32]
+    xr, vr = blob_state(scheme, T / 512, T)
+    ex, ev = [], []
+    for n in steps:
+        x, v = blob_state(scheme, T / n, T)
+        ex.append(np.sqrt(np.mean(np.sum((x - xr) ** 2, axis=1))))
+        ev.append(np.sqrt(np.mean(np.sum((v - vr) ** 2, axis=1))))
+    logdt = np.log([T / n for n in steps])
+    px = np.polyfit(logdt, np.log(ex), 1)[0]
+    pv = np.polyfit(logdt, np.log(ev), 1)[0]
+    return px, pv, list(zip(steps, ex, ev))
+
+
+def test_gs4_converges_at_second_order_in_dt():
+    px, pv, table = convergence_order("explicit-gs4")
+    print("explicit-gs4", px, pv, table)
+    assert px > 1.8 and pv > 1.8, (px, pv, table)
+
+
+def test_symplectic_euler_converges_at_first_order_in_dt():
+    px, pv, table = convergence_order("symplectic-euler")
+    print("symplectic-euler", px, pv, table)
+    assert px < 1.3 and pv < 1.3, (px, pv, table)
