@@ -330,12 +330,12 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     }
     for (int c = 0; c < 6; ++c) particles.sigma_l[6 * p + c] = sl.s[c];
     particles.pressure[p] = pressure;
-    // Cauchy stress at t_{n+W1}; force f_i = -sum_p V_p sigma grad w with V_p = V0 J~.
+    // Cauchy stress at t_{n+W1}; force f_i = -sum_p V_p sigma grad w with V_p = m_p / rho~_p.
     Sym3 sigma = sl + snl;
     sigma.s[0] -= pressure;
     sigma.s[1] -= pressure;
     sigma.s[2] -= pressure;
-    const Real vol = particles.volume0[p] * Jpred;
+    const Real vol = particles.mass[p] / rho_pred;  // = V0 J~ when the density comes from J
     Real vs[3][3];  // -V_p sigma, expanded once outside the stencil loop
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) vs[r][c] = -vol * sym_at(sigma, r, c);

@@ -37,7 +37,7 @@ def bench_model(model_name: str, particles: int) -> Model:
     walls = box_walls((0, 0, 0), (1, 1, 1), {f"{a}_{s}": ("separate", 0.0) for a in "xyz" for s in ("min", "max")})
     return Model(
         origin=(0.0, 0.0, 0.0), size=(1.0, 1.0, 1.0), dx=dx, gravity=(0.0, -9.81, 0.0), scheme="explicit-gs4",
-        rho_inf=0.5, rho_inf_s=0.5, design="designed", flip=0.95, cfl=0.5, max_dt=0.0, density_mode="J",
+        rho_inf=0.5, rho_inf_s=0.5, design="designed", flip=0.95, cfl=0.5, max_dt=0.0, density_mode="continuity",
         frame_dt=1.0, end_time=1.0, materials=(material_model(0, _MaterialFields(model_name, BENCH_MATERIALS[model_name])),),
         bodies=(body,), boundaries=tuple(walls),
     )

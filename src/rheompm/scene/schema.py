@@ -73,7 +73,7 @@ class Solver(Section):
     flip: Annotated[float, Field(ge=0, le=1)] = 0.95
     cfl: Annotated[float, Field(gt=0, le=1)] = 0.5
     max_dt: Annotated[float, Field(gt=0)] | None = None
-    density: Literal["J", "continuity"] = "J"
+    density: Literal["J", "continuity"] = "continuity"
 
     @model_validator(mode="after")
     def _spurious_root_not_above_principal(self) -> Solver:
