@@ -24,7 +24,9 @@ if(RHEOMPM_FLOAT)
   target_compile_definitions(_core PRIVATE RHEOMPM_SCALAR_FLOAT=1)
 endif()
 if(NOT MSVC)
-  target_compile_options(_core PRIVATE -O3 -Wall -Wextra)
+  # errno from sqrt/exp is never read; without it the compiler can inline and vectorise them.
+  # errno from sqrt/exp is never read; without it the compiler can inline and vectorise them.
+  target_compile_options(_core PRIVATE -O3 -fno-math-errno -Wall -Wextra)
   if(RHEOMPM_NATIVE)
     include(CheckCXXCompilerFlag)
     check_cxx_compiler_flag(-march=native HAS_MARCH_NATIVE)
