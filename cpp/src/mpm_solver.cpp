@@ -254,14 +254,18 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kStress);
   const Gs4Second& g = params.dynamics;
   const Gs4First& gs = params.stress;
+  const bool density_from_J = params.density_mode == kDensityFromJ;
+  const Real c_v = g.W1L4 * dt, c_x1 = g.W1L1 * dt, c_x2 = g.W2L2 * dt * dt;
   int64_t bad = std::numeric_limits<int64_t>::max();
   std::string bad_what;
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
-    Mat3 Lv = zero3(), La = zero3();  // grad v^n and grad a^n at the predicted weights
-    Real gws[27][3];                  // weight gradients, reused by the force scatter below
+    // Velocity gradient at t_{n+W1} (of v~_i = v_i + W1L4 dt a_i) and, when the density comes from
+    // J, the gradient of the displacement to x~ (W1L1 dt v_i + W2L2 dt^2 a_i).
+    Mat3 Lpred = zero3(), dF = zero3();
+    Real gws[27][3];  // weight gradients, reused by the force scatter below
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
         const Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
@@ -272,23 +276,19 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
           gw[0] = dwi_wj * s.w[2][k];
           gw[1] = wi_dwj * s.w[2][k];
           gw[2] = wij * s.dw[2][k];
-          for (int r = 0; r < 3; ++r)
-            for (int c = 0; c < 3; ++c) {
-              Lv(r, c) += n.v[r] * gw[c];
-              La(r, c) += n.a[r] * gw[c];
+          for (int r = 0; r < 3; ++r) {
+            const Real vt = n.v[r] + c_v * n.a[r];
+            for (int c = 0; c < 3; ++c) Lpred(r, c) += vt * gw[c];
+            if (density_from_J) {
+              const Real ut = c_x1 * n.v[r] + c_x2 * n.a[r];
+              for (int c = 0; c < 3; ++c) dF(r, c) += ut * gw[c];
             }
+          }
         }
       }
-    Mat3 Lpred, dF;  // velocity gradient at t_{n+W1}, and the increment of F to x~
-    for (int e = 0; e < 9; ++e) {
-      Lpred.m[e] = Lv.m[e] + g.W1L4 * dt * La.m[e];
-      dF.m[e] = g.W1L1 * dt * Lv.m[e] + g.W2L2 * dt * dt * La.m[e];
-    }
-    // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
-    const Real Jpred = det3(identity3() + dF) * particles.J[p];
     const Material& mat = materials_[particles.material[p]];
     Real rho_pred;
-    if (params.density_mode == kDensityContinuity) {
+    if (!density_from_J) {
       const Real div_v = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);
       rho_pred = gs4_predict(gs, particles.density[p], particles.density_rate[p], dt);
       if (initializing_)
@@ -296,7 +296,8 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       else
         continuity_update(gs, particles.density[p], particles.density_rate[p], div_v, dt);
     } else {
-      rho_pred = mat.eos.rho0 / Jpred;
+      // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
+      rho_pred = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
     }
     const Real pressure = tait_pressure(mat.eos, rho_pred);
     const Sym3 sl = local_viscous_stress(mat.viscosity, sym_part(Lpred));
