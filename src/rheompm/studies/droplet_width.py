@@ -1,0 +1,91 @@
+"""Study `droplet-width` (paper Fig. 9): width of a droplet hitting a no-slip plate vs time, Newtonian
+(Re = 5, Fr = 2.26) and XPP, at several grid resolutions so that the reader sees the converged curve.
+
+Width: the horizontal extent of the particles within one cell (dx) of the plate, i.e. the wetted
+diameter, averaged over the x and z directions (the drop is axisymmetric), plus one particle spacing
+(the particles are cell-interior samples, so their centres span the body minus one spacing: without it
+the width would carry an O(dx) bias that looks like non-convergence). 0 before the drop touches.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+USES_SCHEMES = True
+DEFAULT_SCHEMES = ("explicit-gs4",)
+CASES = {"newtonian": "droplet_newtonian.toml", "xpp": "droplet_xpp.toml"}
+FULL = {"cells": (32, 64, 96), "end": 0.1}
+QUICK = {"cells": (24, 32), "end": 0.04}
+
+
+def contact_width(x: np.ndarray, floor: float, dx: float, spacing: float) -> float:
+    band = x[x[:, 1] < floor + dx]
+    if len(band) == 0:
+        return 0.0
+    extent = np.ptp(band[:, 0]) + np.ptp(band[:, 2])
+    return 0.5 * float(extent) + spacing
+
+
+def width_history(scene_file: str, scheme: str, cells: int, end: float) -> dict:
+    from .common import load_scene_dict, make_simulation
+
+    data = load_scene_dict(scene_file, {"domain.cells": cells, "time.end": end, "solver.scheme": scheme})
+    sim = make_simulation(data, scene_file)
+    body = data["bodies"][0]
+    D, U = 2.0 * body["radius"], abs(body["velocity"][1])
+    floor, dx = data["domain"]["origin"][1], sim.model.dx
+    spacing = float(np.cbrt(np.mean(sim.particles["volume0"])))
+    t, w, steps = [0.0], [contact_width(sim.particles["x"], floor, dx, spacing)], 0
+    for _ in range(sim.model.num_frames):
+        steps += sim.advance_frame().substeps
+        t.append(sim.time)
+        w.append(contact_width(sim.particles["x"], floor, dx, spacing))
+    return {"t": np.array(t), "width": np.array(w), "D": D, "U": U, "dx": dx,
+            "particles": sim.num_particles, "steps": steps}
+
+
+def run(out, quick: bool, schemes: list[str]) -> dict:
+    cfg = QUICK if quick else FULL
+    runs: dict = {}
+    rows = []
+    for case, scene_file in CASES.items():
+        for scheme in schemes:
+            for cells in cfg["cells"]:
+                h = width_history(scene_file, scheme, cells, cfg["end"])
+                runs[(case, scheme, cells)] = h
+                rows += [(case, scheme, cells, h["dx"], ti, wi, ti * h["U"] / h["D"], wi / h["D"])
+                         for ti, wi in zip(h["t"], h["width"])]
+    out.write_csv("droplet_width.csv", ["case", "scheme", "cells", "dx_m", "t_s", "width_m", "t_U_over_D",
+                                        "width_over_D"], rows)
+
+    with out.figure("droplet_width.png", ncols=len(CASES)) as (fig, axes):
+        for ax, case in zip(axes, CASES):
+            for (c, scheme, cells), h in runs.items():
+                if c != case:
+                    continue
+                ax.plot(h["t"] * h["U"] / h["D"], h["width"] / h["D"], marker="o", ms=2.5,
+                        label=f"{scheme}, {cells} cells (D/dx = {h['D'] / h['dx']:.1f})")
+            ax.set_xlabel("dimensionless time t U / D")
+            ax.set_ylabel("wetted width / D (particles within dx of the plate)")
+            ax.set_title(f"{case} droplet, Re = 5" + (", Fr = 2.26" if case == "newtonian" else ", Wi = 1"))
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+
+    finest = cfg["cells"][-1]
+    summary = {"end_s": cfg["end"], "cells": list(cfg["cells"]), "schemes": schemes,
+               "width_definition": "mean x/z extent of particles with y < floor + dx, plus one particle spacing",
+               "cases": {}}
+    for case in CASES:
+        for scheme in schemes:
+            ref = runs[(case, scheme, finest)]
+            per = {}
+            for cells in cfg["cells"]:
+                h = runs[(case, scheme, cells)]
+                per[str(cells)] = {
+                    "D_over_dx": h["D"] / h["dx"], "particles": h["particles"], "steps": h["steps"],
+                    "final_width_over_D": h["width"][-1] / h["D"],
+                    "max_width_over_D": float(h["width"].max() / h["D"]),
+                    # Same frame times at every resolution: compare frame by frame.
+                    "max_diff_to_finest_over_D": float(np.max(np.abs(h["width"] - ref["width"])) / h["D"]),
+                }
+            summary["cases"][f"{case}/{scheme}"] = per
+    return summary

@@ -1,0 +1,112 @@
+"""Study `time-order` (paper Fig. 11): L2 error of particle displacement and velocity vs dt at a fixed
+grid, against a reference run at a much smaller dt, for the first-order baseline (symplectic Euler MPM)
+and the schemes asked for (explicit GS4 by default).
+
+The problem is a liquid ball in zero gravity with a smooth velocity field, far from every wall, rather
+than the paper's falling droplet: wall contact switches boundary conditions on and off at dt-dependent
+times, which caps any scheme at first order and would measure the contact treatment, not the integrator.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SimulationError
+
+USES_SCHEMES = True
+DEFAULT_SCHEMES = ("explicit-gs4",)
+BASELINE = "symplectic-euler"
+T_END = 0.08
+FULL = {"steps": (4, 8, 16, 32, 64, 128), "reference_steps": 2048}
+QUICK = {"steps": (8, 16, 32), "reference_steps": 512}
+
+
+def by_id(sim, name: str) -> np.ndarray:
+    """A particle array in particle-id order (the solver re-sorts particles by cell every step)."""
+    p = sim.particles
+    return p[name][np.argsort(p["id"])].copy()
+
+
+def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity") -> dict:
+    """flip = 1 (pure FLIP): any PIC fraction replaces part of v_p by the grid interpolant every step, a
+    filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
+    O(1) and no step size converges to a dt -> 0 limit at order 2. cfl = 1 and max_dt = dt make every
+    step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame."""
+    return {
+        "domain": {"size": [1.0, 1.0, 1.0], "cells": 16},
+        "gravity": [0.0, 0.0, 0.0],
+        "time": {"end": T, "fps": 1.0 / T},
+        "solver": {"scheme": scheme, "flip": 1.0, "cfl": 1.0, "max_dt": dt, "density": density},
+        "materials": [{"name": "blob", "model": "newtonian", "mu": 2.0, "density": 1000.0, "sound_speed": 2.0}],
+        "bodies": [{"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}],
+        "boundaries": {},
+        "output": {"preview": False},
+    }
+
+
+def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continuity"):
+    """Positions and velocities (id order) of the blob after T / dt steps of exactly dt, and the initial
+    positions."""
+    from .common import make_simulation
+
+    sim = make_simulation(blob_scene(scheme, dt, T, density), "time-order blob")
+    x = sim.particles["x"]
+    c = x - 0.5
+    # Smooth, divergent and rotational: compresses the blob (pressure waves) and shears it (viscosity).
+    sim.particles["v"][:] = 0.2 * np.stack([np.sin(2 * c[:, 1]) + c[:, 0],
+                                            np.cos(3 * c[:, 2]) - 1.0 - c[:, 1],
+                                            np.sin(2.5 * c[:, 0]) + 0.5 * c[:, 2]], axis=1)
+    sim.initialize_rates()  # the acceleration consistent with the new velocity field
+    x0 = by_id(sim, "x")
+    # Step by hand: advance_frame() splits the last step of a frame in two when round-off leaves a hair
+    # under 2 dt, which would mix a different step into the comparison. The adaptive step must not be
+    # below dt (cfl = 1, max_dt = dt), or the runs would not use the dt they are labelled with:
+    if not np.isclose(sim.stable_dt(), dt, rtol=1e-12):
+        raise SimulationError(f"blob: stable dt {sim.stable_dt():.3g} s is below the requested {dt:.3g} s")
+    for _ in range(int(round(T / dt))):
+        sim.step(dt)
+    return by_id(sim, "x"), by_id(sim, "v"), x0
+
+
+def convergence(scheme: str, steps=QUICK["steps"], reference_steps: int = QUICK["reference_steps"],
+                T: float = T_END, density: str = "continuity") -> dict:
+    """Errors against the reference run and least-squares slopes of log(error) vs log(dt). The
+    displacement error equals the position error (same initial positions); it is reported relative to
+    the reference displacement, the velocity error relative to the reference RMS speed."""
+    xr, vr, x0 = blob_state(scheme, T / reference_steps, T, density)
+    disp_scale = np.sqrt(np.mean(np.sum((xr - x0) ** 2, axis=1)))
+    speed_scale = np.sqrt(np.mean(np.sum(vr ** 2, axis=1)))
+    dts, ex, ev = [], [], []
+    for n in steps:
+        x, v, _ = blob_state(scheme, T / n, T, density)
+        dts.append(T / n)
+        ex.append(float(np.sqrt(np.mean(np.sum((x - xr) ** 2, axis=1)))))
+        ev.append(float(np.sqrt(np.mean(np.sum((v - vr) ** 2, axis=1)))))
+    logdt = np.log(dts)
+    return {"dt": dts, "error_x": ex, "error_v": ev,
+            "slope_x": float(np.polyfit(logdt, np.log(ex), 1)[0]),
+            "slope_v": float(np.polyfit(logdt, np.log(ev), 1)[0]),
+            "reference_dt": T / reference_steps,
+            "reference_rms_displacement": float(disp_scale), "reference_rms_speed": float(speed_scale)}
+
+
+def run(out, quick: bool, schemes: list[str]) -> dict:
+    cfg = QUICK if quick else FULL
+    results = {s: convergence(s, cfg["steps"], cfg["reference_steps"])
+               for s in dict.fromkeys([BASELINE, *schemes])}
+    out.write_csv("time_order.csv", ["scheme", "dt_s", "steps", "L2_error_displacement_m", "L2_error_velocity_m_per_s"],
+                  [(s, dt, int(round(T_END / dt)), e1, e2) for s, r in results.items()
+                   for dt, e1, e2 in zip(r["dt"], r["error_x"], r["error_v"])])
+    with out.figure("time_order.png", ncols=2) as (fig, axes):
+        for ax, key, label in zip(axes, ("error_x", "error_v"), ("displacement (m)", "velocity (m/s)")):
+            for s, r in results.items():
+                ax.loglog(r["dt"], r[key], marker="o", label=f"{s} (slope {r['slope' + key[-2:]]:.2f})")
+            dt = np.array(results[BASELINE]["dt"])
+            anchor = results[BASELINE][key][-1]
+            for order, style in ((1, "k-"), (2, "k:")):
+                ax.loglog(dt, anchor * (dt / dt[-1]) ** order, style, lw=1, label=f"order {order} guide")
+            ax.set_xlabel("time step dt (s)")
+            ax.set_ylabel(f"L2 error of particle {label}")
+            ax.set_title(f"blob, 16 cells, T = {T_END} s, reference dt = {T_END / cfg['reference_steps']:.2g} s")
+            ax.grid(alpha=0.3, which="both")
+            ax.legend(fontsize=7)
+    return {"T_s": T_END, "cells": 16, "schemes": list(results), "results": results}
