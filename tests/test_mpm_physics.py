@@ -14,6 +14,7 @@ import pytest
 
 from rheompm.scene import scene_from_dict
 from rheompm.simulation import Simulation
+from rheompm.studies.time_order import convergence
 
 G = 9.81
 
@@ -187,49 +188,11 @@ def test_soft_equation_of_state_loses_ball_volume():
 
 # ---- time convergence of GS4 ------------------------------------------------------------------------
 
-def blob_state(scheme: str, dt: float, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """A liquid ball in zero gravity with a smooth velocity field, far from every wall.
-
-    flip = 1 (pure FLIP): any PIC fraction replaces part of v_p by the grid interpolant every step, a
-    filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
-    O(1) and no step size converges to a dt -> 0 limit at order 2. cfl = 1 and max_dt = dt make every
-    step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame.
-    """
-    mat = newtonian(mu=2.0, rho=1000.0, c0=2.0, name="blob")
-    d = scene((1.0, 1.0, 1.0), 16, [mat],
-              [{"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}],
-              gravity=(0.0, 0.0, 0.0), end=T, fps=1.0 / T,
-              solver={"scheme": scheme, "flip": 1.0, "cfl": 1.0, "max_dt": dt})
-    sim = make_sim(d)
-    x = sim.particles["x"]
-    c = x - 0.5
-    # Smooth, divergent and rotational: compresses the blob (pressure waves) and shears it (viscosity).
-    sim.particles["v"][:] = 0.2 * np.stack([np.sin(2 * c[:, 1]) + c[:, 0],
-                                            np.cos(3 * c[:, 2]) - 1.0 - c[:, 1],
-                                            np.sin(2.5 * c[:, 0]) + 0.5 * c[:, 2]], axis=1)
-    sim.initialize_rates()  # the acceleration consistent with the new velocity field
-    n = int(round(T / dt))
-    # Step by hand: advance_frame() accumulates t += dt and, when round-off leaves the remaining time a
-    # hair under 2 dt, splits the last step into two halves (513 steps instead of 512), which would mix a
-    # different step into the comparison. The adaptive step must not be below dt (cfl = 1, max_dt = dt):
-    assert sim.stable_dt() == pytest.approx(dt, rel=1e-12)
-    for _ in range(n):
-        sim.step(dt)
-    return by_id(sim, "x"), by_id(sim, "v")
-
-
-def convergence_order(scheme: str, T: float = 0.08) -> tuple[float, float, list]:
-    steps = [8, 16, 32]
-    xr, vr = blob_state(scheme, T / 512, T)
-    ex, ev = [], []
-    for n in steps:
-        x, v = blob_state(scheme, T / n, T)
-        ex.append(np.sqrt(np.mean(np.sum((x - xr) ** 2, axis=1))))
-        ev.append(np.sqrt(np.mean(np.sum((v - vr) ** 2, axis=1))))
-    logdt = np.log([T / n for n in steps])
-    px = np.polyfit(logdt, np.log(ex), 1)[0]
-    pv = np.polyfit(logdt, np.log(ev), 1)[0]
-    return px, pv, list(zip(steps, ex, ev))
+def convergence_order(scheme: str, density: str = "continuity") -> tuple[float, float, dict]:
+    """The blob setup of the time-order study (rheompm/studies/time_order.py): dt = T/8, T/16, T/32
+    against T/512."""
+    r = convergence(scheme, density=density)
+    return r["slope_x"], r["slope_v"], r
 
 
 def test_gs4_converges_at_second_order_in_dt():
@@ -248,17 +211,5 @@ def test_density_from_J_is_first_order_in_time():
     """solver.density = "J" takes rho from det F, and F's geometric update (I + grad u) F uses gradients
     at the predicted positions: first order in dt (docs/derivations.md). The default, "continuity",
     integrates the density with GS4-I and is second order (test above)."""
-    global scene
-    plain = scene
-
-    def with_J(*args, **kwargs):
-        d = plain(*args, **kwargs)
-        d["solver"]["density"] = "J"
-        return d
-
-    scene = with_J
-    try:
-        px, pv, table = convergence_order("explicit-gs4")
-    finally:
-        scene = plain
+    px, pv, table = convergence_order("explicit-gs4", density="J")
     assert 0.8 < px < 1.3 and 0.8 < pv < 1.3, (px, pv, table)

@@ -14,7 +14,7 @@ USES_SCHEMES = True
 DEFAULT_SCHEMES = ("explicit-gs4",)
 CASES = {"newtonian": "droplet_newtonian.toml", "xpp": "droplet_xpp.toml"}
 FULL = {"cells": (32, 64, 96), "end": 0.1}
-QUICK = {"cells": (24, 32), "end": 0.04}
+QUICK = {"cells": (32, 48), "end": 0.04}
 
 
 def contact_width(x: np.ndarray, floor: float, dx: float, spacing: float) -> float:

@@ -16,7 +16,8 @@ USES_SCHEMES = True
 DEFAULT_SCHEMES = ("explicit-gs4",)
 BASELINE = "symplectic-euler"
 T_END = 0.08
-FULL = {"steps": (4, 8, 16, 32, 64, 128), "reference_steps": 2048}
+# T/4 = 0.02 s is above the stable step (0.019 s): the explicit schemes are conditionally stable.
+FULL = {"steps": (8, 16, 32, 64, 128), "reference_steps": 2048}
 QUICK = {"steps": (8, 16, 32), "reference_steps": 512}
 
 

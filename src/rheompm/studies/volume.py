@@ -12,7 +12,7 @@ DEFAULT_SCHEMES = ("explicit-gs4",)
 SCENE = "droplet_newtonian.toml"
 SOUND_SPEEDS = (0.1, 0.5, 1.0, 10.0)
 FULL = {"cells": 64, "end": 0.1}
-QUICK = {"cells": 24, "end": 0.05}
+QUICK = {"cells": 32, "end": 0.05}
 
 
 def volume_history(scheme: str, c0: float, cells: int, end: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,100 @@
+"""The `--quick` versions of the validation studies (docs/validation.md), end to end through the CLI,
+asserting the physics each measures. Whole file: well under a minute on one core."""
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from rheompm.cli import main
+from rheompm.studies import STUDIES
+
+
+def quick(name: str, tmp_path, *extra) -> dict:
+    out = tmp_path / name
+    assert main(["study", name, "--quick", "--out", str(out), "--threads", "1", *extra]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for f in summary["files"]:
+        assert (out / f).stat().st_size > 0, f
+        if f.endswith(".csv"):
+            with open(out / f) as fh:
+                assert len(list(csv.reader(fh))) > 2, f
+    assert summary["machine"]["threads"] == 1
+    return summary
+
+
+def test_time_order_gs4_is_second_order_and_baseline_first(tmp_path):
+    r = quick("time-order", tmp_path)["results"]
+    gs4, euler = r["explicit-gs4"], r["symplectic-euler"]
+    assert gs4["slope_x"] > 1.8 and gs4["slope_v"] > 1.8, gs4
+    assert euler["slope_x"] < 1.3 and euler["slope_v"] < 1.3, euler
+    # At the same dt the second-order scheme is also the more accurate one.
+    assert all(g < e for g, e in zip(gs4["error_x"], euler["error_x"]))
+
+
+def test_volume_error_falls_with_sound_speed(tmp_path):
+    cases = quick("volume", tmp_path)["cases"]
+    dev = [cases[f"explicit-gs4/c0={c0}"]["max_abs_deviation"] for c0 in ("0.1", "0.5", "1", "10")]
+    # Tait compression ~ (U / c0)^2: Mach 10 ... 0.1 must order the errors, and Mach 0.1 stay within 5 %.
+    assert all(a > b for a, b in zip(dev, dev[1:])), dev
+    assert dev[-1] < 0.05, dev
+    assert dev[0] > 0.2, dev  # Mach 10 is far from incompressible
+    assert abs(cases["explicit-gs4/c0=10"]["mean_V_over_V0"] - 1.0) < 0.02
+
+
+def test_droplet_spreads_and_resolutions_agree(tmp_path):
+    s = quick("droplet-width", tmp_path)
+    for case, per in s["cases"].items():
+        coarse, fine = per[str(s["cells"][0])], per[str(s["cells"][-1])]
+        # A drop hitting a plate at Re = 5 spreads beyond its diameter within t U / D = 2 ...
+        assert fine["final_width_over_D"] > 1.1, (case, fine)
+        # ... but not to a film: viscosity (Re = 5) and the short time limit it well below 2 D.
+        assert fine["max_width_over_D"] < 2.0, (case, fine)
+        # The grid changes the width by less than the coarse cell (dx / D = 1 / 6.4).
+        assert coarse["max_diff_to_finest_over_D"] < 1.0 / coarse["D_over_dx"], (case, coarse)
+
+
+def test_efficiency_times_every_scene(tmp_path):
+    from rheompm.studies.common import SCENES_DIR
+
+    s = quick("efficiency", tmp_path)
+    rows = {r["scene"]: r for r in s["scenes"]}
+    assert set(rows) == {p.name for p in SCENES_DIR.glob("*.toml")}
+    for r in rows.values():
+        assert r["seconds_per_step"] > 0 and r["particles"] > 0
+        # Occupied nodes: at least the cells the particles sit in, at most the whole grid.
+        assert 0 < r["occupied_nodes_mean"] <= r["grid_nodes"]
+    assert s["machine"]["cpu_model"] is not None
+
+
+def test_rheology_presets_behave_as_their_parameters_say(tmp_path):
+    m = quick("rheology", tmp_path)["materials"]
+    for name in ("cube-impact-1", "coiling-1"):  # Fv = 1: Newtonian
+        assert m[name]["behaviour"] == "constant viscosity, no normal stress"
+        assert m[name]["eta_min_over_mu"] == pytest.approx(1.0, abs=1e-9)
+    for name, r in m.items():
+        assert r["unconverged_rates"] == 0, name
+        if r["fv"] < 1:
+            # Zero-shear limit: eta -> mu (the G0 rule), and elastic stress gives positive N1.
+            assert r["eta_low_rate_over_mu"] == pytest.approx(1.0, rel=0.02), name
+            assert r["psi1_low_rate_Pa_s2"] > 0, name
+    # XPP with a small solvent fraction thins strongly at high Weissenberg number.
+    assert m["cube-impact-2 (alpha = 1)"]["eta_high_rate_over_mu"] < 0.5
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["study", "nope", "--out", "x"], "unknown study 'nope'"),
+    (["study", "volume", "--out", "x", "--scheme", "rk4"], "--scheme must be among"),
+    (["study", "rheology", "--out", "x", "--scheme", "explicit-gs4"], "no time-integration scheme"),
+    (["study", "volume", "--out", "x", "--threads", "0"], "--threads must be >= 1"),
+])
+def test_bad_study_arguments_exit_2(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x" / "summary.json").exists()
+
+
+def test_every_study_is_tested():
+    assert set(STUDIES) == {"droplet-width", "volume", "time-order", "efficiency", "rheology"}
