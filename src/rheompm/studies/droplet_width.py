@@ -15,6 +15,9 @@ DEFAULT_SCHEMES = ("explicit-gs4",)
 CASES = {"newtonian": "droplet_newtonian.toml", "xpp": "droplet_xpp.toml"}
 FULL = {"cells": (32, 64, 96), "end": 0.1}
 QUICK = {"cells": (32, 48), "end": 0.04}
+# Grids are compared from t U / D = 0.5 on: before that the band "within dx of the plate" is thicker on a
+# coarse grid and already holds the bottom of the drop, which starts 1 mm (< dx) above the plate.
+COMPARE_FROM = 0.5
 
 
 def contact_width(x: np.ndarray, floor: float, dx: float, spacing: float) -> float:
@@ -73,10 +76,12 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
     finest = cfg["cells"][-1]
     summary = {"end_s": cfg["end"], "cells": list(cfg["cells"]), "schemes": schemes,
                "width_definition": "mean x/z extent of particles with y < floor + dx, plus one particle spacing",
+               "grids_compared_from_t_U_over_D": COMPARE_FROM,
                "cases": {}}
     for case in CASES:
         for scheme in schemes:
             ref = runs[(case, scheme, finest)]
+            late = ref["t"] * ref["U"] / ref["D"] >= COMPARE_FROM
             per = {}
             for cells in cfg["cells"]:
                 h = runs[(case, scheme, cells)]
@@ -85,7 +90,8 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
                     "final_width_over_D": h["width"][-1] / h["D"],
                     "max_width_over_D": float(h["width"].max() / h["D"]),
                     # Same frame times at every resolution: compare frame by frame.
-                    "max_diff_to_finest_over_D": float(np.max(np.abs(h["width"] - ref["width"])) / h["D"]),
+                    "max_diff_to_finest_over_D": float(np.max(np.abs(h["width"] - ref["width"])[late]) / h["D"]),
+                    "mean_diff_to_finest_over_D": float(np.mean(np.abs(h["width"] - ref["width"])[late]) / h["D"]),
                 }
             summary["cases"][f"{case}/{scheme}"] = per
     return summary

@@ -73,11 +73,16 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
                   steady_rows)
     out.write_csv("rheology_startup.csv", ["material", "rate_1_per_s", "t_s", "eta_plus_Pa_s", "N1_Pa"], startup_rows)
     with out.figure("rheology.png", ncols=3, width=5.0, height=4.5) as (fig, axes):
-        for label, (lam, steady, start) in curves.items():
+        import matplotlib
+
+        # Rows with the same dimensionless parameters coincide; alternating dashes keep both visible.
+        colours = matplotlib.colormaps["tab20"].colors[::2] + matplotlib.colormaps["tab20"].colors[1::2]
+        for i, (label, (lam, steady, start)) in enumerate(curves.items()):
             mu = results[label]["mu_Pa_s"]
-            line, = axes[0].loglog(steady["rate"] * lam, steady["eta"] / mu, marker=".", label=label)
-            axes[1].loglog(steady["rate"] * lam, steady["psi1"] / (mu * lam), marker=".", color=line.get_color())
-            axes[2].plot(start["t"] / lam, start["eta_plus"] / mu, color=line.get_color())
+            style = {"color": colours[i], "ls": "-" if i % 2 == 0 else "--"}
+            axes[0].loglog(steady["rate"] * lam, steady["eta"] / mu, marker=".", label=label, **style)
+            axes[1].loglog(steady["rate"] * lam, steady["psi1"] / (mu * lam), marker=".", **style)
+            axes[2].plot(start["t"] / lam, start["eta_plus"] / mu, **style)
         axes[0].set(xlabel="Weissenberg number lambda_b * shear rate (-)", ylabel="steady viscosity eta / mu (-)",
                     title="steady shear (Newtonian: lambda_b = 1 s)")
         axes[1].set(xlabel="Weissenberg number lambda_b * shear rate (-)",
