@@ -165,7 +165,7 @@ class Simulation:
         while target - self.time > 1e-12 * max(1.0, target):
             dt = self.stable_dt()
             remaining = target - self.time
-            if dt >= remaining:
+            if dt >= remaining * (1.0 - 1e-9):  # land on the frame; round-off must not add a step
                 dt = remaining
             elif dt > 0.5 * remaining:
                 dt = 0.5 * remaining  # two even steps rather than a sliver at the end

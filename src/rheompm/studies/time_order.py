@@ -58,9 +58,8 @@ def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continu
                                             np.sin(2.5 * c[:, 0]) + 0.5 * c[:, 2]], axis=1)
     sim.initialize_rates()  # the acceleration consistent with the new velocity field
     x0 = by_id(sim, "x")
-    # Step by hand: advance_frame() splits the last step of a frame in two when round-off leaves a hair
-    # under 2 dt, which would mix a different step into the comparison. The adaptive step must not be
-    # below dt (cfl = 1, max_dt = dt), or the runs would not use the dt they are labelled with:
+    # Step by hand, so that every step is exactly dt. The adaptive step must not be below dt
+    # (cfl = 1, max_dt = dt), or the runs would not use the dt they are labelled with:
     if not np.isclose(sim.stable_dt(), dt, rtol=1e-12):
         raise SimulationError(f"blob: stable dt {sim.stable_dt():.3g} s is below the requested {dt:.3g} s")
     for _ in range(int(round(T / dt))):

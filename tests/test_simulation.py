@@ -1,0 +1,37 @@
+"""The stepper's frame landing and the Python API."""
+import pytest
+
+from rheompm.scene import scene_from_dict
+from rheompm.simulation import Simulation
+
+
+def tiny_scene(max_dt, fps):
+    return scene_from_dict({
+        "domain": {"size": [0.2, 0.2, 0.2], "cells": 8},
+        "time": {"end": 1.0, "fps": fps},
+        "solver": {"cfl": 1.0, "max_dt": max_dt},
+        "materials": [{"name": "w", "model": "newtonian", "mu": 0.1, "sound_speed": 0.2}],
+        "bodies": [{"shape": "box", "material": "w", "center": [0.1, 0.1, 0.1], "size": [0.1, 0.1, 0.1]}],
+        "gravity": [0.0, 0.0, 0.0],
+        "output": {"preview": False},
+    })
+
+
+@pytest.mark.parametrize("n", [3, 7, 10, 49])
+def test_frame_of_n_fixed_steps_takes_exactly_n_steps(n):
+    sim = Simulation.from_scene(tiny_scene(0.1 / n, 10.0))
+    for frame in range(1, 4):
+        stats = sim.advance_frame()
+        assert stats.substeps == n
+        assert stats.dt_min == pytest.approx(0.1 / n, rel=1e-9)
+        assert sim.time == pytest.approx(0.1 * frame, rel=1e-12)
+
+
+def test_particle_views_are_live_numpy_arrays():
+    sim = Simulation.from_scene(tiny_scene(0.01, 10.0))
+    x = sim.particles["x"]
+    assert x.shape == (sim.num_particles, 3)
+    x[0, 0] += 0.001  # writes reach the solver
+    assert sim.particles["x"][0, 0] == x[0, 0]
+    with pytest.raises(KeyError):
+        sim.particles["no_such_array"]
