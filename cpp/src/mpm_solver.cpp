@@ -213,9 +213,10 @@ void Solver::p2g() {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
+    // Copied to locals: stores to nodes could alias the particle arrays and force reloads.
     const Real m = particles.mass[p];
-    const Real* v = &particles.v[3 * p];
-    const Real* acc = &particles.a[3 * p];
+    const Real v[3] = {particles.v[3 * p], particles.v[3 * p + 1], particles.v[3 * p + 2]};
+    const Real acc[3] = {particles.a[3 * p], particles.a[3 * p + 1], particles.a[3 * p + 2]};
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
         const Real wij = s.w[0][i] * s.w[1][j];
