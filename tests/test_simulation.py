@@ -35,3 +35,32 @@ def test_particle_views_are_live_numpy_arrays():
     assert sim.particles["x"][0, 0] == x[0, 0]
     with pytest.raises(KeyError):
         sim.particles["no_such_array"]
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    """Colour-ordered scatter and the stable parallel sort: every sum happens in the same order."""
+    from rheompm.simulation import set_threads
+
+    scene = scene_from_dict({
+        "domain": {"size": [0.4, 0.4, 0.4], "cells": 16},
+        "time": {"end": 1.0, "fps": 20},
+        "materials": [{"name": "w", "preset": "xpp", "sound_speed": 10.0}],
+        "bodies": [{"shape": "sphere", "material": "w", "center": [0.2, 0.15, 0.2], "radius": 0.1,
+                    "velocity": [0.3, -1.0, 0.1]}],
+        "output": {"preview": False},
+    })
+    default = set_threads(None)
+    runs = []
+    try:
+        for threads in (1, 2, 3):
+            set_threads(threads)
+            sim = Simulation.from_scene(scene)
+            for _ in range(4):
+                sim.advance_frame()
+            order = sim.particles["id"].argsort()
+            runs.append({k: v[order].copy() for k, v in sim.particles.items()})
+    finally:
+        set_threads(default)
+    for other in runs[1:]:
+        for key in runs[0]:
+            assert (runs[0][key] == other[key]).all(), key

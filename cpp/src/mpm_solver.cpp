@@ -165,14 +165,35 @@ void Solver::predict(Real dt) {
 // ---- phase: counting sort of particles by block (stable, so the order is deterministic) -------
 void Solver::sort_by_block() {
   PhaseTimer timer(phase_seconds_, kSort);
-  const size_t np = particles.size();
-  std::fill(block_start_.begin(), block_start_.end(), 0u);
-  for (size_t p = 0; p < np; ++p) ++block_start_[block_of_[p] + 1];
-  for (size_t b = 1; b < block_start_.size(); ++b) block_start_[b] += block_start_[b - 1];
+  // Parallel counting sort: each thread counts and places a contiguous chunk of particles, and a
+  // thread's particles go after those of lower threads in every block, so the order is the stable
+  // serial order whatever the thread count.
+  const size_t np = particles.size(), nb = block_start_.size() - 1;
+  const int threads = omp_get_max_threads();
+  cursor_.assign(size_t(threads) * nb, 0u);  // per thread: count, then write position, per block
   order_.resize(np);
-  cursor_.assign(block_start_.begin(), block_start_.end() - 1);
-  std::vector<uint32_t>& cursor = cursor_;
-  for (size_t p = 0; p < np; ++p) order_[cursor[block_of_[p]]++] = static_cast<uint32_t>(p);
+#pragma omp parallel num_threads(threads)
+  {
+    const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+    const size_t lo = np * t / nt, hi = np * (t + 1) / nt;
+    uint32_t* mine = &cursor_[size_t(t) * nb];
+    for (size_t p = lo; p < hi; ++p) ++mine[block_of_[p]];
+#pragma omp barrier
+#pragma omp single
+    {
+      uint32_t running = 0;
+      for (size_t b = 0; b < nb; ++b) {
+        block_start_[b] = running;
+        for (int u = 0; u < nt; ++u) {
+          const uint32_t count = cursor_[size_t(u) * nb + b];
+          cursor_[size_t(u) * nb + b] = running;
+          running += count;
+        }
+      }
+      block_start_[nb] = running;
+    }
+    for (size_t p = lo; p < hi; ++p) order_[mine[block_of_[p]]++] = static_cast<uint32_t>(p);
+  }
   // Stencils of particles in block b reach into b and b + 1 along each axis: those blocks are active.
   active_blocks_.clear();
   for (int bx = 0; bx < blocks_[0]; ++bx)
