@@ -257,15 +257,17 @@ void Solver::p2g() {
   });
 }
 
-// ---- phase: momentum sums to nodal v^n, a^n ----------------------------------------------------
-void Solver::normalize_grid(Real) {
+// ---- phase: momentum sums to nodal v^n, a^n, and the predicted v~ ------------------------------
+void Solver::normalize_grid(Real dt) {
   PhaseTimer timer(phase_seconds_, kNormalize);
-  for_each_active_node([](size_t, Node& n) {
+  const Real c_v = params.dynamics.W1L4 * dt;
+  for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     const Real inv_m = 1 / n.m;
     for (int a = 0; a < 3; ++a) {
       n.v[a] *= inv_m;
       n.a[a] *= inv_m;
+      n.v_pred[a] = n.v[a] + c_v * n.a[a];  // once per node rather than once per particle stencil
     }
   });
 }
@@ -277,7 +279,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
   const Gs4Second& g = params.dynamics;
   const Gs4First& gs = params.stress;
   const bool density_from_J = params.density_mode == kDensityFromJ;
-  const Real c_v = g.W1L4 * dt, c_x1 = g.W1L1 * dt, c_x2 = g.W2L2 * dt * dt;
+  const Real c_x1 = g.W1L1 * dt, c_x2 = g.W2L2 * dt * dt;
   int64_t bad = std::numeric_limits<int64_t>::max();
   std::string bad_what;
   for_each_block_colored([&](uint32_t p) {
@@ -299,8 +301,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
           gw[1] = wi_dwj * s.w[2][k];
           gw[2] = wij * s.dw[2][k];
           for (int r = 0; r < 3; ++r) {
-            const Real vt = n.v[r] + c_v * n.a[r];
-            for (int c = 0; c < 3; ++c) Lpred(r, c) += vt * gw[c];
+            for (int c = 0; c < 3; ++c) Lpred(r, c) += n.v_pred[r] * gw[c];
             if (density_from_J) {
               const Real ut = c_x1 * n.v[r] + c_x2 * n.a[r];
               for (int c = 0; c < 3; ++c) dF(r, c) += ut * gw[c];

@@ -132,11 +132,17 @@ class Solver {
   std::vector<Boundary> boundaries_;
 
   // Grid node, two cache lines: P2G writes only the first (mass, v^n, a^n). The second holds the
-  // internal force (then the displacement whose gradient updates F) and abar = f/m + g, the
-  // acceleration the algorithmic equation asks for.
+  // internal force (then the displacement whose gradient updates F) and, in turn, the predicted
+  // velocity v~ = v + W1L4 dt a (read by the stress phase) and abar = f/m + g, the acceleration the
+  // algorithmic equation asks for (from the grid update on).
   struct alignas(64) Node {
     Real m, v[3], a[3], pad0_;
-    Real f[3], abar[3], pad1_[2];
+    Real f[3];
+    union {
+      Real v_pred[3];
+      Real abar[3];
+    };
+    Real pad1_[2];
   };
   std::vector<Node> nodes_;
   std::vector<uint8_t> constrained_;  // per node: index+1 of the boundary acting there, 0 if none
