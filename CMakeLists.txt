@@ -36,3 +36,6 @@ if(NOT MSVC)
   endif()
 endif()
 install(TARGETS _core LIBRARY DESTINATION rheompm)
+# The paper's scenes travel with the package, so `rheompm run cube_impact_1` and the studies work
+# from an installed copy too (rheompm/scene_library.py).
+install(DIRECTORY scenes/ DESTINATION rheompm/scenes FILES_MATCHING PATTERN "*.toml")

@@ -143,3 +143,23 @@ def test_bench_json(capsys):
     assert result["steps"] == 3 and result["particles"] >= 3000
     assert math.isclose(result["particle_steps_per_s"], result["particles"] * 3 / result["seconds"])
     assert set(result["phases"]) >= {"p2g", "stress", "g2p", "grid_update"}
+
+
+def test_demo_runs_from_the_packaged_scene(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--frames", "2", "--quiet"]) == 0
+    out = tmp_path / "rheompm-demo"
+    assert len(list((out / "frames").glob("*.ply"))) == 3 and (out / "preview.mp4").exists()
+    assert "rheompm-demo" in capsys.readouterr().out
+
+
+def test_shipped_scene_by_name(tmp_path, capsys):
+    from rheompm.scene import load_scene
+    from rheompm.scene_library import resolve_scene, shipped_scenes
+
+    names = shipped_scenes()
+    assert {"cube_impact_1", "ball_impact_2", "droplet_xpp"} <= set(names)
+    for name in names:  # every shipped scene validates
+        load_scene(resolve_scene(name))
+    assert main(["run", "not_a_scene", "--out", str(tmp_path / "o")]) == 2
+    assert "cube_impact_1" in capsys.readouterr().err  # the message lists what exists

@@ -56,11 +56,11 @@ def test_droplet_spreads_and_resolutions_agree(tmp_path):
 
 
 def test_efficiency_times_every_scene(tmp_path):
-    from rheompm.studies.common import SCENES_DIR
+    from rheompm.scene_library import scenes_dir
 
     s = quick("efficiency", tmp_path)
     rows = {r["scene"]: r for r in s["scenes"]}
-    assert set(rows) == {p.name for p in SCENES_DIR.glob("*.toml")}
+    assert set(rows) == {p.name for p in scenes_dir().glob("*.toml")} and len(rows) >= 8
     for r in rows.values():
         assert r["seconds_per_step"] > 0 and r["particles"] > 0
         # Occupied nodes: at least the cells the particles sit in, at most the whole grid.

@@ -7,6 +7,7 @@ from pathlib import Path
 from ..progress import FrameProgress
 from ..runner import Run
 from ..scene import grid_override
+from ..scene_library import resolve_scene
 
 DEMO_OUT = "rheompm-demo"
 
@@ -18,7 +19,8 @@ def register(sub):
                     "previews and checkpoints into --out. Without SCENE, runs the built-in demo: a Newtonian and "
                     "a non-Newtonian cube dropped side by side.",
     )
-    p.add_argument("scene", nargs="?", help="scene file (omit for the built-in demo)")
+    p.add_argument("scene", nargs="?",
+                   help="scene file, or the name of a shipped scene such as cube_impact_1 (omit for the demo)")
     p.add_argument("--out", help=f"output directory (default: the scene's name, or ./{DEMO_OUT} for the demo)")
     p.add_argument("--frames", type=int, help="stop after this many frames in all (default: the scene's end time)")
     p.add_argument("--grid", type=int, metavar="N", help="cells along the longest axis (overrides domain.cells)")
@@ -38,7 +40,7 @@ def main(args) -> int:
         scene_path = resources.files("rheompm") / "data" / "demo.toml"
         out = Path(args.out or DEMO_OUT)
     else:
-        scene_path = Path(args.scene)
+        scene_path = resolve_scene(args.scene)
         out = Path(args.out or scene_path.stem)
     run = Run.start(scene_path, out, overrides, threads=args.threads)
     print(f"rheompm: {run.sim.num_particles} particles, grid {tuple(run.sim.solver.nodes)} nodes, "

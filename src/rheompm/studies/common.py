@@ -18,6 +18,7 @@ from ..errors import InputError
 from ..io import atomic_path, atomic_write
 from ..io.run_info import run_info
 from ..scene import apply_overrides, scene_from_dict
+from ..scene_library import shipped_scene
 from ..simulation import Simulation
 
 if sys.version_info >= (3, 11):
@@ -25,21 +26,10 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-# The scenes ship with the repository, not with the package: the studies reproduce those exact files.
-SCENES_DIR = Path(__file__).resolve().parents[3] / "scenes"
-
-
-def scene_path(name: str) -> Path:
-    path = SCENES_DIR / name
-    if not path.is_file():
-        raise InputError(f"scene {name} not found in {SCENES_DIR} (the studies run from a source checkout)")
-    return path
-
-
 def load_scene_dict(name: str, overrides: dict | None = None, material: dict | None = None) -> dict:
     """A scene of scenes/ as plain data; ``material`` updates every material (materials are a list, which
     dotted overrides cannot address). Previews are off: the studies measure, they do not render."""
-    with open(scene_path(name), "rb") as f:
+    with open(shipped_scene(name), "rb") as f:
         data = tomllib.load(f)
     data = apply_overrides(data, {**(overrides or {}), "output.preview": False})
     for mat in data["materials"]:

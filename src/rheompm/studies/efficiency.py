@@ -12,7 +12,8 @@ import time
 
 import numpy as np
 
-from .common import SCENES_DIR, load_scene_dict, make_simulation
+from ..scene_library import shipped_scenes
+from .common import load_scene_dict, make_simulation
 
 USES_SCHEMES = True
 DEFAULT_SCHEMES = ("explicit-gs4",)
@@ -40,7 +41,7 @@ def measure(scene_file: str, scheme: str, steps: int) -> dict:
 
 def run(out, quick: bool, schemes: list[str]) -> dict:
     steps = (QUICK if quick else FULL)["steps"]
-    scenes = sorted(p.name for p in SCENES_DIR.glob("*.toml"))
+    scenes = [f"{name}.toml" for name in shipped_scenes()]
     rows = [measure(s, scheme, steps) for s in scenes for scheme in schemes]
     columns = list(rows[0])
     out.write_csv("efficiency.csv", columns, [[r[c] for c in columns] for r in rows])
