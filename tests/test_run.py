@@ -125,7 +125,8 @@ def test_blow_up_names_frame_and_particle_and_keeps_good_files(tmp_path, capsys)
         "velocity = [0.0, -1.0, 0.0]", "velocity = [0.0, -3.0, 0.0]").replace("end = 0.2", "end = 1.0")
     scene = write_scene(tmp_path, text)
     out = tmp_path / "out"
-    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 3
+    with pytest.warns(UserWarning, match="alpha = 100 is outside"):
+        assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 3
     err = capsys.readouterr().err
     assert "frame" in err and "particle" in err and "t =" in err
     frames = sorted((out / "frames").glob("*.ply"))

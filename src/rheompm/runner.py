@@ -33,6 +33,7 @@ class RunSummary:
     wall_s: float
     substeps: int
     particles: int
+    clamped: int
 
     @property
     def particle_steps_per_s(self) -> float:
@@ -121,11 +122,12 @@ class Run:
     def run_to(self, last_frame: int | None = None, progress=None) -> RunSummary:
         total = self.sim.model.num_frames if last_frame is None else int(last_frame)
         every = self.scene.output.checkpoint_every
-        wall0, substeps, first = time.perf_counter(), 0, self.sim.frame
+        wall0, substeps, clamped, first = time.perf_counter(), 0, 0, self.sim.frame
         while self.sim.frame < total:
             t0 = time.perf_counter()
             stats = self.sim.advance_frame()
             substeps += stats.substeps
+            clamped += stats.clamped
             self._write_frame(stats, time.perf_counter() - t0)
             if every and (self.sim.frame % every == 0 or self.sim.frame == total):
                 save_checkpoint(self.sim, self.checkpoint_dir)
@@ -134,7 +136,7 @@ class Run:
         if self.scene.output.preview:
             self.write_video()
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
-                          self.sim.num_particles)
+                          self.sim.num_particles, clamped)
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
         sim, output = self.sim, self.scene.output
