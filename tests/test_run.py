@@ -164,3 +164,11 @@ def test_shipped_scene_by_name(tmp_path, capsys):
         load_scene(resolve_scene(name))
     assert main(["run", "not_a_scene", "--out", str(tmp_path / "o")]) == 2
     assert "cube_impact_1" in capsys.readouterr().err  # the message lists what exists
+
+
+def test_run_list_names_every_shipped_scene(capsys):
+    from rheompm.scene_library import shipped_scenes
+
+    assert main(["run", "--list"]) == 0
+    listed = [line.split()[0] for line in capsys.readouterr().out.strip().splitlines()]
+    assert listed == shipped_scenes()

@@ -13,7 +13,7 @@ if sys.version_info >= (3, 11):
 else:
     import tomli as tomllib
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "scenes" / "example_two_cubes.toml"
+EXAMPLE = Path(__file__).resolve().parents[1] / "scenes" / "two_cubes.toml"
 
 MINIMAL = {
     "domain": {"size": [1.0, 0.5, 1.0], "cells": 16},
@@ -60,7 +60,7 @@ def test_minimal_scene_fills_defaults():
 def test_example_scene_validates_and_uses_paper_presets():
     scene = load_scene(EXAMPLE)
     assert [m.viscosity_fields()["preset"] for m in scene.materials] == ["cube-impact-1", "cube-impact-3"]
-    assert scene.domain.cells == 32
+    assert scene.domain.cells == 40
 
 
 def test_viscosity_fields_pass_only_what_was_given():
@@ -186,7 +186,7 @@ def test_viscosity_physics_is_validated_with_the_material_path(tmp_path):
     from rheompm.errors import InputError
     from rheompm.scene import load_scene
 
-    text = (Path(__file__).resolve().parents[1] / "scenes" / "example_two_cubes.toml").read_text()
+    text = (Path(__file__).resolve().parents[1] / "scenes" / "two_cubes.toml").read_text()
     bad = text.replace('preset = "cube-impact-1"', 'preset = "cube-impact-1"\nmu = -2.0', 1)
     assert bad != text
     path = tmp_path / "bad.toml"

@@ -1,14 +1,14 @@
 """`rheompm run [SCENE] --out DIR`: simulate a scene file (or the built-in demo) into DIR."""
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 from ..progress import FrameProgress
 from ..runner import Run
 from ..scene import grid_override
-from ..scene_library import resolve_scene
+from ..scene_library import resolve_scene, shipped_scene, shipped_scenes
 
+DEMO_SCENE = "two_cubes"
 DEMO_OUT = "rheompm-demo"
 
 
@@ -27,17 +27,27 @@ def register(sub):
     p.add_argument("--threads", type=int, help="OpenMP threads (default: all cores)")
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (0: only at the end)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--list", action="store_true", help="list the shipped scenes and exit")
     p.set_defaults(func=main)
 
 
+def list_scenes() -> None:
+    for name in shipped_scenes():
+        first = shipped_scene(name).read_text().splitlines()[0].lstrip("# ").strip()
+        print(f"{name:22s} {first}")
+
+
 def main(args) -> int:
+    if args.list:
+        list_scenes()
+        return 0
     overrides = {}
     if args.grid is not None:
         overrides.update(grid_override(args.grid))
     if args.checkpoint_every is not None:
         overrides["output.checkpoint_every"] = args.checkpoint_every
     if args.scene is None:
-        scene_path = resources.files("rheompm") / "data" / "demo.toml"
+        scene_path = shipped_scene(DEMO_SCENE)
         out = Path(args.out or DEMO_OUT)
     else:
         scene_path = resolve_scene(args.scene)
