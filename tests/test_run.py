@@ -130,7 +130,7 @@ def test_blow_up_names_frame_and_particle_and_keeps_good_files(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "frame" in err and "particle" in err and "t =" in err
     frames = sorted((out / "frames").glob("*.ply"))
-    assert frames and (out / "checkpoints").glob("*.npz")
+    assert frames and any((out / "checkpoints").glob("*.npz"))
     for f in frames:
         data = read_particles_ply(f)
         assert all(np.all(np.isfinite(v)) for v in data.values())
@@ -172,3 +172,68 @@ def test_run_list_names_every_shipped_scene(capsys):
     assert main(["run", "--list"]) == 0
     listed = [line.split()[0] for line in capsys.readouterr().out.strip().splitlines()]
     assert listed == shipped_scenes()
+
+
+def test_diagnostics_are_plain_numbers(tmp_path):
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    import csv
+
+    rows = list(csv.DictReader(open(out / "diagnostics.csv")))
+    for row in rows:
+        for key, value in row.items():
+            float(value)  # numpy reprs such as np.float64(...) would fail here
+    assert float(rows[-1]["dt_max"]) > 0
+
+
+def test_checkpoint_every_zero_still_checkpoints_the_last_frame(tmp_path):
+    scene = write_scene(tmp_path, SCENE.replace("checkpoint_every = 1", "checkpoint_every = 0"))
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--frames", "3", "--quiet"]) == 0
+    names = sorted(p.name for p in (out / "checkpoints").glob("*.npz"))
+    assert names == ["checkpoint_00000.npz", "checkpoint_00003.npz"]
+
+
+def test_resume_falls_back_when_the_newest_checkpoint_is_damaged(tmp_path, capsys):
+    scene = write_scene(tmp_path)
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    assert main(["run", str(scene), "--out", str(straight), "--quiet"]) == 0
+    assert main(["run", str(scene), "--out", str(split), "--frames", "3", "--quiet"]) == 0
+    (split / "checkpoints" / "checkpoint_00003.npz").write_bytes(b"truncated")
+    assert main(["resume", str(split), "--quiet"]) == 0
+    assert "previous checkpoint" in capsys.readouterr().err
+    a = checkpoint_arrays(straight / "checkpoints" / "checkpoint_00004.npz")
+    b = checkpoint_arrays(split / "checkpoints" / "checkpoint_00004.npz")
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [(["--threads", "0"], "--threads"), (["--out", "FILE"], "cannot create the output directory")],
+    ids=["zero-threads", "out-is-a-file"],
+)
+def test_bad_run_arguments_are_clear_errors(tmp_path, capsys, args, expected):
+    scene = write_scene(tmp_path)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    args = [str(blocker / "sub") if a == "FILE" else a for a in args]
+    if "--out" not in args:
+        args += ["--out", str(tmp_path / "o")]
+    assert main(["run", str(scene), *args, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and "Traceback" not in err
+
+
+def test_explicit_scheme_rejects_the_undamped_trapezoidal_limit(tmp_path, capsys):
+    scene = write_scene(tmp_path, SCENE + "\n[solver]\nrho_inf = 1.0\nrho_inf_s = 1.0\n")
+    assert main(["run", str(scene), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "solver.rho_inf" in capsys.readouterr().err
+
+
+def test_end_shorter_than_a_frame_still_runs_one_frame(tmp_path):
+    scene = write_scene(tmp_path, SCENE.replace("end = 0.2", "end = 0.01"))
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    assert (out / "frames" / "frame_00001.ply").exists()

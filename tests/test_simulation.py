@@ -1,4 +1,5 @@
 """The stepper's frame landing and the Python API."""
+import numpy as np
 import pytest
 
 from rheompm.scene import scene_from_dict
@@ -58,9 +59,20 @@ def test_results_do_not_depend_on_the_thread_count():
             for _ in range(4):
                 sim.advance_frame()
             order = sim.particles["id"].argsort()
-            runs.append({k: v[order].copy() for k, v in sim.particles.items()})
+            run = {k: v[order].copy() for k, v in sim.particles.items()}
+            run["volume"] = np.array(sim.diagnostics()["volume"])
+            runs.append(run)
     finally:
         set_threads(default)
     for other in runs[1:]:
         for key in runs[0]:
             assert (runs[0][key] == other[key]).all(), key
+
+
+def test_views_stay_valid_across_the_periodic_reorder():
+    sim = Simulation.from_scene(tiny_scene(0.01, 10.0))
+    x = sim.particles["x"]
+    for _ in range(40):  # the arrays are reordered every 16 steps
+        sim.step(0.002)
+    np.testing.assert_array_equal(x, sim.particles["x"])
+    assert np.shares_memory(x, sim.particles["x"])

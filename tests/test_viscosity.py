@@ -147,3 +147,10 @@ def test_invalid_stretch_is_a_clear_error():
     s = [-2 * v.g0, -2 * v.g0, 0, 0, 0, 0]  # tr(s) = -4 G0 < -3 G0
     with pytest.raises(ValueError, match="Lambda"):
         core.nonlocal_stress_rate(v.to_params(), s, np.zeros((3, 3)).tolist())
+
+
+def test_switching_a_newtonian_preset_to_a_polymer_model_makes_it_viscoelastic():
+    from rheompm.materials import viscosity
+
+    v = viscosity("cube-impact-1", model="xpp")
+    assert v.has_nonlocal_stress and v.fv < 1 and v.g0 > 0

@@ -57,7 +57,8 @@ void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, siz
 #pragma omp parallel for schedule(static)
   for (int64_t q = 0; q < n; ++q)
     for (size_t c = 0; c < cols; ++c) out[q * cols + c] = data[size_t(order[q]) * cols + c];
-  data.swap(out);
+  // Copy back rather than swap: the arrays keep their addresses, so numpy views stay valid.
+  std::copy(out.begin(), out.end(), data.begin());
 }
 }  // namespace
 
@@ -148,18 +149,23 @@ void Solver::predict(Real dt) {
   const Gs4Second& g = params.dynamics;
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < int64_t(np); ++p) {
-    int blk[3];
-    for (int a = 0; a < 3; ++a) {
-      const Real xp = particles.x[3 * p + a] + g.W1L1 * dt * particles.v[3 * p + a] +
-                      g.W2L2 * dt * dt * particles.a[3 * p + a];
-      // The prediction may leave the domain by a fraction of a cell; keep its stencil on the grid.
-      const Real lo = grid_.origin[a] - Real(0.5) * grid_.dx, hi = grid_.origin[a] + grid_.size[a] + Real(0.5) * grid_.dx;
-      x_pred_[3 * p + a] = std::min(std::max(xp, lo), hi);
-      const int base = static_cast<int>(std::floor((x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - Real(0.5)));
-      blk[a] = base / kBlock;
-    }
-    block_of_[p] = static_cast<uint32_t>((size_t(blk[0]) * blocks_[1] + blk[1]) * blocks_[2] + blk[2]);
+    Real xp[3];
+    for (int a = 0; a < 3; ++a)
+      xp[a] = particles.x[3 * p + a] + g.W1L1 * dt * particles.v[3 * p + a] + g.W2L2 * dt * dt * particles.a[3 * p + a];
+    place_for_transfer(p, xp);
   }
+}
+
+// The transfer position of particle p (x~ in a step): kept within half a cell of the domain, since a
+// prediction may leave it by a fraction of a cell and the stencil must stay on the grid; and its block.
+void Solver::place_for_transfer(size_t p, const Real xp[3]) {
+  int blk[3];
+  for (int a = 0; a < 3; ++a) {
+    const Real lo = grid_.origin[a] - Real(0.5) * grid_.dx, hi = grid_.origin[a] + grid_.size[a] + Real(0.5) * grid_.dx;
+    x_pred_[3 * p + a] = std::min(std::max(xp[a], lo), hi);
+    blk[a] = static_cast<int>(std::floor((x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - Real(0.5))) / kBlock;
+  }
+  block_of_[p] = static_cast<uint32_t>((size_t(blk[0]) * blocks_[1] + blk[1]) * blocks_[2] + blk[2]);
 }
 
 // ---- phase: counting sort of particles by block (stable, so the order is deterministic) -------
@@ -211,18 +217,19 @@ void Solver::sort_by_block() {
 }
 
 template <class Body>
+void Solver::for_each_node_of_block(uint32_t b, Body&& body) const {
+  const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
+  for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
+    for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
+      for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) body(node_index(i, j, k));
+}
+
+template <class Body>
 void Solver::for_each_active_node(Body&& body) {
   const int64_t count = int64_t(active_blocks_.size());
 #pragma omp parallel for schedule(static)
   for (int64_t t = 0; t < count; ++t) {
-    const uint32_t b = active_blocks_[t];
-    const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
-    for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
-      for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
-        for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) {
-          const size_t idx = node_index(i, j, k);
-          body(idx, nodes_[idx]);
-        }
+    for_each_node_of_block(active_blocks_[t], [&](size_t idx) { body(idx, nodes_[idx]); });
   }
 }
 
@@ -622,15 +629,10 @@ std::array<Real, 2> Solver::grid_mass_and_volume() {
   const size_t np = particles.size();
   if (np == 0) return {0, 0};
   std::vector<Real> mass(nodes_.size(), 0), rho_mass(nodes_.size(), 0);
-  // Reuse the block sort with the current positions as the "prediction".
-  x_pred_ = particles.x;
+  // Transfer from the current positions (clamped like a prediction: the API may have moved particles).
+  x_pred_.resize(3 * np);
   block_of_.resize(np);
-  for (size_t p = 0; p < np; ++p) {
-    int blk[3];
-    for (int a = 0; a < 3; ++a)
-      blk[a] = static_cast<int>(std::floor((x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - Real(0.5))) / kBlock;
-    block_of_[p] = static_cast<uint32_t>((size_t(blk[0]) * blocks_[1] + blk[1]) * blocks_[2] + blk[2]);
-  }
+  for (size_t p = 0; p < np; ++p) place_for_transfer(p, &particles.x[3 * p]);
   sort_by_block();
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
@@ -645,8 +647,7 @@ std::array<Real, 2> Solver::grid_mass_and_volume() {
           rho_mass[idx] += wm * particles.density[p];
         }
   });
-  Real vol = 0, total = 0;
-#pragma omp parallel for reduction(+ : vol, total)
+  Real vol = 0, total = 0;  // summed serially: the same bits for any thread count
   for (int64_t i = 0; i < int64_t(nodes_.size()); ++i) {
     total += mass[i];
     if (mass[i] > 0 && rho_mass[i] > 0) vol += mass[i] * mass[i] / rho_mass[i];
@@ -656,12 +657,7 @@ std::array<Real, 2> Solver::grid_mass_and_volume() {
 
 int64_t Solver::occupied_nodes() const {
   int64_t count = 0;
-  for (const uint32_t b : active_blocks_) {
-    const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
-    for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
-      for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
-        for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) count += nodes_[node_index(i, j, k)].m > 0;
-  }
+  for (const uint32_t b : active_blocks_) for_each_node_of_block(b, [&](size_t idx) { count += nodes_[idx].m > 0; });
   return count;
 }
 

@@ -108,6 +108,7 @@ class Solver {
 
  private:
   void predict(Real dt);
+  void place_for_transfer(size_t p, const Real xp[3]);
   void sort_by_block();
   void p2g();
   void normalize_grid(Real dt);
@@ -122,6 +123,8 @@ class Solver {
   void for_each_block_colored(Body&& body);
   template <class Body>
   void for_each_active_node(Body&& body);  // body(node index, node) over the nodes of active blocks
+  template <class Body>
+  void for_each_node_of_block(uint32_t block, Body&& body) const;  // body(node index)
 
   GridSpec grid_;
   Real inv_dx_;

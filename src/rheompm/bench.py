@@ -46,8 +46,10 @@ def bench_model(model_name: str, particles: int) -> Model:
 def bytes_per_particle(sim: Simulation) -> int:
     """Bytes the solver stores per particle: every particle array plus the step's scratch arrays."""
     own = sum(v.dtype.itemsize * (v.size // max(1, sim.num_particles)) for v in sim.particles.values())
-    scratch = 3 * 8 + 4 + 4  # predicted position, block index, sort order
-    return int(own + scratch)
+    real = sim.particles["x"].dtype.itemsize
+    step_scratch = 3 * real + 4 + 4  # predicted position, block index, sort order
+    reorder_scratch = 9 * real + 4 + 8  # one buffer per element type, as large as the largest array (F)
+    return int(own + step_scratch + reorder_scratch)
 
 
 def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: int = 20, threads: int | None = None,

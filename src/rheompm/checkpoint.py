@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +54,7 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
             views = sim.particles
             for name in PARTICLE_ARRAYS:
                 views[name][...] = data[name]
-    except (OSError, KeyError, ValueError) as err:
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise InputError(f"cannot read checkpoint {path}: {err}") from None
     sim.frame = int(meta["frame"])
     sim.time = float(meta["time"])

@@ -142,4 +142,4 @@ def _first_unstable(radius, h_max: float = 4.0, tol: float = 1e-9) -> float:
             hi = mid
         else:
             lo = mid
-    return lo
+    return float(lo)

@@ -188,7 +188,7 @@ def viscosity(preset: str | None = None, **overrides) -> Viscosity:
     if new_model != base["model"]:
         # Switching model keeps the preset's mu, its fv where the new model allows any, and the
         # parameters the new model reads.
-        keep = ("mu", "fv") if new_model in ("oldroyd-b", "xpp") else ("mu",)
+        keep = ("mu", "fv") if new_model in ("oldroyd-b", "xpp") and base["model"] != "newtonian" else ("mu",)
         carried = {k: v for k, v in base.items() if k in keep or k in _USES.get(new_model, ())}
         base = {**PRESETS.get(new_model, {}), **carried}
     return Viscosity(**{**base, **overrides})

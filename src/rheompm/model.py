@@ -14,7 +14,6 @@ from .timestep import MaterialRates, StepLimits
 MODEL_CODES = {"newtonian": 0, "oldroyd-b": 1, "ucm": 2, "xpp": 3}
 WALL_CODES = {"sticky": _mpm.STICKY, "slip": _mpm.SLIP, "separate": _mpm.SEPARATE}
 DENSITY_CODES = {"J": _mpm.DENSITY_FROM_J, "continuity": _mpm.DENSITY_CONTINUITY}
-SCHEMES = ("explicit-gs4", "symplectic-euler")
 
 
 @dataclass(frozen=True)
@@ -75,7 +74,7 @@ class Model:
 
     @property
     def num_frames(self) -> int:
-        return int(round(self.end_time / self.frame_dt))
+        return max(1, math.ceil(self.end_time / self.frame_dt - 1e-9))
 
     def integrators(self) -> tuple[gs4.SecondOrderParams, gs4.FirstOrderParams]:
         if self.scheme == "symplectic-euler":

@@ -34,6 +34,7 @@ class RunSummary:
     substeps: int
     particles: int
     clamped: int
+    previews: bool
 
     @property
     def particle_steps_per_s(self) -> float:
@@ -89,10 +90,11 @@ class Run:
         used = set_threads(threads)
         sim = Simulation.from_model(model_from_scene(scene))
         run = cls(scene, out, sim, scene.resolved_toml())
-        for d in (run.frames_dir, run.checkpoint_dir):
-            d.mkdir(parents=True, exist_ok=True)
-        if scene.output.preview:
-            run.preview_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            for d in (run.frames_dir, run.checkpoint_dir) + ((run.preview_dir,) if scene.output.preview else ()):
+                d.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise InputError(f"cannot create the output directory {out}: {err.strerror}; choose another --out") from None
         atomic_write(out / "scene.resolved.toml", run.scene_toml)
         write_run_json(out / "run.json", command or sys.argv, used,
                        extra=dict(particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx))
@@ -113,7 +115,14 @@ class Run:
         set_threads(threads)
         scene = load_scene(scene_file)
         sim = Simulation(model_from_scene(scene))
-        load_checkpoint(sim, checkpoints[-1])
+        for i, path in enumerate(reversed(checkpoints)):  # a damaged newest file falls back to the one before
+            try:
+                load_checkpoint(sim, path)
+                break
+            except InputError as err:
+                if i == len(checkpoints) - 1:
+                    raise
+                print(f"rheompm: warning: {err}; trying the previous checkpoint", file=sys.stderr)
         run = cls(scene, out, sim, scene_file.read_text())
         run.diagnostics = DiagnosticsCSV.resume(out / "diagnostics.csv", sim.frame, EXTRA_COLUMNS)
         return run
@@ -129,14 +138,14 @@ class Run:
             substeps += stats.substeps
             clamped += stats.clamped
             self._write_frame(stats, time.perf_counter() - t0)
-            if every and (self.sim.frame % every == 0 or self.sim.frame == total):
+            if (every and self.sim.frame % every == 0) or self.sim.frame == total:
                 save_checkpoint(self.sim, self.checkpoint_dir)
             if progress is not None:
                 progress(self, stats, first, total, time.perf_counter() - wall0)
         if self.scene.output.preview:
             self.write_video()
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
-                          self.sim.num_particles, clamped)
+                          self.sim.num_particles, clamped, self.scene.output.preview)
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
         sim, output = self.sim, self.scene.output

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._core import mpm as _mpm
-from .errors import SimulationError
+from .errors import InputError, SimulationError
 from .model import DENSITY_CODES, Model
 from .sampling import sample_body
 from .timestep import stable_dt
@@ -32,14 +32,13 @@ class FrameStats:
     dt_min: float
     dt_max: float
     clamped: int
-    wall_s: float = 0.0
 
 
 def set_threads(threads: int | None) -> int:
     """Set the OpenMP thread count (None keeps the default); returns the count in use."""
     if threads is not None:
         if threads < 1:
-            raise ValueError(f"threads must be >= 1, got {threads}")
+            raise InputError(f"--threads must be >= 1, got {threads}")
         _mpm.set_num_threads(int(threads))
     return int(_mpm.max_threads())
 
@@ -53,6 +52,11 @@ class Simulation:
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
         )
         self.limits = model.step_limits()
+        if min(self.limits.oscillation, self.limits.damping) == 0.0:
+            raise InputError(
+                f"solver.rho_inf = {model.rho_inf}, solver.rho_inf_s = {model.rho_inf_s}: the explicit scheme is "
+                "unstable at every step size there (docs/derivations.md, explicit limits); use rho_inf < 1 "
+                "(default 0.5)")
         self.rates = model.material_rates()
         self.time = 0.0
         self.frame = 0
@@ -152,9 +156,9 @@ class Simulation:
         return report
 
     def _fail(self, quantity: str, index: int) -> None:
-        pid = int(self.particles["id"][index]) if 0 <= index < self.num_particles else index
+        where = f"particle {int(self.particles['id'][index])} has" if 0 <= index < self.num_particles else "the run has"
         raise SimulationError(
-            f"unstable at frame {self.frame + 1}, t = {self.time:.6g} s: particle {pid} has {quantity}. "
+            f"unstable at frame {self.frame + 1}, t = {self.time:.6g} s: {where} {quantity}. "
             "Lower solver.cfl or set solver.max_dt, or raise the resolution; the last checkpoint is kept."
         )
 

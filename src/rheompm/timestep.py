@@ -50,4 +50,4 @@ def stable_dt(
     ]
     if math.isfinite(rates.relaxation_time):
         candidates.append(limits.relaxation * rates.relaxation_time)
-    return min(cfl * min(candidates), max_dt)
+    return float(min(cfl * min(candidates), max_dt))

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import os
 import sys
-import tempfile
 import warnings
 
 import numpy as np
 
 from .. import materials, rheometer
 from ..errors import InputError
+from ..io import atomic_path
 
 _MATERIAL_OPTIONS = ("mu", "fv", "lambda_b", "lambda_0s", "alpha", "q", "g0")
 
@@ -83,18 +83,12 @@ def _steady(args, visc) -> int:
 
 
 def _atomic(path: str, write) -> None:
-    """Write through a temporary file in the target directory, then rename, so readers never see half a file."""
+    """Write through a temporary file in the target directory, then rename (rheompm.io.atomic_path)."""
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
         raise InputError(f"output directory {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with atomic_path(path, suffix=os.path.splitext(path)[1]) as tmp:
+        write(str(tmp))
 
 
 def _write_csv(path: str, columns, data) -> None:

@@ -25,7 +25,7 @@ def register(sub):
     p.add_argument("--frames", type=int, help="stop after this many frames in all (default: the scene's end time)")
     p.add_argument("--grid", type=int, metavar="N", help="cells along the longest axis (overrides domain.cells)")
     p.add_argument("--threads", type=int, help="OpenMP threads (default: all cores)")
-    p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (0: only at the end)")
+    p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (always at the first and the last frame; 0: only those)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--list", action="store_true", help="list the shipped scenes and exit")
     p.set_defaults(func=main)
@@ -64,5 +64,6 @@ def print_summary(summary) -> None:
     print(f"rheompm: {summary.frames} frames, t = {summary.sim_time:.4f} s simulated in {summary.wall_s:.1f} s "
           f"({summary.substeps} steps, {summary.particle_steps_per_s / 1e6:.2f} M particle-steps/s, "
           f"{summary.clamped} particle moves clamped at the domain walls)")
-    print(f"rheompm: files in {summary.out_dir}/ : frames/*.ply, diagnostics.csv, preview/*.png, preview.mp4, "
+    previews = "preview/*.png, preview.mp4, " if summary.previews else ""
+    print(f"rheompm: files in {summary.out_dir}/ : frames/*.ply, diagnostics.csv, {previews}"
           "checkpoints/, scene.resolved.toml, run.json")

@@ -7,6 +7,8 @@ import io
 import os
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputError
 from .atomic import atomic_write
 
@@ -61,5 +63,6 @@ class DiagnosticsCSV:
         writer = csv.DictWriter(text, fieldnames=self.columns, lineterminator="\n")
         writer.writeheader()
         # repr keeps floats exact, so mass/energy drift can be read back without rounding.
-        writer.writerows({c: repr(v) if isinstance(v, float) else v for c, v in r.items()} for r in self.rows)
+        writer.writerows({c: repr(float(v)) if isinstance(v, (float, np.floating)) else v for c, v in r.items()}
+                         for r in self.rows)
         atomic_write(self.path, text.getvalue())
