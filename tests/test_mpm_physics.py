@@ -19,12 +19,6 @@ from rheompm.studies.time_order import convergence
 G = 9.81
 
 
-def by_id(sim: Simulation, name: str) -> np.ndarray:
-    """A particle array in particle-id order (the solver re-sorts particles by cell every step)."""
-    p = sim.particles
-    return p[name][np.argsort(p["id"])].copy()
-
-
 def make_sim(d: dict) -> Simulation:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # e.g. alpha outside 0..1 in a preset we override
@@ -56,11 +50,11 @@ def test_mass_is_conserved_exactly_on_particles_and_grid():
                 "velocity": [0.5, -1.0, 0.2]}],
               end=0.3, fps=20, boundaries={"y_min": {"type": "separate", "friction": 0.3}})
     sim = make_sim(d)
-    m0 = by_id(sim, "mass")
+    m0 = sim.by_id("mass")
     total0 = math.fsum(m0)
     for _ in range(6):  # through the impact
         sim.advance_frame()
-        np.testing.assert_array_equal(by_id(sim, "mass"), m0)
+        np.testing.assert_array_equal(sim.by_id("mass"), m0)
         grid_mass, _ = sim.solver.grid_mass_and_volume()
         assert abs(grid_mass - total0) <= 1e-12 * total0
     assert sim.particles["x"][:, 1].min() < 0.0625  # it did reach the floor (within one cell)
@@ -76,13 +70,13 @@ def test_free_fall_is_exact_parabola_and_momentum_grows_as_Mgt():
                 "velocity": v0.tolist()}],
               gravity=g, end=0.3, fps=10)
     sim = make_sim(d)
-    x0 = by_id(sim, "x")
+    x0 = sim.by_id("x")
     M = sim.particles["mass"].sum()
     p0 = M * v0
     for _ in range(3):
         sim.advance_frame()
         t = sim.time
-        x = by_id(sim, "x")
+        x = sim.by_id("x")
         expect = x0 + v0 * t + 0.5 * g * t**2
         # Contact-free rigid translation: every grid field is uniform, so the only error is round-off.
         assert np.max(np.abs(x - expect)) < 1e-10 * (1 + np.max(np.abs(x0)))

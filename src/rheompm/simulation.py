@@ -127,6 +127,11 @@ class Simulation:
         """Numpy views of the particle arrays (valid until the particle count changes)."""
         return {name: getattr(self.solver, name) for name in PARTICLE_ARRAYS}
 
+    def by_id(self, name: str) -> np.ndarray:
+        """A copy of a particle array in particle-id order (memory order changes as particles are sorted)."""
+        p = self.particles
+        return p[name][np.argsort(p["id"])].copy()
+
     @property
     def num_particles(self) -> int:
         return int(self.solver.num_particles)

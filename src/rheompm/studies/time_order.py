@@ -21,12 +21,6 @@ FULL = {"steps": (8, 16, 32, 64, 128), "reference_steps": 2048}
 QUICK = {"steps": (8, 16, 32), "reference_steps": 512}
 
 
-def by_id(sim, name: str) -> np.ndarray:
-    """A particle array in particle-id order (the solver re-sorts particles by cell every step)."""
-    p = sim.particles
-    return p[name][np.argsort(p["id"])].copy()
-
-
 def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity") -> dict:
     """flip = 1 (pure FLIP): any PIC fraction replaces part of v_p by the grid interpolant every step, a
     filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
@@ -57,14 +51,14 @@ def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continu
                                             np.cos(3 * c[:, 2]) - 1.0 - c[:, 1],
                                             np.sin(2.5 * c[:, 0]) + 0.5 * c[:, 2]], axis=1)
     sim.initialize_rates()  # the acceleration consistent with the new velocity field
-    x0 = by_id(sim, "x")
+    x0 = sim.by_id("x")
     # Step by hand, so that every step is exactly dt. The adaptive step must not be below dt
     # (cfl = 1, max_dt = dt), or the runs would not use the dt they are labelled with:
     if not np.isclose(sim.stable_dt(), dt, rtol=1e-12):
         raise SimulationError(f"blob: stable dt {sim.stable_dt():.3g} s is below the requested {dt:.3g} s")
     for _ in range(int(round(T / dt))):
         sim.step(dt)
-    return by_id(sim, "x"), by_id(sim, "v"), x0
+    return sim.by_id("x"), sim.by_id("v"), x0
 
 
 def convergence(scheme: str, steps=QUICK["steps"], reference_steps: int = QUICK["reference_steps"],
