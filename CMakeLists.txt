@@ -25,7 +25,6 @@ if(RHEOMPM_FLOAT)
 endif()
 if(NOT MSVC)
   # errno from sqrt/exp is never read; without it the compiler can inline and vectorise them.
-  # errno from sqrt/exp is never read; without it the compiler can inline and vectorise them.
   target_compile_options(_core PRIVATE -O3 -fno-math-errno -Wall -Wextra)
   if(RHEOMPM_NATIVE)
     include(CheckCXXCompilerFlag)
