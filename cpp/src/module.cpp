@@ -6,6 +6,7 @@ namespace nb = nanobind;
 void bind_gs4(nb::module_& m);
 void bind_viscosity(nb::module_& m);
 void bind_mpm(nb::module_& m);
+void bind_heat(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "rheompm C++ core";
@@ -17,4 +18,5 @@ NB_MODULE(_core, m) {
   bind_gs4(m);
   bind_viscosity(m);
   bind_mpm(m);
+  bind_heat(m);
 }

@@ -1,0 +1,93 @@
+// C-F heat transfer on a Cartesian node grid: one GS4-I semi-implicit step = prediction, one
+// elliptic solve for the temperature-rate increment (matrix-free multigrid-preconditioned CG), then the
+// q_NL update. This is the grid-side solver the MPM calls after rasterizing T, q_NL and the material
+// fields; standalone it is a finite-volume heat solver. Physics: rheompm/heat.hpp; usage: docs/heat.md.
+//
+// Layout: node (i, j, k) has index (i ny + j) nz + k; spacing h. T lives on nodes; q_NL is
+// staggered: component d of node i is the flux through the face between i and i + e_d, so that
+// div grad is the compact 7-point Laplacian and the elimination of q_NL in the solve is exact.
+// Boundary conditions: `fixed` nodes keep their T (Dirichlet); faces towards inactive nodes or the
+// grid walls carry no flux (insulated) unless the node has h_conv > 0, which adds a convective flux
+// h_conv (T - T_amb) (h_conv is the sum of the heat-transfer coefficients of its flagged faces).
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "rheompm/gs4.hpp"
+#include "rheompm/heat.hpp"
+
+namespace rheompm {
+
+struct HeatSolveInfo {
+  int iterations = 0;
+  Real residual = 0;  // ||b - A x|| / ||b|| of the returned solution (recomputed, not the recursive one)
+  bool converged = true;
+};
+
+// One multigrid level: A x = diag x - sum over faces of w_f x_neighbour, on the free nodes only
+// (x is kept zero on inactive and fixed nodes, which removes them from the system).
+using std::size_t;
+
+struct HeatLevel {
+  int n[3] = {0, 0, 0};
+  std::vector<uint8_t> active, fixed, free;
+  std::vector<Real> diag0;  // the part of the diagonal that is not conduction (rho c W1L6 + b h_conv / h)
+  std::vector<Real> w;      // 3 per node: conduction weight of the face to i + e_d (0 unless both active)
+  std::vector<Real> diag;
+  std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.)
+  std::vector<Real> x, r, tmp;
+  size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
+};
+
+class HeatGrid {
+ public:
+  HeatGrid(int nx, int ny, int nz, Real h);
+
+  // Per-node state and material (numpy views in Python). q and q_rate hold 3 values per node.
+  std::vector<Real> T, T_rate, q, q_rate;
+  std::vector<Real> rho_c, k, ft, tau, source, h_conv, T_amb;
+  std::vector<uint8_t> active, fixed;
+
+  Gs4First params;
+  Real tol = Real(1e-10);
+  int max_iter = 200;
+  std::vector<Real> residual_history;  // relative residual after each PCG iteration of the last solve
+
+  // Consistent starting rates T'_0 = f(T_0, q_0), q'_0 = g(T_0, q_0) (q is set to its Fourier value
+  // on faces with tau = 0, where it is algebraic).
+  void init_rates();
+  // One GS4-I step; throws std::invalid_argument on bad input. A solve that hits max_iter still
+  // updates the state and reports converged = false.
+  HeatSolveInfo step(Real dt);
+  // The elliptic system of the last step (or of a fresh build at dt) applied to x / solved for b:
+  // for tests against a direct sparse solve.
+  std::vector<Real> apply(const std::vector<Real>& x);
+  HeatSolveInfo solve(const std::vector<Real>& b, std::vector<Real>& x);
+  std::vector<Real> last_rhs() const { return rhs_; }
+  void prepare(Real dt);  // validates and builds the system for step size dt (step() calls it)
+  Real total_heat() const;  // sum of rho c T h^3 over active nodes
+  int num_levels() const { return int(levels_.size()); }
+  int dim(int d) const { return n_[d]; }
+  Real spacing() const { return h_; }
+  size_t size() const { return size_t(n_[0]) * n_[1] * n_[2]; }
+
+ private:
+  int n_[3];
+  Real h_;
+  HeatStepCoeffs c_{};
+  std::vector<Real> Tp_, keff_, qstar_, rhs_, z_, p_, Ap_;
+  std::vector<HeatLevel> levels_;
+
+  void validate(Real dt) const;
+  void face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf) const;
+  void build_fine();
+  void build_hierarchy();
+  void apply_level(const HeatLevel& L, const std::vector<Real>& x, std::vector<Real>& y) const;
+  void jacobi(HeatLevel& L) const;
+  void gauss_seidel(HeatLevel& L, const std::vector<int>& nodes, bool forward) const;
+  void vcycle(size_t l);
+  void precondition(const std::vector<Real>& r, std::vector<Real>& z);
+};
+
+}  // namespace rheompm
