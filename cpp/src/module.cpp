@@ -7,6 +7,7 @@ void bind_gs4(nb::module_& m);
 void bind_viscosity(nb::module_& m);
 void bind_mpm(nb::module_& m);
 void bind_heat(nb::module_& m);
+void bind_geometry(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "rheompm C++ core";
@@ -19,4 +20,5 @@ NB_MODULE(_core, m) {
   bind_viscosity(m);
   bind_mpm(m);
   bind_heat(m);
+  bind_geometry(m);
 }

@@ -1,4 +1,4 @@
-"""Turning bodies (box, sphere, cylinder) into particles on a regular sub-lattice of the grid."""
+"""Turning bodies (box, sphere, cylinder, mesh) into particles on a regular sub-lattice of the grid."""
 from __future__ import annotations
 
 import numpy as np
@@ -43,6 +43,13 @@ def sample_body(shape: str, params: dict, dx: float, particles_per_cell: int, or
         pts = lattice_in_box(center - half, center + half, dx, per_axis, origin)
         radial = np.delete(pts - center, axis, axis=1)
         pts = pts[np.sum(radial**2, axis=1) <= r * r]
+    elif shape == "mesh":
+        from .mesh import inside, load_mesh, placed_vertices
+
+        mesh = load_mesh(params["path"])
+        vertices = placed_vertices(mesh, params["scale"], params["rotation"], center)
+        pts = lattice_in_box(vertices.min(axis=0), vertices.max(axis=0), dx, per_axis, origin)
+        pts = pts[inside(vertices, mesh.faces, pts)]
     else:
         raise ValueError(f"unknown body shape {shape!r}")
     return pts, (dx / per_axis) ** 3

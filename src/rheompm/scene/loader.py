@@ -50,10 +50,11 @@ def _flatten(tree: dict, prefix: tuple = ()):
             yield path, value
 
 
-def scene_from_dict(data: dict, source: str = "scene") -> Scene:
-    """Validate a scene given as plain data (as parsed from TOML). ``source`` names it in messages."""
+def scene_from_dict(data: dict, source: str = "scene", base_dir: str | os.PathLike = ".") -> Scene:
+    """Validate a scene given as plain data (as parsed from TOML). ``source`` names it in messages;
+    relative mesh paths are resolved against ``base_dir``."""
     try:
-        scene = Scene.model_validate(data)
+        scene = Scene.model_validate(data, context={"base_dir": base_dir})
     except ValidationError as err:
         problems = format_validation_error(err)
     else:
@@ -81,4 +82,4 @@ def load_scene(path: str | os.PathLike, overrides: dict | None = None) -> Scene:
         raise InputError(f"{path}: not UTF-8 text ({err.reason} at byte {err.start})") from None
     if overrides:
         data = apply_overrides(data, overrides)
-    return scene_from_dict(data, source=str(path))
+    return scene_from_dict(data, source=str(path), base_dir=os.path.dirname(os.path.abspath(path)))

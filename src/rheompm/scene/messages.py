@@ -86,7 +86,7 @@ def format_error(error: dict) -> str:
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         shape = value.get("shape") if isinstance(value, dict) else None
         got = "is missing" if shape is None else f"= {shape!r} is not a known shape"
-        return f"{path}.shape {got}; allowed: 'box', 'sphere', 'cylinder'"
+        return f"{path}.shape {got}; allowed: 'box', 'sphere', 'cylinder', 'mesh'"
     if kind == "literal_error" and isinstance(value, str):
         allowed = re.findall(r"'([^']*)'", error["ctx"]["expected"])
         close = difflib.get_close_matches(value, allowed, n=1, cutoff=0.6)

@@ -4,9 +4,13 @@ every field; keep the two in step."""
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+
+from ..errors import InputError
 
 # strict: a TOML string "1.0" is not silently accepted as a number; ints are still accepted as floats.
 # allow_inf_nan=False: TOML has inf/nan literals, and no scene quantity may be non-finite.
@@ -149,7 +153,41 @@ class Cylinder(_Body):
         return [c - h for c, h in zip(self.center, half)], [c + h for c, h in zip(self.center, half)]
 
 
-Body = Annotated[Union[Box, Sphere, Cylinder], Field(discriminator="shape")]
+def _uniform_scale(value):
+    # A single number scales all axes alike; bool is an int in Python but no scale.
+    return [value] * 3 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+
+
+class MeshBody(_Body):
+    """A triangle mesh file (OBJ, STL, PLY) filled by the winding number (rheompm/mesh.py)."""
+
+    shape: Literal["mesh"]
+    path: Annotated[str, Field(min_length=1)]
+    scale: Annotated[PositiveVec3, BeforeValidator(_uniform_scale)] = [1.0, 1.0, 1.0]
+    rotation: Vec3 = [0.0, 0.0, 0.0]  # degrees about x, then y, then z (fixed axes)
+
+    @field_validator("path")
+    @classmethod
+    def _readable_solid_mesh(cls, path: str, info: ValidationInfo) -> str:
+        """Resolve a relative path against the scene file's directory (the ``base_dir`` context of
+        load_scene) and read the mesh now, so that a bad file is reported with the other problems."""
+        from ..mesh import load_mesh
+
+        resolved = Path((info.context or {}).get("base_dir", "."), os.path.expanduser(path)).absolute()
+        try:
+            load_mesh(resolved)
+        except InputError as err:
+            raise ValueError(f"{path!r}: {err}") from None
+        return str(resolved)
+
+    def bounds(self) -> tuple[list[float], list[float]]:
+        from ..mesh import load_mesh, placed_vertices
+
+        v = placed_vertices(load_mesh(self.path), self.scale, self.rotation, self.center)
+        return v.min(axis=0).tolist(), v.max(axis=0).tolist()
+
+
+Body = Annotated[Union[Box, Sphere, Cylinder, MeshBody], Field(discriminator="shape")]
 
 
 class Wall(Section):
