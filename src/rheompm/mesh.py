@@ -50,11 +50,11 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     try:
         stat = path.stat()
     except FileNotFoundError:
-        raise InputError(f"no such file: {path}") from None
+        raise InputError(f"{path}: no such file") from None
     except OSError as err:
-        raise InputError(f"cannot read {path}: {err.strerror}") from None
+        raise InputError(f"{path}: {err.strerror}") from None
     if not path.is_file():
-        raise InputError(f"{path} is not a file")
+        raise InputError(f"{path}: not a file")
     return _read(str(path.resolve()), stat.st_size, stat.st_mtime_ns)
 
 
@@ -65,21 +65,21 @@ def _read(path: str, size: int, mtime_ns: int) -> Mesh:
     try:
         loaded = trimesh.load(path, force="mesh")
     except Exception as err:  # trimesh raises many types for unknown formats and corrupt files
-        raise InputError(f"cannot read a triangle mesh (OBJ, STL, PLY) from {path}: {err}") from None
+        raise InputError(f"{path}: cannot read a triangle mesh (OBJ, STL, PLY): {err}") from None
     faces = getattr(loaded, "faces", None)
     if not isinstance(loaded, trimesh.Trimesh) or faces is None or len(faces) == 0:
-        raise InputError(f"{path} holds no triangles (OBJ, STL or PLY triangle mesh expected)")
+        raise InputError(f"{path}: holds no triangles (an OBJ, STL or PLY triangle mesh expected)")
     vertices = np.array(loaded.vertices, dtype=np.float64)
     faces = np.array(loaded.faces, dtype=np.int64)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     extent = hi - lo
     if not np.all(np.isfinite(extent)) or np.any(extent <= 1e-9 * max(float(extent.max()), 1e-300)):
         flat = "xyz"[int(np.argmin(extent))] if np.all(np.isfinite(extent)) else "?"
-        raise InputError(f"{path} is flat (no extent along {flat}): a mesh body must enclose a volume")
+        raise InputError(f"{path}: flat (no extent along {flat}); a mesh body must enclose a volume")
     axes = [np.linspace(lo[a], hi[a], _PROBE_POINTS) for a in range(3)]
     probe = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     if np.abs(winding_numbers(vertices, faces, probe)).max() < _SOLID_W:
-        raise InputError(f"{path} encloses no volume (its winding number stays below {_SOLID_W}): "
+        raise InputError(f"{path}: encloses no volume (its winding number stays below {_SOLID_W}); "
                          "a mesh body must be a closed surface; small holes are allowed")
     vertices.setflags(write=False)
     faces.setflags(write=False)

@@ -176,8 +176,8 @@ class MeshBody(_Body):
         resolved = Path((info.context or {}).get("base_dir", "."), os.path.expanduser(path)).absolute()
         try:
             load_mesh(resolved)
-        except InputError as err:
-            raise ValueError(f"{path!r}: {err}") from None
+        except InputError as err:  # its message starts with the resolved path
+            raise ValueError(str(err)) from None
         return str(resolved)
 
     def bounds(self) -> tuple[list[float], list[float]]:
