@@ -18,7 +18,7 @@ from ..errors import InputError
 from ..io import atomic_path, atomic_write
 from ..io.run_info import run_info
 from ..scene import apply_overrides, scene_from_dict
-from ..scene_library import shipped_scene
+from ..scene_library import scenes_dir, shipped_scene
 from ..simulation import Simulation
 
 if sys.version_info >= (3, 11):
@@ -40,7 +40,8 @@ def load_scene_dict(name: str, overrides: dict | None = None, material: dict | N
 def make_simulation(data: dict, source: str = "study") -> Simulation:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # preset warnings (e.g. alpha outside 0..1) are the scene's business
-        return Simulation.from_scene(scene_from_dict(data, source))
+        # Study scenes are shipped scenes or generated ones without files: relative mesh paths are scenes/'s.
+        return Simulation.from_scene(scene_from_dict(data, source, base_dir=scenes_dir()))
 
 
 def finite(value):
