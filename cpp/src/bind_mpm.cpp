@@ -7,6 +7,7 @@
 #include <nanobind/stl/array.h>
 
 #include <array>
+#include <cmath>
 #include <stdexcept>
 
 #include <omp.h>
@@ -42,6 +43,33 @@ Material material_from_dict(const nb::dict& d) {
   m.eos.rho0 = get(d, "rho0");
   m.eos.c0 = get(d, "c0");
   m.eos.gamma = get(d, "gamma");
+  if (d.contains("thermal")) {
+    const nb::dict t = nb::cast<nb::dict>(d["thermal"]);
+    ThermalMaterial& th = m.thermal;
+    th.k = get(t, "k");
+    th.c = get(t, "c");
+    th.ft = get(t, "ft");
+    th.tau = get(t, "tau");
+    th.has_solid = nb::cast<bool>(t["has_solid"]);
+    th.melting_point = get(t, "melting_point");
+    th.shear_modulus = get(t, "shear_modulus");
+    th.law = static_cast<int>(get(t, "law"));
+    const auto table_T = nb::cast<std::vector<Real>>(t["table_T"]);
+    const auto table_mu = nb::cast<std::vector<Real>>(t["table_mu"]);
+    if (table_T.size() != table_mu.size() || table_T.size() > size_t(kMaxTablePoints))
+      throw std::invalid_argument("viscosity table: T and mu need the same length, at most 16 points");
+    th.table_size = int(table_T.size());
+    for (size_t i = 0; i < table_T.size(); ++i) {
+      th.table_T[i] = table_T[i];
+      th.table_log_mu[i] = std::log(table_mu[i]);
+    }
+    th.D1 = get(t, "D1");
+    th.A1 = get(t, "A1");
+    th.A2 = get(t, "A2");
+    th.T_star = get(t, "T_star");
+    th.tau_star = get(t, "tau_star");
+    th.one_minus_n = get(t, "one_minus_n");
+  }
   return m;
 }
 
@@ -55,6 +83,10 @@ Boundary boundary_from_dict(const nb::dict& d) {
   }
   b.type = nb::cast<int>(d["type"]);
   b.friction = nb::cast<Real>(d["friction"]);
+  if (d.contains("temperature")) {
+    b.has_temperature = true;
+    b.temperature = nb::cast<Real>(d["temperature"]);
+  }
   return b;
 }
 
@@ -67,6 +99,7 @@ nb::dict report_dict(const StepReport& r) {
   d["min_J"] = r.min_J;
   d["max_sound_speed"] = r.max_sound_speed;
   d["clamped"] = r.clamped;
+  d["heat_iterations"] = r.heat_iterations;
   return d;
 }
 
@@ -87,7 +120,7 @@ void bind_mpm(nb::module_& root) {
           "__init__",
           [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,
              const Gs4First& stress, Real flip, std::array<Real, 3> gravity, int density_mode, nb::list materials,
-             nb::list boundaries) {
+             nb::list boundaries, nb::object thermal) {
             GridSpec grid;
             SolverParams params;
             for (int a = 0; a < 3; ++a) {
@@ -100,6 +133,16 @@ void bind_mpm(nb::module_& root) {
             params.stress = stress;
             params.flip = flip;
             params.density_mode = density_mode;
+            if (!thermal.is_none()) {  // {heat: Gs4First, surface_h, ambient_T, flip, tol, max_iter}
+              const nb::dict t = nb::cast<nb::dict>(thermal);
+              params.thermal = true;
+              params.heat = nb::cast<Gs4First>(t["heat"]);
+              params.surface_h = nb::cast<Real>(t["surface_h"]);
+              params.ambient_T = nb::cast<Real>(t["ambient_T"]);
+              params.heat_tol = nb::cast<Real>(t["tol"]);
+              params.heat_flip = nb::cast<Real>(t["flip"]);
+              params.heat_max_iter = nb::cast<int>(t["max_iter"]);
+            }
             std::vector<Material> mats;
             for (nb::handle h : materials) mats.push_back(material_from_dict(nb::cast<nb::dict>(h)));
             std::vector<Boundary> walls;
@@ -108,7 +151,7 @@ void bind_mpm(nb::module_& root) {
           },
           nb::arg("origin"), nb::arg("size"), nb::arg("dx"), nb::arg("dynamics"), nb::arg("stress"),
           nb::arg("flip"), nb::arg("gravity"), nb::arg("density_mode"), nb::arg("materials"),
-          nb::arg("boundaries"))
+          nb::arg("boundaries"), nb::arg("thermal") = nb::none())
       .def("resize", [](Solver& s, size_t n) { s.particles.resize(n); }, nb::arg("n"),
            "Resize the particle arrays (invalidates views obtained before).")
       .def_prop_ro("num_particles", [](const Solver& s) { return s.particles.size(); })
@@ -150,7 +193,7 @@ void bind_mpm(nb::module_& root) {
       RHEOMPM_VIEW(x, 3) RHEOMPM_VIEW(v, 3) RHEOMPM_VIEW(a, 3) RHEOMPM_VIEW(F, 9) RHEOMPM_VIEW(sigma_nl, 6)
           RHEOMPM_VIEW(sigma_nl_rate, 6) RHEOMPM_VIEW(sigma_l, 6) RHEOMPM_VIEW(mass, 1) RHEOMPM_VIEW(volume0, 1)
               RHEOMPM_VIEW(J, 1) RHEOMPM_VIEW(pressure, 1) RHEOMPM_VIEW(density, 1)
-                  RHEOMPM_VIEW(density_rate, 1) RHEOMPM_VIEW(material, 1) RHEOMPM_VIEW(id, 1)
+                  RHEOMPM_VIEW(density_rate, 1) RHEOMPM_VIEW(T, 1) RHEOMPM_VIEW(T_rate, 1) RHEOMPM_VIEW(material, 1) RHEOMPM_VIEW(id, 1)
       .def_rw("steps", &Solver::steps, "steps taken (decides when particles are reordered)");
 #undef RHEOMPM_VIEW
 }

@@ -28,7 +28,7 @@ struct PhaseTimer {
   PhaseTimer(std::vector<double>& a, int p) : acc(a), phase(p), t0(omp_get_wtime()) {}
   ~PhaseTimer() { acc[phase] += omp_get_wtime() - t0; }
 };
-enum Phase { kPredict, kSort, kP2G, kNormalize, kStress, kGridUpdate, kBoundaries, kG2P, kCollide, kNumPhases };
+enum Phase { kPredict, kSort, kP2G, kNormalize, kStress, kHeat, kGridUpdate, kBoundaries, kG2P, kCollide, kNumPhases };
 }  // namespace
 
 void Particles::resize(size_t n) {
@@ -45,6 +45,8 @@ void Particles::resize(size_t n) {
   pressure.resize(n);
   density.resize(n);
   density_rate.resize(n);
+  T.resize(n);
+  T_rate.resize(n);
   material.resize(n);
   id.resize(n);
 }
@@ -76,13 +78,15 @@ void Particles::permute(const std::vector<uint32_t>& order) {
   permute_array(pressure, order, 1, scratch_reals_);
   permute_array(density, order, 1, scratch_reals_);
   permute_array(density_rate, order, 1, scratch_reals_);
+  permute_array(T, order, 1, scratch_reals_);
+  permute_array(T_rate, order, 1, scratch_reals_);
   permute_array(material, order, 1, scratch_ints_);
   permute_array(id, order, 1, scratch_ids_);
 }
 
 const std::vector<std::string>& Solver::phase_names() {
   static const std::vector<std::string> names = {"predict", "sort", "p2g", "normalize", "stress",
-                                                 "grid_update", "boundaries", "g2p", "collide"};
+                                                 "heat_solve", "grid_update", "boundaries", "g2p", "collide"};
   return names;
 }
 
@@ -118,6 +122,12 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
       }
   block_start_.resize(size_t(blocks_[0]) * blocks_[1] * blocks_[2] + 1);
   phase_seconds_.assign(kNumPhases, 0.0);
+  if (params.thermal) {
+    heat_ = std::make_unique<HeatGrid>(n_[0], n_[1], n_[2], grid.dx);
+    heat_->params = params.heat;
+    heat_->tol = params.heat_tol;
+    heat_->max_iter = params.heat_max_iter;
+  }
 }
 
 void Solver::reset_timers() { std::fill(phase_seconds_.begin(), phase_seconds_.end(), 0.0); }
@@ -262,6 +272,95 @@ void Solver::p2g() {
         }
       }
   });
+  if (heat_) p2g_heat();
+}
+
+// Heat sums with the weight w m c (eq. 31 weights by m; with one c per material the two agree, and
+// m c makes sum_i rho_c_i T_i h^3 equal sum_p m_p c_p T_p exactly, so the transfers conserve heat).
+void Solver::p2g_heat() {
+  HeatGrid& h = *heat_;
+  for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.q, &h.q_rate})
+    std::fill(a->begin(), a->end(), Real(0));
+  for_each_block_colored([&](uint32_t p) {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
+    const Real mc = particles.mass[p] * tm.c, T = particles.T[p], rate = particles.T_rate[p];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k] * mc;
+          h.rho_c[idx] += w;
+          h.T[idx] += w * T;
+          h.T_rate[idx] += w * rate;
+          h.k[idx] += w * tm.k;
+          h.ft[idx] += w * tm.ft;
+          h.tau[idx] += w * tm.tau;
+        }
+  });
+}
+
+// Normalized nodal T, T' and material; nodes with heat capacity are active (the rest insulate);
+// active nodes of a fixed-temperature wall hold its T (Dirichlet); faces of active nodes towards
+// empty nodes lose heat by convection when surface_h > 0.
+void Solver::heat_grid_from_particles() {
+  HeatGrid& h = *heat_;
+  const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
+  const int64_t nn = int64_t(h.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < nn; ++i) {
+    const Real mc = h.rho_c[i];
+    h.active[i] = mc > 0;
+    h.fixed[i] = 0;
+    if (!(mc > 0)) {
+      h.rho_c[i] = 1;  // unused: inactive nodes are not in the system
+      h.ft[i] = 1;
+      continue;
+    }
+    const Real inv = 1 / mc;
+    h.T[i] *= inv;
+    h.T_rate[i] *= inv;
+    h.k[i] *= inv;
+    h.ft[i] = std::min(Real(1), h.ft[i] * inv);
+    h.tau[i] *= inv;
+    h.rho_c[i] = mc * inv_vol;
+    if (const int b = constrained_[i]; b && boundaries_[b - 1].has_temperature) {
+      h.fixed[i] = 1;
+      h.T[i] = boundaries_[b - 1].temperature;
+      h.T_rate[i] = 0;
+    }
+  }
+  const int64_t sx = int64_t(n_[1]) * n_[2], sy = n_[2];
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < nn; ++i) {
+    h.h_conv[i] = 0;
+    h.T_amb[i] = params.ambient_T;
+    if (!(params.surface_h > 0) || !h.active[i]) continue;
+    const int c[3] = {int(i / sx), int((i / sy) % n_[1]), int(i % n_[2])};
+    const int64_t stride[3] = {sx, sy, 1};
+    int open = 0;
+    for (int d = 0; d < 3; ++d) {
+      open += c[d] > 0 && !h.active[i - stride[d]];
+      open += c[d] + 1 < n_[d] && !h.active[i + stride[d]];
+    }
+    h.h_conv[i] = open * params.surface_h;
+  }
+}
+
+// ---- phase: the semi-implicit GS4-I C-F heat solve on the nodes (sec. 6.1.2, docs/heat.md) ------
+void Solver::solve_heat(Real dt, StepReport& report) {
+  PhaseTimer timer(phase_seconds_, kHeat);
+  heat_grid_from_particles();
+  heat_rate0_ = heat_->T_rate;
+  const HeatSolveInfo info = heat_->step(dt);
+  report.heat_iterations = info.iterations;
+  if (!info.converged) {
+    report.ok = false;
+    report.quantity = "T (the heat solve did not converge: " + std::to_string(info.iterations) +
+                      " iterations, relative residual " + std::to_string(info.residual) + ")";
+  }
 }
 
 // ---- phase: momentum sums to nodal v^n, a^n, and the predicted v~ ------------------------------
@@ -287,14 +386,25 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
   const Gs4First& gs = params.stress;
   const bool density_from_J = params.density_mode == kDensityFromJ;
   const Real c_x1 = g.W1L1 * dt, c_x2 = g.W2L2 * dt * dt;
+  const HeatStepCoeffs heat_coeffs = heat_step_coeffs(params.heat, dt);
   int64_t bad = std::numeric_limits<int64_t>::max();
   std::string bad_what;
+  const auto F_of = [&](size_t p) {
+    Mat3 F;
+    for (int e = 0; e < 9; ++e) F.m[e] = particles.F[9 * p + e];
+    return F;
+  };
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Material& mat = materials_[particles.material[p]];
+    // The temperature at t_{n+W1} (eq. 30) decides the phase and the viscosity.
+    const Real T_pred = heat_ ? heat_predict(heat_coeffs, particles.T[p], particles.T_rate[p]) : Real(0);
+    const bool solid = heat_ && is_solid(mat.thermal, T_pred);
     // Velocity gradient at t_{n+W1} (of v~_i = v_i + W1L4 dt a_i) and, when the density comes from
-    // J, the gradient of the displacement to x~ (W1L1 dt v_i + W2L2 dt^2 a_i).
+    // J or the particle is solid, the gradient of the displacement to x~ (W1L1 dt v_i + W2L2 dt^2 a_i).
+    const bool need_dF = density_from_J || solid;
     Mat3 Lpred = zero3(), dF = zero3();
     Real gws[27][3];  // weight gradients, reused by the force scatter below
     for (int i = 0; i < 3; ++i)
@@ -309,14 +419,13 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
           gw[2] = wij * s.dw[2][k];
           for (int r = 0; r < 3; ++r) {
             for (int c = 0; c < 3; ++c) Lpred(r, c) += n.v_pred[r] * gw[c];
-            if (density_from_J) {
+            if (need_dF) {
               const Real ut = c_x1 * n.v[r] + c_x2 * n.a[r];
               for (int c = 0; c < 3; ++c) dF(r, c) += ut * gw[c];
             }
           }
         }
       }
-    const Material& mat = materials_[particles.material[p]];
     Real rho_pred;
     if (!density_from_J) {
       const Real div_v = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);
@@ -330,9 +439,17 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       rho_pred = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
     }
     const Real pressure = tait_pressure(mat.eos, rho_pred);
-    const Sym3 sl = local_viscous_stress(mat.viscosity, sym_part(Lpred));
+    const Sym3 D = sym_part(Lpred);
+    ViscosityParams visc = mat.viscosity;
+    if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
+      // mu(T~) scales the whole viscosity; G0 with it, so the relaxation time lambda_b is kept.
+      const Real ratio = thermal_viscosity(mat.thermal, visc.mu, T_pred, shear_rate(D)) / visc.mu;
+      visc.mu *= ratio;
+      visc.g0 *= ratio;
+    }
+    const Sym3 sl = local_viscous_stress(visc, D);
     Sym3 snl = zero_sym();
-    if (has_nonlocal_stress(mat.viscosity)) {
+    if (has_nonlocal_stress(visc)) {
       Sym3 s_n, r_n;
       for (int c = 0; c < 6; ++c) {
         s_n.s[c] = particles.sigma_nl[6 * p + c];
@@ -340,7 +457,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       }
       snl = gs4_predict(gs, s_n, r_n, dt);
       Sym3 rate;
-      const int status = nonlocal_stress_rate(mat.viscosity, snl, Lpred, rate);
+      const int status = nonlocal_stress_rate(visc, snl, Lpred, rate);
       if (status != kStressOk) {
 #pragma omp critical(rheompm_bad_stress)
         if (int64_t(p) < bad) {
@@ -359,10 +476,15 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
         particles.sigma_nl_rate[6 * p + c] = r_n.s[c];
       }
     }
-    for (int c = 0; c < 6; ++c) particles.sigma_l[6 * p + c] = sl.s[c];
+    // Cauchy stress at t_{n+W1} (eqs. 15, 35): fluid -p I + sigma_L + sigma_NL, or the neo-Hookean
+    // solid G J~^(-5/3) B~' - p I from F~ = (I + dF) F_n (eq. 32). sigma_l keeps the deviatoric part
+    // that acts (for the outputs).
+    const Sym3 dev = solid ? neo_hookean_deviatoric(matmul(identity3() + dF, F_of(p)), mat.thermal.shear_modulus)
+                           : sl;
+    for (int c = 0; c < 6; ++c) particles.sigma_l[6 * p + c] = dev.s[c];
     particles.pressure[p] = pressure;
-    // Cauchy stress at t_{n+W1}; force f_i = -sum_p V_p sigma grad w with V_p = m_p / rho~_p.
-    Sym3 sigma = sl + snl;
+    // Force f_i = -sum_p V_p sigma grad w with V_p = m_p / rho~_p.
+    Sym3 sigma = solid ? dev : sl + snl;
     sigma.s[0] -= pressure;
     sigma.s[1] -= pressure;
     sigma.s[2] -= pressure;
@@ -504,11 +626,21 @@ void Solver::g2p(Real dt, StepReport& report) {
     }
     Mat3 Fn;
     for (int e = 0; e < 9; ++e) Fn.m[e] = particles.F[9 * p + e];
-    const Mat3 F1 = matmul(identity3() + dF, Fn);
-    for (int e = 0; e < 9; ++e) particles.F[9 * p + e] = F1.m[e];
+    Mat3 F1 = matmul(identity3() + dF, Fn);
     const Real J = det3(F1);
-    particles.J[p] = J;
     const Material& mat = materials_[particles.material[p]];
+    if (heat_) {
+      g2p_heat(p, s, dt);
+      // A fluid particle of a material that can solidify keeps only the volume part of F, so that
+      // it solidifies stress-free (docs/derivations.md, "Thermal coupling and phase change").
+      if (mat.thermal.has_solid && !is_solid(mat.thermal, particles.T[p]) && J > 0) {
+        const Real iso = std::cbrt(J);
+        F1 = zero3();
+        F1(0, 0) = F1(1, 1) = F1(2, 2) = iso;
+      }
+    }
+    for (int e = 0; e < 9; ++e) particles.F[9 * p + e] = F1.m[e];
+    particles.J[p] = J;
     if (params.density_mode == kDensityFromJ) particles.density[p] = mat.eos.rho0 / J;
     finite = finite && std::isfinite(J) && J > 0;
     if (!finite) bad = std::min(bad, p);
@@ -526,6 +658,29 @@ void Solver::g2p(Real dt, StepReport& report) {
     report.quantity = (std::isfinite(J) && !(J > 0)) ? "J (volume ratio <= 0: the particle inverted)"
                                                       : "x/v/a (non-finite position, velocity or acceleration)";
   }
+}
+
+// T and T' of particle p from the solved nodes, PIC/FLIP blended like v and a (eqs. 42-44):
+//   PIC  T' = sum w T'_i^{n+1},  T = sum w T_i^{n+1}
+//   FLIP T' = T'_p + sum w dT'_i,  T = T_p + l4 dt T'_p + l5 dt sum w dT'_i   (dT'_i the nodal increment)
+void Solver::g2p_heat(size_t p, const Stencil& s, Real dt) {
+  const HeatGrid& h = *heat_;
+  const HeatStepCoeffs c = heat_step_coeffs(params.heat, dt);
+  Real T = 0, rate = 0, d_rate = 0;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k) {
+        const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+        const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
+        T += w * h.T[idx];
+        rate += w * h.T_rate[idx];
+        d_rate += w * (h.T_rate[idx] - heat_rate0_[idx]);
+      }
+  const Real alpha = params.heat_flip;
+  Real& Tp = particles.T[p];
+  Real& rp = particles.T_rate[p];
+  Tp = (1 - alpha) * T + alpha * (Tp + c.l4dt * rp + c.l5dt * d_rate);
+  rp = (1 - alpha) * rate + alpha * (rp + d_rate);
 }
 
 // ---- phase: keep particles inside the domain; count the clamps ---------------------------------
@@ -595,6 +750,23 @@ StepReport Solver::initialize_rates() {
         }
     for (int r = 0; r < 3; ++r) particles.a[3 * p + r] = acc[r];
   }
+  if (heat_) {  // T'_0 = the grid's consistent rate, interpolated (the PIC part of eq. 42)
+    heat_grid_from_particles();
+    heat_->init_rates();
+#pragma omp parallel for schedule(static)
+    for (int64_t p = 0; p < np; ++p) {
+      Real X[3];
+      for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+      const Stencil s = quadratic_stencil(X, inv_dx_);
+      Real rate = 0;
+      for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+          for (int k = 0; k < 3; ++k)
+            rate += s.w[0][i] * s.w[1][j] * s.w[2][k] *
+                    heat_->T_rate[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+      particles.T_rate[p] = rate;
+    }
+  }
   return report;
 }
 
@@ -616,6 +788,10 @@ StepReport Solver::step(Real dt) {
   normalize_grid(dt);
   stress_and_force(dt, report);
   if (!report.ok) return report;
+  if (heat_) {
+    solve_heat(dt, report);
+    if (!report.ok) return report;
+  }
   grid_update(dt);
   apply_boundaries(dt);
   prepare_transfer_back(dt);

@@ -4,12 +4,16 @@
 #pragma once
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "rheompm/eos.hpp"
 #include "rheompm/gs4.hpp"
+#include "heat_grid.hpp"
+#include "rheompm/bspline.hpp"
 #include "rheompm/mat3.hpp"
+#include "rheompm/thermal.hpp"
 #include "rheompm/viscosity.hpp"
 
 namespace rheompm {
@@ -22,6 +26,7 @@ struct Particles {
   std::vector<Real> sigma_l;                       // 6, local viscous stress at the last step
   std::vector<Real> mass, volume0, J, pressure;    // 1 per particle
   std::vector<Real> density, density_rate;         // 1, used when density comes from continuity
+  std::vector<Real> T, T_rate;                     // 1, temperature and its rate (thermal scenes)
   std::vector<int32_t> material;                   // index into the material table
   std::vector<int64_t> id;                         // stable particle id (arrays are reordered)
   size_t size() const { return mass.size(); }
@@ -37,6 +42,7 @@ struct Particles {
 struct Material {
   ViscosityParams viscosity;
   EosParams eos;
+  ThermalMaterial thermal;
 };
 
 enum WallType : int { kSticky = 0, kSlip = 1, kSeparate = 2 };
@@ -47,6 +53,8 @@ struct Boundary {
   Real normal[3];  // unit, pointing into the liquid
   int type;
   Real friction;
+  bool has_temperature = false;  // a fixed-temperature wall (hot pan, cold bed)
+  Real temperature = 0;
 };
 
 struct GridSpec {
@@ -63,6 +71,14 @@ struct SolverParams {
   Real flip;            // FLIP fraction in [0, 1]
   Real gravity[3];
   int density_mode;
+  // Heat transfer (off unless a scene enables it): GS4-I parameters of the semi-implicit solve and
+  // the convective free surface -k dT/dn = h (T - T_ambient) (h = 0: insulated).
+  bool thermal = false;
+  Gs4First heat;
+  Real surface_h = 0, ambient_T = 0;
+  Real heat_flip = 1;  // FLIP fraction of the T, T' transfer (docs/derivations.md: PIC smooths T every step)
+  Real heat_tol = Real(1e-10);
+  int heat_max_iter = 200;
 };
 
 // What one step measured; failure fields are set when ok == false.
@@ -74,6 +90,7 @@ struct StepReport {
   Real min_J = 1;
   Real max_sound_speed = 0;
   int64_t clamped = 0;
+  int heat_iterations = 0;  // PCG iterations of the heat solve (thermal scenes)
 };
 
 class Solver {
@@ -118,6 +135,12 @@ class Solver {
   void prepare_transfer_back(Real dt);
   void g2p(Real dt, StepReport& report);
   void clamp_to_domain(StepReport& report);
+  // Thermal coupling (sec. 6.1.2): P2G of m c, m c T, m c T' and the nodal material into heat_,
+  // the nodal boundary conditions and the solve; G2P with the PIC/FLIP blend (eqs. 42-44).
+  void p2g_heat();
+  void heat_grid_from_particles();
+  void solve_heat(Real dt, StepReport& report);
+  void g2p_heat(size_t p, const Stencil& s, Real dt);
 
   template <class Body>
   void for_each_block_colored(Body&& body);
@@ -158,6 +181,9 @@ class Solver {
   std::vector<uint32_t> block_start_;  // offsets into order_, one past the end for the last block
   std::vector<double> phase_seconds_;
   bool initializing_ = false;
+
+  std::unique_ptr<HeatGrid> heat_;     // on the MPM nodes; only in thermal scenes
+  std::vector<Real> heat_rate0_;       // nodal T' before the solve (for the FLIP increments)
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
 };

@@ -34,7 +34,7 @@ def bench_model(model_name: str, particles: int) -> Model:
     from .model import BodyModel
 
     body = BodyModel("box", dict(center=[0.5, 0.25 + 0.05, 0.5], size=[block, block, block]), 0, 8, (0.0, 0.0, 0.0))
-    walls = box_walls((0, 0, 0), (1, 1, 1), {f"{a}_{s}": ("separate", 0.0) for a in "xyz" for s in ("min", "max")})
+    walls = box_walls((0, 0, 0), (1, 1, 1), {f"{a}_{s}": ("separate", 0.0, None) for a in "xyz" for s in ("min", "max")})
     return Model(
         origin=(0.0, 0.0, 0.0), size=(1.0, 1.0, 1.0), dx=dx, gravity=(0.0, -9.81, 0.0), scheme="explicit-gs4",
         rho_inf=0.5, rho_inf_s=0.5, design="designed", flip=0.95, cfl=0.5, max_dt=0.0, density_mode="continuity",

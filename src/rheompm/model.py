@@ -30,6 +30,11 @@ class MaterialModel:
     density: float
     sound_speed: float
     gamma: float = 7.0
+    thermal: dict | None = None  # the core's thermal material (k, c, ft, tau, phase, mu(T)); None: no heat
+
+    @property
+    def solid_shear_modulus(self) -> float:
+        return self.thermal["shear_modulus"] if self.thermal and self.thermal["has_solid"] else 0.0
 
     @property
     def nonlocal_(self) -> bool:
@@ -40,6 +45,7 @@ class MaterialModel:
             model=MODEL_CODES[self.model], mu=self.mu, fv=self.fv, lambda_b=self.lambda_b,
             lambda_0s=self.lambda_0s, alpha=self.alpha, q=self.q, g0=self.g0,
             rho0=self.density, c0=self.sound_speed, gamma=self.gamma,
+            **({"thermal": self.thermal} if self.thermal else {}),
         )
 
 
@@ -50,6 +56,7 @@ class BodyModel:
     material: int
     particles_per_cell: int
     velocity: tuple
+    temperature: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -71,6 +78,7 @@ class Model:
     materials: tuple
     bodies: tuple
     boundaries: tuple = field(default_factory=tuple)  # dicts for the core
+    thermal: dict | None = None  # surface_h, ambient_T, tol, max_iter; None: no heat transfer
 
     @property
     def num_frames(self) -> int:
@@ -87,6 +95,8 @@ class Model:
     def material_rates(self) -> MaterialRates:
         nu = max(m.fv * m.mu / m.density for m in self.materials)
         elastic = max((math.sqrt(max(m.g0, 0.0) / m.density) for m in self.materials if m.nonlocal_), default=0.0)
+        # The solid phase's shear waves (its pressure waves are the EOS's, in the sound speed).
+        elastic = max([elastic] + [math.sqrt(m.solid_shear_modulus / m.density) for m in self.materials])
         relax = min(
             (1.0 / (1.0 / m.lambda_b + 2.0 / m.lambda_0s if m.model == "xpp" else 1.0 / m.lambda_b)
              for m in self.materials if m.nonlocal_),
@@ -97,13 +107,21 @@ class Model:
     def wall_boundaries(self) -> list[dict]:
         return list(self.boundaries)
 
+    def thermal_params(self) -> dict | None:
+        """The core's thermal settings: GS4-I of the semi-implicit heat solve (the scene's rho_inf), the
+        convective free surface and the solver tolerance."""
+        if self.thermal is None:
+            return None
+        return dict(heat=gs4.first_order(self.rho_inf, self.rho_inf_s), **self.thermal)
+
 
 def box_walls(origin, size, walls: dict) -> list[dict]:
-    """Core boundary dicts for the six domain walls; walls maps 'x_min' etc. to (type, friction)."""
+    """Core boundary dicts for the six domain walls; walls maps 'x_min' etc. to (type, friction,
+    temperature or None)."""
     out = []
     for a, axis in enumerate("xyz"):
         for side in ("min", "max"):
-            kind, friction = walls[f"{axis}_{side}"]
+            kind, friction, temperature = walls[f"{axis}_{side}"]
             point = list(origin)
             normal = [0.0, 0.0, 0.0]
             if side == "min":
@@ -111,12 +129,19 @@ def box_walls(origin, size, walls: dict) -> list[dict]:
             else:
                 point[a] = origin[a] + size[a]
                 normal[a] = -1.0
-            out.append(dict(point=point, normal=normal, type=WALL_CODES[kind], friction=float(friction)))
+            out.append(_with_temperature(
+                dict(point=point, normal=normal, type=WALL_CODES[kind], friction=float(friction)), temperature))
     return out
 
 
-def ground_plane(height: float, kind: str, friction: float) -> dict:
-    return dict(point=[0.0, height, 0.0], normal=[0.0, 1.0, 0.0], type=WALL_CODES[kind], friction=float(friction))
+def ground_plane(height: float, kind: str, friction: float, temperature: float | None = None) -> dict:
+    return _with_temperature(
+        dict(point=[0.0, height, 0.0], normal=[0.0, 1.0, 0.0], type=WALL_CODES[kind], friction=float(friction)),
+        temperature)
+
+
+def _with_temperature(wall: dict, temperature: float | None) -> dict:
+    return wall if temperature is None else {**wall, "temperature": float(temperature)}
 
 
 def as_vec3(v) -> tuple:

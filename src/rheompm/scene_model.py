@@ -2,10 +2,12 @@
 that reads the scene schema on the simulation side."""
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 from .errors import InputError
 from .materials import viscosity
+from .scene.schema import Thermal
 from .model import BodyModel, MaterialModel, Model, as_vec3, box_walls, ground_plane
 
 
@@ -31,19 +33,42 @@ def material_model(index: int, material) -> MaterialModel:
     )
 
 
+VISCOSITY_LAWS = {"constant": 0, "table": 1, "cross-wlf": 2}
+
+
+def thermal_material(material) -> dict:
+    """The core's thermal material; the law's viscosity is capped at the material's mu."""
+    wlf = material.cross_wlf.model_dump() if material.cross_wlf is not None else dict(
+        D1=0.0, A1=0.0, A2=0.0, T_star=0.0, tau_star=1.0, one_minus_n=0.0)
+    table = material.viscosity_table or []
+    solid = material.melting_point is not None
+    return dict(
+        k=float(material.conductivity), c=float(material.heat_capacity), ft=float(material.F_T),
+        tau=float(material.tau), has_solid=solid, melting_point=float(material.melting_point) if solid else 0.0,
+        shear_modulus=float(material.solid_shear_modulus) if solid else 0.0,
+        law=VISCOSITY_LAWS[material.viscosity_law], table_T=[float(t) for t, _ in table],
+        table_mu=[float(mu) for _, mu in table], **{k: float(v) for k, v in wlf.items()},
+    )
+
+
 def model_from_scene(scene) -> Model:
+    thermal = scene.thermal_enabled
     materials = tuple(material_model(i, m) for i, m in enumerate(scene.materials))
+    if thermal:
+        materials = tuple(dataclasses.replace(mm, thermal=thermal_material(m)) for mm, m in zip(materials, scene.materials))
     index = {m.name: i for i, m in enumerate(scene.materials)}
     bodies = []
     for b in scene.bodies:
         params = b.model_dump(exclude={"shape", "material", "particles_per_cell", "velocity"})
-        bodies.append(BodyModel(b.shape, params, index[b.material], b.particles_per_cell, as_vec3(b.velocity)))
-    walls = {name: (getattr(scene.boundaries, name).type, getattr(scene.boundaries, name).friction)
-             for name in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")}
+        params = {k: v for k, v in params.items() if k != "temperature"}
+        bodies.append(BodyModel(b.shape, params, index[b.material], b.particles_per_cell, as_vec3(b.velocity),
+                                float(b.temperature) if thermal else 0.0))
+    walls = {name: (w.type, w.friction, w.temperature) for name in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
+             for w in [getattr(scene.boundaries, name)]}
     boundaries = box_walls(scene.domain.origin, scene.domain.size, walls)
     if scene.boundaries.ground is not None:
         g = scene.boundaries.ground
-        boundaries.insert(0, ground_plane(g.height, g.type, g.friction))
+        boundaries.insert(0, ground_plane(g.height, g.type, g.friction, g.temperature))
     s = scene.solver
     return Model(
         origin=as_vec3(scene.domain.origin), size=as_vec3(scene.domain.size), dx=float(scene.domain.cell_size),
@@ -51,4 +76,11 @@ def model_from_scene(scene) -> Model:
         design=s.gs4_design, flip=s.flip, cfl=s.cfl, max_dt=s.max_dt or 0.0, density_mode=s.density,
         frame_dt=1.0 / scene.time.fps, end_time=scene.time.end, materials=materials, bodies=tuple(bodies),
         boundaries=tuple(boundaries),
+        thermal=thermal_settings(scene.thermal or Thermal()) if thermal else None,
     )
+
+
+def thermal_settings(t) -> dict:
+    return dict(surface_h=float(t.surface_h), ambient_T=float(t.ambient_temperature), flip=float(t.flip),
+                tol=float(t.tol),
+                max_iter=int(t.max_iter))

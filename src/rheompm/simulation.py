@@ -20,7 +20,7 @@ from .timestep import stable_dt
 
 PARTICLE_ARRAYS = (
     "x", "v", "a", "F", "sigma_nl", "sigma_nl_rate", "sigma_l", "mass", "volume0", "J",
-    "pressure", "density", "density_rate", "material", "id",
+    "pressure", "density", "density_rate", "T", "T_rate", "material", "id",
 )
 
 
@@ -50,6 +50,7 @@ class Simulation:
         self.solver = _mpm.Solver(
             list(model.origin), list(model.size), model.dx, dynamics, stress, model.flip, list(model.gravity),
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
+            model.thermal_params(),
         )
         self.limits = model.step_limits()
         if min(self.limits.oscillation, self.limits.damping) == 0.0:
@@ -101,6 +102,7 @@ class Simulation:
             p["mass"][sl] = vol * mat.density
             p["density"][sl] = mat.density
             p["material"][sl] = body.material
+            p["T"][sl] = body.temperature
             start += len(pts)
         p["id"][:] = np.arange(n)
         self._set_speed_limit()
@@ -189,6 +191,23 @@ class Simulation:
         return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped)
 
     # ---- measurements ----------------------------------------------------------------------------
+    @property
+    def thermal(self) -> bool:
+        return self.model.thermal is not None
+
+    def phase(self) -> np.ndarray:
+        """I_s per particle: 1 solid (T < T_m of a material with a solid phase), 0 fluid."""
+        p = self.particles
+        tm = np.array([m.thermal["melting_point"] if m.thermal and m.thermal["has_solid"] else -np.inf
+                       for m in self.model.materials])
+        return (p["T"] < tm[p["material"]]).astype(np.int32)
+
+    def total_heat(self) -> float:
+        """sum m c T over the particles [J when T is in K and c in J/(kg K)]."""
+        p = self.particles
+        c = np.array([m.thermal["c"] if m.thermal else 0.0 for m in self.model.materials])
+        return float(np.sum(p["mass"] * c[p["material"]] * p["T"]))
+
     def diagnostics(self) -> dict:
         p = self.particles
         m, v = p["mass"], p["v"]

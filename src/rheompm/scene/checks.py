@@ -6,7 +6,7 @@ from collections import Counter
 
 from ..errors import InputError
 from ..materials import viscosity
-from .schema import Scene
+from .schema import THERMAL_ATTRIBUTES, WALL_NAMES, Scene
 
 # Bodies may touch the domain walls; allow for round-off in sums like center + size/2.
 _GEOMETRY_TOLERANCE = 1e-9
@@ -48,4 +48,57 @@ def cross_section_problems(scene: Scene) -> list[str]:
         problems.append(
             f"boundaries.ground.height = {ground.height:g}: must lie within the domain y = [{lo[1]:g}, {hi[1]:g}] m"
         )
+    return problems + thermal_problems(scene)
+
+
+def thermal_problems(scene: Scene) -> list[str]:
+    """Thermal fields are all-or-nothing: a thermal scene gives every material k and c and every body a
+    temperature; a scene without heat transfer may not use them."""
+    problems = []
+    walls = [(f"boundaries.{n}", getattr(scene.boundaries, n)) for n in WALL_NAMES]
+    if scene.boundaries.ground is not None:
+        walls.append(("boundaries.ground", scene.boundaries.ground))
+    if not scene.thermal_enabled:
+        used = [f"bodies[{i}].temperature" for i, b in enumerate(scene.bodies) if b.temperature is not None]
+        used += [f"{name}.temperature" for name, w in walls if w.temperature is not None]
+        for i, m in enumerate(scene.materials):
+            used += [f"materials[{i}].{f}" for f in ("heat_capacity", "melting_point", "solid_shear_modulus",
+                                                      "viscosity_table", "cross_wlf") if getattr(m, f) is not None]
+            if m.viscosity_law != "constant":
+                used.append(f"materials[{i}].viscosity_law")
+        used += [f"output.attributes {a!r}" for a in THERMAL_ATTRIBUTES if a in scene.output.attributes]
+        if scene.output.preview_color in THERMAL_ATTRIBUTES:
+            used.append(f"output.preview_color {scene.output.preview_color!r}")
+        if used:
+            problems.append(f"{', '.join(used)}: need heat transfer; add a [thermal] section and give every "
+                            "material a conductivity and heat_capacity")
+        return problems
+    for i, m in enumerate(scene.materials):
+        where = f"materials[{i}] ({m.name!r})"
+        for name in ("conductivity", "heat_capacity"):
+            if getattr(m, name) is None:
+                problems.append(f"{where}.{name}: required in a thermal scene")
+        if m.solid_shear_modulus is not None and m.melting_point is None:
+            problems.append(f"{where}.melting_point: required when solid_shear_modulus asks for a solid phase")
+        if m.melting_point is not None and m.solid_shear_modulus is None:
+            problems.append(f"{where}.solid_shear_modulus: required when melting_point asks for a solid phase")
+        if m.F_T < 1 and m.tau > 0:
+            problems.append(f"{where}: F_T = {m.F_T:g} with tau = {m.tau:g} needs q_NL on the particles, which the "
+                            "MPM coupling does not carry yet; use F_T = 1 or tau = 0")
+        if m.viscosity_law == "table":
+            if m.viscosity_table is None:
+                problems.append(f"{where}.viscosity_table: required by viscosity_law = \"table\" ([[T, mu], ...])")
+            else:
+                temps = [t for t, _ in m.viscosity_table]
+                if any(b <= a for a, b in zip(temps, temps[1:])):
+                    problems.append(f"{where}.viscosity_table: temperatures must increase, got {temps}")
+                if any(not mu > 0 for _, mu in m.viscosity_table):
+                    problems.append(f"{where}.viscosity_table: viscosities must be > 0")
+        elif m.viscosity_table is not None:
+            problems.append(f"{where}.viscosity_table: given, but viscosity_law = {m.viscosity_law!r}")
+        if m.cross_wlf is not None and m.viscosity_law != "cross-wlf":
+            problems.append(f"{where}.cross_wlf: given, but viscosity_law = {m.viscosity_law!r}")
+    for i, b in enumerate(scene.bodies):
+        if b.temperature is None:
+            problems.append(f"bodies[{i}].temperature: required in a thermal scene (initial temperature)")
     return problems

@@ -17,9 +17,11 @@ PositiveVec3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3
 
 #: Particle attributes a frame file can hold. Writers and the integrator may add names here; scene
 #: validation accepts exactly this list.
-PARTICLE_ATTRIBUTES = ("x", "v", "pressure", "stress_norm", "J", "material")
+PARTICLE_ATTRIBUTES = ("x", "v", "pressure", "stress_norm", "J", "material", "temperature", "phase")
+#: Attributes that exist only in thermal scenes.
+THERMAL_ATTRIBUTES = ("temperature", "phase")
 #: Quantities the preview can colour by: "speed" = |v|, "height" = y, or a scalar attribute.
-PREVIEW_COLORS = ("speed", "height", "pressure", "stress_norm", "J", "material")
+PREVIEW_COLORS = ("speed", "height", "pressure", "stress_norm", "J", "material", "temperature", "phase")
 VISCOSITY_FIELDS = ("model", "mu", "fv", "lambda_b", "lambda_0s", "alpha", "q", "g0")
 WALL_NAMES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
 
@@ -99,6 +101,17 @@ class Material(Section):
     density: Annotated[float, Field(gt=0)] = 1000.0
     sound_speed: Annotated[float, Field(gt=0)]
     tait_gamma: Annotated[float, Field(ge=1)] = 7.0
+    # Heat transfer and phase change (thermal scenes; docs/scene-format.md, "Thermal").
+    conductivity: Annotated[float, Field(ge=0)] | None = None
+    heat_capacity: Annotated[float, Field(gt=0)] | None = None
+    F_T: Annotated[float, Field(ge=0, le=1)] = 1.0
+    tau: Annotated[float, Field(ge=0)] = 0.0
+    melting_point: float | None = None
+    solid_shear_modulus: Annotated[float, Field(gt=0)] | None = None
+    viscosity_law: Literal["constant", "table", "cross-wlf"] = "constant"
+    viscosity_table: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                               Field(min_length=2, max_length=16)] | None = None
+    cross_wlf: CrossWLF | None = None
 
     @model_validator(mode="after")
     def _has_viscosity(self) -> Material:
@@ -112,12 +125,25 @@ class Material(Section):
         return {"preset": self.preset, **fields}
 
 
+class CrossWLF(Section):
+    """eta0(T) = D1 exp(-A1 (T - T*)/(A2 + T - T*)), eta = eta0 / (1 + (eta0 rate / tau*)^(1 - n)).
+    Defaults: the paper's sec. 6.1 values; tau_star is our reading (docs/derivations.md)."""
+
+    D1: Annotated[float, Field(gt=0)] = 3.32e9
+    A1: Annotated[float, Field(ge=0)] = 20.194
+    A2: Annotated[float, Field(gt=0)] = 51.6
+    T_star: float = 100.0
+    tau_star: Annotated[float, Field(gt=0)] = 5.66e3
+    one_minus_n: Annotated[float, Field(ge=0, le=1)] = 0.75
+
+
 class _Body(Section):
     shape: str  # each shape narrows this to its Literal tag; declared here so it leads in resolved_toml()
     material: str
     particles_per_cell: Literal[1, 8, 27] = 8
     velocity: Vec3 = [0.0, 0.0, 0.0]
     center: Vec3
+    temperature: float | None = None  # initial temperature (thermal scenes)
 
 
 class Box(_Body):
@@ -155,6 +181,7 @@ Body = Annotated[Union[Box, Sphere, Cylinder], Field(discriminator="shape")]
 class Wall(Section):
     type: Literal["sticky", "slip", "separate"] = "separate"
     friction: Annotated[float, Field(ge=0)] = 0.0
+    temperature: float | None = None  # fixed temperature of the wall's nodes (thermal scenes)
 
 
 class Ground(Wall):
@@ -169,6 +196,16 @@ class Boundaries(Section):
     z_min: Wall = Wall()
     z_max: Wall = Wall()
     ground: Ground | None = None
+
+
+class Thermal(Section):
+    """Heat transfer on (its presence, or any material with a conductivity, enables it)."""
+
+    surface_h: Annotated[float, Field(ge=0)] = 0.0  # free-surface convection coefficient (0: insulated)
+    ambient_temperature: float = 0.0
+    flip: Annotated[float, Field(ge=0, le=1)] = 1.0  # FLIP fraction of the temperature transfer
+    tol: Annotated[float, Field(gt=0, lt=1)] = 1e-10
+    max_iter: Annotated[int, Field(ge=1)] = 200
 
 
 class Output(Section):
@@ -195,7 +232,12 @@ class Scene(Section):
     materials: Annotated[list[Material], Field(min_length=1)]
     bodies: Annotated[list[Body], Field(min_length=1)]
     boundaries: Boundaries = Boundaries()
+    thermal: Thermal | None = None
     output: Output = Output()
+
+    @property
+    def thermal_enabled(self) -> bool:
+        return self.thermal is not None or any(m.conductivity is not None for m in self.materials)
 
     def material(self, name: str) -> Material:
         return next(m for m in self.materials if m.name == name)

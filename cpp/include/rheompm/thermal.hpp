@@ -1,0 +1,71 @@
+// Thermal material physics of the MPM (paper sec. 4.6): temperature-dependent viscosity mu(T) and
+// the solid phase (I_s = 1 below the melting point T_m, neo-Hookean stress, eq. 15).
+// Derivations and deviations: docs/derivations.md, "Thermal coupling and phase change".
+#pragma once
+#include <algorithm>
+#include <cmath>
+
+#include "rheompm/mat3.hpp"
+
+namespace rheompm {
+
+enum ViscosityLaw : int { kViscosityConstant = 0, kViscosityTable = 1, kViscosityCrossWLF = 2 };
+constexpr int kMaxTablePoints = 16;
+
+struct ThermalMaterial {
+  Real k = 0, c = 1, ft = 1, tau = 0;  // conductivity, specific heat, F_T, C-F relaxation time
+  bool has_solid = false;              // a solid phase below melting_point
+  Real melting_point = 0;              // T_m
+  Real shear_modulus = 0;              // G of the neo-Hookean solid
+  int law = kViscosityConstant;
+  // Table: log(mu) linear in T between points (T ascending), constant beyond the ends.
+  int table_size = 0;
+  Real table_T[kMaxTablePoints] = {}, table_log_mu[kMaxTablePoints] = {};
+  // Cross-WLF: eta0 = D1 exp(-A1 (T - T*)/(A2 + T - T*)), eta = eta0 / (1 + (eta0 rate / tau*)^(1 - n)).
+  Real D1 = 0, A1 = 0, A2 = 0, T_star = 0, tau_star = 1, one_minus_n = 0;
+};
+
+// mu(T, shear rate), capped at mu_max (the material's mu, which also sets the time step).
+RHEOMPM_HD Real thermal_viscosity(const ThermalMaterial& m, Real mu_max, Real T, Real shear_rate) {
+  Real mu = mu_max;
+  if (m.law == kViscosityTable) {
+    const int n = m.table_size;
+    if (T <= m.table_T[0]) {
+      mu = std::exp(m.table_log_mu[0]);
+    } else if (T >= m.table_T[n - 1]) {
+      mu = std::exp(m.table_log_mu[n - 1]);
+    } else {
+      int i = 0;
+      while (T > m.table_T[i + 1]) ++i;
+      const Real s = (T - m.table_T[i]) / (m.table_T[i + 1] - m.table_T[i]);
+      mu = std::exp(m.table_log_mu[i] + s * (m.table_log_mu[i + 1] - m.table_log_mu[i]));
+    }
+  } else if (m.law == kViscosityCrossWLF) {
+    const Real dT = T - m.T_star;
+    // Below T* - A2 the WLF shift diverges (glassy): the cap applies.
+    if (m.A2 + dT <= 0) return mu_max;
+    const Real eta0 = m.D1 * std::exp(-m.A1 * dT / (m.A2 + dT));
+    mu = eta0 / (1 + std::pow(eta0 * shear_rate / m.tau_star, m.one_minus_n));
+  }
+  return std::isfinite(mu) ? std::min(mu, mu_max) : mu_max;
+}
+
+// Shear rate sqrt(2 D:D) of the strain rate D.
+RHEOMPM_HD Real shear_rate(const Sym3& D) { return std::sqrt(2 * ddot(D, D)); }
+
+RHEOMPM_HD bool is_solid(const ThermalMaterial& m, Real T) { return m.has_solid && T < m.melting_point; }
+
+// Deviatoric neo-Hookean stress G J^(-5/3) B', B = F F^T, B' = B - tr(B)/3 I (the pressure is the EOS's).
+RHEOMPM_HD Sym3 neo_hookean_deviatoric(const Mat3& F, Real G) {
+  Sym3 B;
+  const int rows[6][2] = {{0, 0}, {1, 1}, {2, 2}, {0, 1}, {0, 2}, {1, 2}};
+  for (int e = 0; e < 6; ++e) {
+    const int r = rows[e][0], c = rows[e][1];
+    B.s[e] = F(r, 0) * F(c, 0) + F(r, 1) * F(c, 1) + F(r, 2) * F(c, 2);
+  }
+  const Real third_tr = trace(B) / 3;
+  for (int d = 0; d < 3; ++d) B.s[d] -= third_tr;
+  return (G * std::pow(det3(F), Real(-5) / 3)) * B;
+}
+
+}  // namespace rheompm
