@@ -663,10 +663,12 @@ void Solver::g2p(Real dt, StepReport& report) {
 // T and T' of particle p from the solved nodes, PIC/FLIP blended like v and a (eqs. 42-44):
 //   PIC  T' = sum w T'_i^{n+1},  T = sum w T_i^{n+1}
 //   FLIP T' = T'_p + sum w dT'_i,  T = T_p + l4 dt T'_p + l5 dt sum w dT'_i   (dT'_i the nodal increment)
+// Fixed-temperature nodes have no increment: in the FLIP part they give their value (T_wall, T' = 0),
+// so particles touching a hot pan take its temperature instead of lagging behind their neighbours.
 void Solver::g2p_heat(size_t p, const Stencil& s, Real dt) {
   const HeatGrid& h = *heat_;
   const HeatStepCoeffs c = heat_step_coeffs(params.heat, dt);
-  Real T = 0, rate = 0, d_rate = 0;
+  Real T = 0, rate = 0, d_rate = 0, w_fixed = 0, T_fixed = 0;
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j)
       for (int k = 0; k < 3; ++k) {
@@ -674,13 +676,20 @@ void Solver::g2p_heat(size_t p, const Stencil& s, Real dt) {
         const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
         T += w * h.T[idx];
         rate += w * h.T_rate[idx];
-        d_rate += w * (h.T_rate[idx] - heat_rate0_[idx]);
+        if (h.fixed[idx]) {
+          w_fixed += w;
+          T_fixed += w * h.T[idx];
+        } else {
+          d_rate += w * (h.T_rate[idx] - heat_rate0_[idx]);
+        }
       }
   const Real alpha = params.heat_flip;
   Real& Tp = particles.T[p];
   Real& rp = particles.T_rate[p];
-  Tp = (1 - alpha) * T + alpha * (Tp + c.l4dt * rp + c.l5dt * d_rate);
-  rp = (1 - alpha) * rate + alpha * (rp + d_rate);
+  const Real flip_T = (1 - w_fixed) * (Tp + c.l4dt * rp) + c.l5dt * d_rate + T_fixed;
+  const Real flip_rate = (1 - w_fixed) * rp + d_rate;
+  Tp = (1 - alpha) * T + alpha * flip_T;
+  rp = (1 - alpha) * rate + alpha * flip_rate;
 }
 
 // ---- phase: keep particles inside the domain; count the clamps ---------------------------------

@@ -13,7 +13,8 @@ from .errors import InputError
 from .io import atomic_open
 from .simulation import PARTICLE_ARRAYS, Simulation
 
-FORMAT = 1
+FORMAT = 2  # 2 added T and T_rate; format 1 files (no heat transfer) load with T = T' = 0
+THERMAL_ARRAYS = ("T", "T_rate")
 _NAME = re.compile(r"checkpoint_(\d{5,})\.npz$")
 
 
@@ -47,13 +48,15 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
-            if meta.get("format") != FORMAT:
+            if meta.get("format") not in (1, FORMAT):
                 raise InputError(f"{path}: checkpoint format {meta.get('format')} is not {FORMAT}")
+            if meta["format"] == 1 and sim.thermal:
+                raise InputError(f"{path}: a format-1 checkpoint holds no temperatures, and this scene is thermal")
             n = len(data["mass"])
             sim.solver.resize(n)
             views = sim.particles
             for name in PARTICLE_ARRAYS:
-                views[name][...] = data[name]
+                views[name][...] = 0 if meta["format"] == 1 and name in THERMAL_ARRAYS else data[name]
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise InputError(f"cannot read checkpoint {path}: {err}") from None
     sim.frame = int(meta["frame"])

@@ -21,8 +21,11 @@ from .scene_model import model_from_scene
 from .simulation import FrameStats, Simulation, set_threads
 
 EXTRA_COLUMNS = ("clamped",)
+#: Thermal scenes add the fluid (I_s = 0) fraction of the particles and sum m c T.
+THERMAL_COLUMNS = ("fluid_fraction", "heat")
 COLOR_LABELS = {"speed": "speed [m/s]", "height": "height [m]", "pressure": "pressure [Pa]",
-                "stress_norm": "|viscous stress| [Pa]", "J": "J = V/V0", "material": "material"}
+                "stress_norm": "|viscous stress| [Pa]", "J": "J = V/V0", "material": "material",
+                "temperature": "temperature", "phase": "phase (1 solid, 0 fluid)"}
 
 
 @dataclass
@@ -54,6 +57,10 @@ def frame_attributes(sim: Simulation, names) -> dict[str, np.ndarray]:
             out[name] = p["J"]
         elif name == "material":
             out[name] = p["material"]
+        elif name == "temperature":
+            out[name] = p["T"]
+        elif name == "phase":
+            out[name] = sim.phase()
         elif name == "stress_norm":
             s = p["sigma_l"] + p["sigma_nl"]
             out[name] = np.sqrt(np.sum(s[:, :3] ** 2, axis=1) + 2.0 * np.sum(s[:, 3:] ** 2, axis=1))
@@ -75,10 +82,17 @@ class Run:
         self.preview_dir = self.out / "preview"
         self.checkpoint_dir = self.out / "checkpoints"
         self.diagnostics: DiagnosticsCSV | None = None
+        self.extra_columns = EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
         # Fixed colour scale for speed previews: the fastest initial body or a fall across the domain.
         g = float(np.linalg.norm(sim.model.gravity))
         v0 = max((float(np.linalg.norm(b.velocity)) for b in sim.model.bodies), default=0.0)
         self._speed_scale = max(v0, math.sqrt(2.0 * g * max(sim.model.size)), 1e-6)
+        temps = [b.temperature for b in sim.model.bodies] + [w["temperature"] for w in sim.model.boundaries
+                                                               if "temperature" in w]
+        if sim.thermal and sim.model.thermal["surface_h"] > 0:
+            temps.append(sim.model.thermal["ambient_T"])
+        lo_t, hi_t = min(temps), max(temps)
+        self._temperature_scale = (lo_t, hi_t if hi_t > lo_t else lo_t + 1.0)
 
     # ---- creation ----------------------------------------------------------------------------------
     @classmethod
@@ -98,7 +112,7 @@ class Run:
         atomic_write(out / "scene.resolved.toml", run.scene_toml)
         write_run_json(out / "run.json", command or sys.argv, used,
                        extra=dict(particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx))
-        run.diagnostics = DiagnosticsCSV(out / "diagnostics.csv", EXTRA_COLUMNS)
+        run.diagnostics = DiagnosticsCSV(out / "diagnostics.csv", run.extra_columns)
         run._write_frame(FrameStats(0, 0.0, 0, 0.0, 0.0, 0), 0.0)
         save_checkpoint(sim, run.checkpoint_dir)
         return run
@@ -124,7 +138,7 @@ class Run:
                     raise
                 print(f"rheompm: warning: {err}; trying the previous checkpoint", file=sys.stderr)
         run = cls(scene, out, sim, scene_file.read_text())
-        run.diagnostics = DiagnosticsCSV.resume(out / "diagnostics.csv", sim.frame, EXTRA_COLUMNS)
+        run.diagnostics = DiagnosticsCSV.resume(out / "diagnostics.csv", sim.frame, run.extra_columns)
         return run
 
     # ---- the frame loop ----------------------------------------------------------------------------
@@ -153,6 +167,8 @@ class Run:
         row = dict(frame=stats.frame, t=stats.t, substeps=stats.substeps,
                    dt_min=stats.dt_min if stats.substeps else 0.0, dt_max=stats.dt_max, wall_s=wall_s,
                    clamped=stats.clamped, **diag)
+        if sim.thermal:
+            row.update(fluid_fraction=1.0 - float(sim.phase().mean()), heat=sim.total_heat())
         self.diagnostics.append(row)
         if stats.frame % output.frame_stride != 0:
             return
@@ -178,6 +194,10 @@ class Run:
             values = frame_attributes(sim, [color])[color]
             if color == "material":
                 vmin, vmax = 0.0, max(1.0, len(sim.model.materials) - 1.0)
+            elif color == "phase":
+                vmin, vmax = 0.0, 1.0
+            elif color == "temperature":  # fixed scale: the scene's initial and wall temperatures
+                vmin, vmax = self._temperature_scale
         lo = np.asarray(sim.model.origin)
         path = self.preview_dir / f"frame_{frame:05d}.png"
         render_particles(path, p["x"], values, lo, lo + np.asarray(sim.model.size), vmin=vmin, vmax=vmax,
