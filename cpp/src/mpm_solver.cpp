@@ -353,7 +353,7 @@ void Solver::heat_grid_from_particles() {
 void Solver::solve_heat(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kHeat);
   heat_grid_from_particles();
-  heat_rate0_ = heat_->T_rate;
+  heat_T0_ = heat_->T;
   const HeatSolveInfo info = heat_->step(dt);
   report.heat_iterations = info.iterations;
   if (!info.converged) {
@@ -630,7 +630,7 @@ void Solver::g2p(Real dt, StepReport& report) {
     const Real J = det3(F1);
     const Material& mat = materials_[particles.material[p]];
     if (heat_) {
-      g2p_heat(p, s, dt);
+      g2p_heat(p, s);
       // A fluid particle of a material that can solidify keeps only the volume part of F, so that
       // it solidifies stress-free (docs/derivations.md, "Thermal coupling and phase change").
       if (mat.thermal.has_solid && !is_solid(mat.thermal, particles.T[p]) && J > 0) {
@@ -660,15 +660,15 @@ void Solver::g2p(Real dt, StepReport& report) {
   }
 }
 
-// T and T' of particle p from the solved nodes, PIC/FLIP blended like v and a (eqs. 42-44):
-//   PIC  T' = sum w T'_i^{n+1},  T = sum w T_i^{n+1}
-//   FLIP T' = T'_p + sum w dT'_i,  T = T_p + l4 dt T'_p + l5 dt sum w dT'_i   (dT'_i the nodal increment)
-// Fixed-temperature nodes have no increment: in the FLIP part they give their value (T_wall, T' = 0),
-// so particles touching a hot pan take its temperature instead of lagging behind their neighbours.
-void Solver::g2p_heat(size_t p, const Stencil& s, Real dt) {
+// T and T' of particle p from the solved nodes. T' is a derived quantity and is interpolated (PIC);
+// T is FLIP by the nodal increment, blended with PIC by the thermal FLIP fraction alpha:
+//   T = (1 - alpha) sum w T_i^{n+1} + alpha (T_p + sum w (T_i^{n+1} - T_i^n)).
+// Fixed-temperature nodes give their value in the FLIP part (their increment would be a jump each
+// step), so particles touching a hot pan take its temperature. Both forms conserve sum m c T with
+// the m c-weighted P2G (docs/derivations.md, "Thermal coupling and phase change").
+void Solver::g2p_heat(size_t p, const Stencil& s) {
   const HeatGrid& h = *heat_;
-  const HeatStepCoeffs c = heat_step_coeffs(params.heat, dt);
-  Real T = 0, rate = 0, d_rate = 0, w_fixed = 0, T_fixed = 0;
+  Real T = 0, rate = 0, dT = 0, w_fixed = 0, T_fixed = 0;
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j)
       for (int k = 0; k < 3; ++k) {
@@ -680,16 +680,13 @@ void Solver::g2p_heat(size_t p, const Stencil& s, Real dt) {
           w_fixed += w;
           T_fixed += w * h.T[idx];
         } else {
-          d_rate += w * (h.T_rate[idx] - heat_rate0_[idx]);
+          dT += w * (h.T[idx] - heat_T0_[idx]);
         }
       }
   const Real alpha = params.heat_flip;
   Real& Tp = particles.T[p];
-  Real& rp = particles.T_rate[p];
-  const Real flip_T = (1 - w_fixed) * (Tp + c.l4dt * rp) + c.l5dt * d_rate + T_fixed;
-  const Real flip_rate = (1 - w_fixed) * rp + d_rate;
-  Tp = (1 - alpha) * T + alpha * flip_T;
-  rp = (1 - alpha) * rate + alpha * flip_rate;
+  Tp = (1 - alpha) * T + alpha * ((1 - w_fixed) * Tp + dT + T_fixed);
+  particles.T_rate[p] = rate;
 }
 
 // ---- phase: keep particles inside the domain; count the clamps ---------------------------------

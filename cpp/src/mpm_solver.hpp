@@ -140,7 +140,7 @@ class Solver {
   void p2g_heat();
   void heat_grid_from_particles();
   void solve_heat(Real dt, StepReport& report);
-  void g2p_heat(size_t p, const Stencil& s, Real dt);
+  void g2p_heat(size_t p, const Stencil& s);
 
   template <class Body>
   void for_each_block_colored(Body&& body);
@@ -183,7 +183,7 @@ class Solver {
   bool initializing_ = false;
 
   std::unique_ptr<HeatGrid> heat_;     // on the MPM nodes; only in thermal scenes
-  std::vector<Real> heat_rate0_;       // nodal T' before the solve (for the FLIP increments)
+  std::vector<Real> heat_T0_;          // nodal T before the solve (for the FLIP increments)
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
 };
