@@ -5,7 +5,6 @@ parameter; none compares with stored outputs. Whole file: about a minute on 2 co
 """
 from __future__ import annotations
 
-import copy
 import math
 import warnings
 

@@ -237,3 +237,21 @@ def test_end_shorter_than_a_frame_still_runs_one_frame(tmp_path):
     out = tmp_path / "out"
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
     assert (out / "frames" / "frame_00001.ply").exists()
+
+
+def test_set_overrides_scene_values_including_list_items(tmp_path):
+    scene = write_scene(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--frames", "1", "--quiet",
+                 "--set", "solver.cfl=0.25", "--set", "bodies.0.velocity=[0.0, -2.0, 0.0]",
+                 "--set", "materials.0.name=syrup", "--set", "bodies.0.material=syrup"]) == 0
+    resolved = (out / "scene.resolved.toml").read_text()
+    assert "cfl = 0.25" in resolved and "-2.0" in resolved and '"syrup"' in resolved
+
+
+@pytest.mark.parametrize("setting, expected", [("solver.cfl", "PATH=VALUE"), ("bodies.5.radius=1", "index"),
+                                               ("solver.cfl=2.0", "solver.cfl")])
+def test_bad_set_is_a_clear_error(tmp_path, capsys, setting, expected):
+    scene = write_scene(tmp_path)
+    assert main(["run", str(scene), "--out", str(tmp_path / "o"), "--set", setting]) == 2
+    assert expected in capsys.readouterr().err

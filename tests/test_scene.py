@@ -1,6 +1,5 @@
 """Scene files: every class of bad input gives InputError naming the field; valid scenes round-trip."""
 import copy
-import sys
 from pathlib import Path
 
 import pytest
@@ -8,10 +7,7 @@ import pytest
 from rheompm.errors import InputError
 from rheompm.scene import grid_override, load_scene, scene_from_dict
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:
-    import tomli as tomllib
+from rheompm.tomlread import tomllib
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "scenes" / "two_cubes.toml"
 

@@ -3,10 +3,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import InputError
 from ..progress import FrameProgress
 from ..runner import Run
 from ..scene import grid_override
 from ..scene_library import resolve_scene, shipped_scene, shipped_scenes
+from ..tomlread import tomllib
 
 DEMO_SCENE = "two_cubes"
 DEMO_OUT = "rheompm-demo"
@@ -27,8 +29,26 @@ def register(sub):
     p.add_argument("--threads", type=int, help="OpenMP threads (default: all cores)")
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (always at the first and the last frame; 0: only those)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a scene value, e.g. --set solver.cfl=0.3 --set bodies.0.path='\"bunny.obj\"' "
+                        "(VALUE is TOML; a bare word is taken as a string); repeatable")
     p.add_argument("--list", action="store_true", help="list the shipped scenes and exit")
     p.set_defaults(func=main)
+
+
+def parse_settings(settings: list[str]) -> dict:
+    """--set PATH=VALUE pairs as dotted overrides; VALUE is read as a TOML value, else as a string."""
+    overrides = {}
+    for item in settings:
+        path, sep, text = item.partition("=")
+        if not sep or not path.strip():
+            raise InputError(f"--set {item!r}: expected PATH=VALUE, e.g. --set solver.cfl=0.3")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        overrides[path.strip()] = value
+    return overrides
 
 
 def list_scenes() -> None:
@@ -41,7 +61,7 @@ def main(args) -> int:
     if args.list:
         list_scenes()
         return 0
-    overrides = {}
+    overrides = parse_settings(args.set)
     if args.grid is not None:
         overrides.update(grid_override(args.grid))
     if args.checkpoint_every is not None:

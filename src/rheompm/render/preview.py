@@ -3,7 +3,6 @@ over a checkered floor with soft contact shadows), composed with a colour bar by
 from __future__ import annotations
 
 import io
-import os
 
 import numpy as np
 

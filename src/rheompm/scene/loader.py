@@ -3,19 +3,15 @@ from __future__ import annotations
 
 import copy
 import os
-import sys
 
 from pydantic import ValidationError
 
 from ..errors import InputError
+from ..tomlread import tomllib
 from .checks import cross_section_problems
 from .messages import format_validation_error
 from .schema import Scene
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 # Resolution keys that replace each other: overriding one removes the other from the file's values.
 _EXCLUSIVE = {("domain", "cells"): ("domain", "dx"), ("domain", "dx"): ("domain", "cells")}
@@ -27,18 +23,34 @@ def grid_override(cells: int) -> dict:
 
 
 def apply_overrides(data: dict, overrides: dict) -> dict:
-    """A copy of ``data`` with ``overrides`` applied. Keys are dotted paths ("solver.cfl") or nested dicts."""
+    """A copy of ``data`` with ``overrides`` applied. Keys are dotted paths ("solver.cfl", and with list
+    indices "bodies.0.path") or nested dicts."""
     result = copy.deepcopy(data)
     for path, value in _flatten(overrides):
         table = result
         for key in path[:-1]:
-            if not isinstance(table.get(key, {}), dict):
-                raise InputError(f"override {'.'.join(path)}: {key} is not a table in the scene")
-            table = table.setdefault(key, {})
-        table[path[-1]] = value
+            table = _child(table, key, path)
+        if isinstance(table, list):
+            table[_index(table, path[-1], path)] = value
+        else:
+            table[path[-1]] = value
         if path in _EXCLUSIVE:
             table.pop(_EXCLUSIVE[path][-1], None)
     return result
+
+
+def _index(items: list, key: str, path: tuple) -> int:
+    if not (key.isdigit() and int(key) < len(items)):
+        raise InputError(f"override {'.'.join(path)}: {key!r} is not an index of a list of {len(items)}")
+    return int(key)
+
+
+def _child(table, key: str, path: tuple):
+    if isinstance(table, list):
+        return table[_index(table, key, path)]
+    if not isinstance(table.get(key, {}), (dict, list)):
+        raise InputError(f"override {'.'.join(path)}: {key} is not a table in the scene")
+    return table.setdefault(key, {})
 
 
 def _flatten(tree: dict, prefix: tuple = ()):

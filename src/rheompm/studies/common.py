@@ -7,7 +7,6 @@ import csv
 import io
 import json
 import math
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -20,11 +19,8 @@ from ..io.run_info import run_info
 from ..scene import apply_overrides, scene_from_dict
 from ..scene_library import scenes_dir, shipped_scene
 from ..simulation import Simulation
+from ..tomlread import tomllib
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 def load_scene_dict(name: str, overrides: dict | None = None, material: dict | None = None) -> dict:
     """A scene of scenes/ as plain data; ``material`` updates every material (materials are a list, which
