@@ -166,12 +166,11 @@ def test_non_thermal_scene_has_no_heat_phase_cost(tmp_path):
     (lambda s: s.replace("solid_shear_modulus = 1000.0\n", ""), "solid_shear_modulus: required"),
     (lambda s: s.replace("heat_capacity = 1.0\n", ""), "heat_capacity: required in a thermal scene"),
     (lambda s: s.replace("temperature = 0.0\n", ""), "bodies[0].temperature: required"),
-    (lambda s: s.replace("conductivity = 0.01", "conductivity = 0.01\nF_T = 0.5\ntau = 0.1"), "q_NL"),
     (lambda s: s.replace("conductivity = 0.01", 'conductivity = 0.01\nviscosity_law = "table"'), "viscosity_table"),
     (lambda s: s.replace("conductivity = 0.01", 'conductivity = 0.01\nviscosity_law = "table"\n'
                          'viscosity_table = [[1.0, 2.0], [0.5, 1.0]]'), "must increase"),
     (lambda s: s.replace("[thermal]\n", "").replace("conductivity = 0.01\n", ""), "need heat transfer"),
-], ids=["negative-k", "zero-c", "no-Tm", "no-G", "no-c", "no-body-T", "cf-flux", "no-table", "table-order",
+], ids=["negative-k", "zero-c", "no-Tm", "no-G", "no-c", "no-body-T", "no-table", "table-order",
         "not-thermal"])
 def test_bad_thermal_input_names_the_field(tmp_path, edit, expected):
     path = tmp_path / "scene.toml"

@@ -193,7 +193,7 @@ void bind_mpm(nb::module_& root) {
       RHEOMPM_VIEW(x, 3) RHEOMPM_VIEW(v, 3) RHEOMPM_VIEW(a, 3) RHEOMPM_VIEW(F, 9) RHEOMPM_VIEW(sigma_nl, 6)
           RHEOMPM_VIEW(sigma_nl_rate, 6) RHEOMPM_VIEW(sigma_l, 6) RHEOMPM_VIEW(mass, 1) RHEOMPM_VIEW(volume0, 1)
               RHEOMPM_VIEW(J, 1) RHEOMPM_VIEW(pressure, 1) RHEOMPM_VIEW(density, 1)
-                  RHEOMPM_VIEW(density_rate, 1) RHEOMPM_VIEW(T, 1) RHEOMPM_VIEW(T_rate, 1) RHEOMPM_VIEW(material, 1) RHEOMPM_VIEW(id, 1)
+                  RHEOMPM_VIEW(density_rate, 1) RHEOMPM_VIEW(T, 1) RHEOMPM_VIEW(T_rate, 1) RHEOMPM_VIEW(q_nl, 3) RHEOMPM_VIEW(q_nl_rate, 3) RHEOMPM_VIEW(material, 1) RHEOMPM_VIEW(id, 1)
       .def_rw("steps", &Solver::steps, "steps taken (decides when particles are reordered)");
 #undef RHEOMPM_VIEW
 }

@@ -47,6 +47,8 @@ void Particles::resize(size_t n) {
   density_rate.resize(n);
   T.resize(n);
   T_rate.resize(n);
+  q_nl.resize(3 * n);
+  q_nl_rate.resize(3 * n);
   material.resize(n);
   id.resize(n);
 }
@@ -80,6 +82,8 @@ void Particles::permute(const std::vector<uint32_t>& order) {
   permute_array(density_rate, order, 1, scratch_reals_);
   permute_array(T, order, 1, scratch_reals_);
   permute_array(T_rate, order, 1, scratch_reals_);
+  permute_array(q_nl, order, 3, scratch_reals_);
+  permute_array(q_nl_rate, order, 3, scratch_reals_);
   permute_array(material, order, 1, scratch_ints_);
   permute_array(id, order, 1, scratch_ids_);
 }
@@ -127,6 +131,7 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
     heat_->params = params.heat;
     heat_->tol = params.heat_tol;
     heat_->max_iter = params.heat_max_iter;
+    for (const Material& m : materials_) carries_q_ = carries_q_ || (m.thermal.tau > 0 && m.thermal.ft < 1);
   }
 }
 
@@ -156,6 +161,7 @@ void Solver::predict(Real dt) {
   const size_t np = particles.size();
   x_pred_.resize(3 * np);
   block_of_.resize(np);
+  if (carries_q_) q_convect_.resize(3 * np);
   const Gs4Second& g = params.dynamics;
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < int64_t(np); ++p) {
@@ -281,6 +287,7 @@ void Solver::p2g_heat() {
   HeatGrid& h = *heat_;
   for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.q, &h.q_rate})
     std::fill(a->begin(), a->end(), Real(0));
+  if (carries_q_) face_mc_.assign(h.q.size(), 0);
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
@@ -299,8 +306,33 @@ void Solver::p2g_heat() {
           h.ft[idx] += w * tm.ft;
           h.tau[idx] += w * tm.tau;
         }
+    if (!carries_q_) return;
+    // q_NL component d to the faces of direction d with the stencil shifted by half a cell: the same
+    // m c weighting as T, so a uniform q_NL is transferred exactly (docs/derivations.md).
+    for (int d = 0; d < 3; ++d) {
+      const Stencil f = face_stencil(p, d);
+      const Real q = particles.q_nl[3 * p + d], qr = particles.q_nl_rate[3 * p + d];
+      for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+          for (int k = 0; k < 3; ++k) {
+            const size_t fi = 3 * node_index(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d;
+            const Real w = f.w[0][i] * f.w[1][j] * f.w[2][k] * mc;
+            face_mc_[fi] += w;
+            h.q[fi] += w * q;
+            h.q_rate[fi] += w * qr;
+          }
+    }
   });
 }
+
+// Face d of node i sits at x_i + (h/2) e_d, so its B-spline weight at X is the node weight at X - e_d/2.
+Stencil Solver::face_stencil(size_t p, int d) const {
+  Real X[3];
+  for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - (a == d ? Real(0.5) : Real(0));
+  return quadratic_stencil(X, inv_dx_);
+}
+
+
 
 // Normalized nodal T, T' and material; nodes with heat capacity are active (the rest insulate);
 // active nodes of a fixed-temperature wall hold its T (Dirichlet); faces of active nodes towards
@@ -337,9 +369,19 @@ void Solver::heat_grid_from_particles() {
   for (int64_t i = 0; i < nn; ++i) {
     h.h_conv[i] = 0;
     h.T_amb[i] = params.ambient_T;
-    if (!(params.surface_h > 0) || !h.active[i]) continue;
     const int c[3] = {int(i / sx), int((i / sy) % n_[1]), int(i % n_[2])};
     const int64_t stride[3] = {sx, sy, 1};
+    if (carries_q_) {
+      // Faces between two active nodes carry q_NL (the grid zeroes the others in its step too; here
+      // also, so that the FLIP increments of those faces are zero).
+      for (int d = 0; d < 3; ++d) {
+        const size_t f = 3 * size_t(i) + d;
+        const bool open = h.active[i] && c[d] + 1 < n_[d] && h.active[i + stride[d]] && face_mc_[f] > 0;
+        h.q[f] = open ? h.q[f] / face_mc_[f] : 0;
+        h.q_rate[f] = open ? h.q_rate[f] / face_mc_[f] : 0;
+      }
+    }
+    if (!(params.surface_h > 0) || !h.active[i]) continue;
     int open = 0;
     for (int d = 0; d < 3; ++d) {
       open += c[d] > 0 && !h.active[i - stride[d]];
@@ -354,6 +396,7 @@ void Solver::solve_heat(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kHeat);
   heat_grid_from_particles();
   heat_T0_ = heat_->T;
+  if (carries_q_) heat_q0_ = heat_->q;
   const HeatSolveInfo info = heat_->step(dt);
   report.heat_iterations = info.iterations;
   if (!info.converged) {
@@ -426,6 +469,13 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
           }
         }
       }
+    if (carries_q_) {
+      // The upper-convected part of tau (Dq/Dt - L q) + q = -k (1 - F_T) grad T, explicit: L~ q^p.
+      Real qp[3];
+      for (int a = 0; a < 3; ++a) qp[a] = heat_predict(heat_coeffs, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
+      for (int r = 0; r < 3; ++r)
+        q_convect_[3 * p + r] = mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
+    }
     Real rho_pred;
     if (!density_from_J) {
       const Real div_v = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);
@@ -581,6 +631,7 @@ void Solver::g2p(Real dt, StepReport& report) {
   const Gs4Second& g = params.dynamics;
   const Real alpha = params.flip;
   const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
+  const HeatStepCoeffs heat_coeffs = heat_step_coeffs(params.heat, dt);
   const size_t np = particles.size();
   Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0;
   int64_t bad = std::numeric_limits<int64_t>::max();
@@ -630,7 +681,7 @@ void Solver::g2p(Real dt, StepReport& report) {
     const Real J = det3(F1);
     const Material& mat = materials_[particles.material[p]];
     if (heat_) {
-      g2p_heat(p, s);
+      g2p_heat(p, s, heat_coeffs);
       // A fluid particle of a material that can solidify keeps only the volume part of F, so that
       // it solidifies stress-free (docs/derivations.md, "Thermal coupling and phase change").
       if (mat.thermal.has_solid && !is_solid(mat.thermal, particles.T[p]) && J > 0) {
@@ -666,7 +717,7 @@ void Solver::g2p(Real dt, StepReport& report) {
 // Fixed-temperature nodes give their value in the FLIP part (their increment would be a jump each
 // step), so particles touching a hot pan take its temperature. Both forms conserve sum m c T with
 // the m c-weighted P2G (docs/derivations.md, "Thermal coupling and phase change").
-void Solver::g2p_heat(size_t p, const Stencil& s) {
+void Solver::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
   const HeatGrid& h = *heat_;
   Real T = 0, rate = 0, dT = 0, w_fixed = 0, T_fixed = 0;
   for (int i = 0; i < 3; ++i)
@@ -687,6 +738,27 @@ void Solver::g2p_heat(size_t p, const Stencil& s) {
   Real& Tp = particles.T[p];
   Tp = (1 - alpha) * T + alpha * ((1 - w_fixed) * Tp + dT + T_fixed);
   particles.T_rate[p] = rate;
+  if (!carries_q_) return;
+  // q_NL the same way from its faces, then the explicit upper-convected part: the GS4-I rate
+  // increment of tau q' + q = ... + tau L~ q^p is the grid's plus tau L~ q^p / (tau W1L6 + W2L5 dt).
+  const Real tau = materials_[particles.material[p]].thermal.tau;
+  for (int d = 0; d < 3; ++d) {
+    const Stencil f = face_stencil(p, d);
+    Real q = 0, qr = 0, dq = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const size_t fi = 3 * node_index(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d;
+          const Real w = f.w[0][i] * f.w[1][j] * f.w[2][k];
+          q += w * h.q[fi];
+          qr += w * h.q_rate[fi];
+          dq += w * (h.q[fi] - heat_q0_[fi]);
+        }
+    const Real convect = tau > 0 ? tau * q_convect_[3 * p + d] / heat_q_denominator(c, tau) : 0;
+    Real& qp = particles.q_nl[3 * p + d];
+    qp = (1 - alpha) * q + alpha * (qp + dq) + c.l5dt * convect;
+    particles.q_nl_rate[3 * p + d] = qr + convect;
+  }
 }
 
 // ---- phase: keep particles inside the domain; count the clamps ---------------------------------
@@ -771,6 +843,17 @@ StepReport Solver::initialize_rates() {
             rate += s.w[0][i] * s.w[1][j] * s.w[2][k] *
                     heat_->T_rate[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
       particles.T_rate[p] = rate;
+      if (!carries_q_) continue;
+      for (int d = 0; d < 3; ++d) {  // q'_0 = the grid's relaxation rate + the upper-convected L q_0
+        const Stencil f = face_stencil(p, d);
+        Real qr = 0;
+        for (int i = 0; i < 3; ++i)
+          for (int j = 0; j < 3; ++j)
+            for (int k = 0; k < 3; ++k)
+              qr += f.w[0][i] * f.w[1][j] * f.w[2][k] *
+                    heat_->q_rate[3 * node_index(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d];
+        particles.q_nl_rate[3 * p + d] = qr + q_convect_[3 * p + d];
+      }
     }
   }
   return report;

@@ -27,6 +27,7 @@ struct Particles {
   std::vector<Real> mass, volume0, J, pressure;    // 1 per particle
   std::vector<Real> density, density_rate;         // 1, used when density comes from continuity
   std::vector<Real> T, T_rate;                     // 1, temperature and its rate (thermal scenes)
+  std::vector<Real> q_nl, q_nl_rate;               // 3, non-local heat flux q_NL and its rate
   std::vector<int32_t> material;                   // index into the material table
   std::vector<int64_t> id;                         // stable particle id (arrays are reordered)
   size_t size() const { return mass.size(); }
@@ -140,7 +141,9 @@ class Solver {
   void p2g_heat();
   void heat_grid_from_particles();
   void solve_heat(Real dt, StepReport& report);
-  void g2p_heat(size_t p, const Stencil& s);
+  void g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c);
+  // The stencil of the q_NL faces of component d (at x_i + h/2 e_d) for the transfer position of p.
+  Stencil face_stencil(size_t p, int d) const;
 
   template <class Body>
   void for_each_block_colored(Body&& body);
@@ -184,6 +187,12 @@ class Solver {
 
   std::unique_ptr<HeatGrid> heat_;     // on the MPM nodes; only in thermal scenes
   std::vector<Real> heat_T0_;          // nodal T before the solve (for the FLIP increments)
+  // q_NL travels with the particles only where it has a history: some material with tau > 0 and
+  // F_T < 1 (otherwise q_NL is algebraic or zero, and the transfers would only cost time).
+  bool carries_q_ = false;
+  std::vector<Real> face_mc_;          // 3 per node: the m c weight of each q_NL face
+  std::vector<Real> heat_q0_;          // nodal q_NL before the solve (FLIP increments)
+  std::vector<Real> q_convect_;        // 3 per particle: L~ q^p, the upper-convected rate of q_NL
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
 };

@@ -13,8 +13,11 @@ from .errors import InputError
 from .io import atomic_open
 from .simulation import PARTICLE_ARRAYS, Simulation
 
-FORMAT = 2  # 2 added T and T_rate; format 1 files (no heat transfer) load with T = T' = 0
-THERMAL_ARRAYS = ("T", "T_rate")
+# 2 added T and T_rate: format 1 files (no heat transfer) load with T = T' = 0. 3 added q_nl and
+# q_nl_rate: format 2 files load with q_NL = 0, which is their state (format 2 scenes could not have
+# F_T < 1 with tau > 0, so q_NL was zero or algebraic and had no history).
+FORMAT = 3
+ADDED_IN = {"T": 2, "T_rate": 2, "q_nl": 3, "q_nl_rate": 3}
 _NAME = re.compile(r"checkpoint_(\d{5,})\.npz$")
 
 
@@ -48,15 +51,15 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
-            if meta.get("format") not in (1, FORMAT):
-                raise InputError(f"{path}: checkpoint format {meta.get('format')} is not {FORMAT}")
+            if meta.get("format") not in (1, 2, FORMAT):
+                raise InputError(f"{path}: checkpoint format {meta.get('format')} is not 1 to {FORMAT}")
             if meta["format"] == 1 and sim.thermal:
                 raise InputError(f"{path}: a format-1 checkpoint holds no temperatures, and this scene is thermal")
             n = len(data["mass"])
             sim.solver.resize(n)
             views = sim.particles
             for name in PARTICLE_ARRAYS:
-                views[name][...] = 0 if meta["format"] == 1 and name in THERMAL_ARRAYS else data[name]
+                views[name][...] = 0 if meta["format"] < ADDED_IN.get(name, 1) else data[name]
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise InputError(f"cannot read checkpoint {path}: {err}") from None
     sim.frame = int(meta["frame"])

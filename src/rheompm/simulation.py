@@ -20,7 +20,7 @@ from .timestep import stable_dt
 
 PARTICLE_ARRAYS = (
     "x", "v", "a", "F", "sigma_nl", "sigma_nl_rate", "sigma_l", "mass", "volume0", "J",
-    "pressure", "density", "density_rate", "T", "T_rate", "material", "id",
+    "pressure", "density", "density_rate", "T", "T_rate", "q_nl", "q_nl_rate", "material", "id",
 )
 
 

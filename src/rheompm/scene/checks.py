@@ -82,9 +82,6 @@ def thermal_problems(scene: Scene) -> list[str]:
             problems.append(f"{where}.melting_point: required when solid_shear_modulus asks for a solid phase")
         if m.melting_point is not None and m.solid_shear_modulus is None:
             problems.append(f"{where}.solid_shear_modulus: required when melting_point asks for a solid phase")
-        if m.F_T < 1 and m.tau > 0:
-            problems.append(f"{where}: F_T = {m.F_T:g} with tau = {m.tau:g} needs q_NL on the particles, which the "
-                            "MPM coupling does not carry yet; use F_T = 1 or tau = 0")
         if m.viscosity_law == "table":
             if m.viscosity_table is None:
                 problems.append(f"{where}.viscosity_table: required by viscosity_law = \"table\" ([[T, mu], ...])")
