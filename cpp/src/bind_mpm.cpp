@@ -87,6 +87,10 @@ Boundary boundary_from_dict(const nb::dict& d) {
     b.has_temperature = true;
     b.temperature = nb::cast<Real>(d["temperature"]);
   }
+  if (d.contains("h")) {
+    b.h_conv = nb::cast<Real>(d["h"]);
+    b.T_ambient = nb::cast<Real>(d["T_ambient"]);
+  }
   return b;
 }
 
@@ -133,7 +137,7 @@ void bind_mpm(nb::module_& root) {
             params.stress = stress;
             params.flip = flip;
             params.density_mode = density_mode;
-            if (!thermal.is_none()) {  // {heat: Gs4First, surface_h, ambient_T, flip, tol, max_iter}
+            if (!thermal.is_none()) {  // {heat: Gs4First, surface_h, ambient_T, flip, tol, max_iter, viscous_heating}
               const nb::dict t = nb::cast<nb::dict>(thermal);
               params.thermal = true;
               params.heat = nb::cast<Gs4First>(t["heat"]);
@@ -142,6 +146,7 @@ void bind_mpm(nb::module_& root) {
               params.heat_tol = nb::cast<Real>(t["tol"]);
               params.heat_flip = nb::cast<Real>(t["flip"]);
               params.heat_max_iter = nb::cast<int>(t["max_iter"]);
+              params.viscous_heating = nb::cast<bool>(t["viscous_heating"]);
             }
             std::vector<Material> mats;
             for (nb::handle h : materials) mats.push_back(material_from_dict(nb::cast<nb::dict>(h)));

@@ -131,6 +131,7 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
     heat_->params = params.heat;
     heat_->tol = params.heat_tol;
     heat_->max_iter = params.heat_max_iter;
+    for (const Boundary& b : boundaries_) walls_convect_ = walls_convect_ || b.h_conv > 0;
     for (const Material& m : materials_) carries_q_ = carries_q_ || (m.thermal.tau > 0 && m.thermal.ft < 1);
   }
 }
@@ -162,6 +163,7 @@ void Solver::predict(Real dt) {
   x_pred_.resize(3 * np);
   block_of_.resize(np);
   if (carries_q_) q_convect_.resize(3 * np);
+  if (heat_ && params.viscous_heating) viscous_power_.resize(np);
   const Gs4Second& g = params.dynamics;
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < int64_t(np); ++p) {
@@ -288,23 +290,26 @@ void Solver::p2g_heat() {
   for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.q, &h.q_rate})
     std::fill(a->begin(), a->end(), Real(0));
   if (carries_q_) face_mc_.assign(h.q.size(), 0);
+  if (walls_convect_) fill_.assign(h.size(), 0);
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
     const Stencil s = quadratic_stencil(X, inv_dx_);
     const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
     const Real mc = particles.mass[p] * tm.c, T = particles.T[p], rate = particles.T_rate[p];
+    const Real fill = particles.mass[p] / particles.density[p] * inv_dx_ * inv_dx_ * inv_dx_;
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
           const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
-          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k] * mc;
+          const Real wn = s.w[0][i] * s.w[1][j] * s.w[2][k], w = wn * mc;
           h.rho_c[idx] += w;
           h.T[idx] += w * T;
           h.T_rate[idx] += w * rate;
           h.k[idx] += w * tm.k;
           h.ft[idx] += w * tm.ft;
           h.tau[idx] += w * tm.tau;
+          if (walls_convect_) fill_[idx] += wn * fill;
         }
     if (!carries_q_) return;
     // q_NL component d to the faces of direction d with the stencil shifted by half a cell: the same
@@ -332,11 +337,26 @@ Stencil Solver::face_stencil(size_t p, int d) const {
   return quadratic_stencil(X, inv_dx_);
 }
 
-
+void Solver::p2g_heat_source() {
+  HeatGrid& h = *heat_;
+  std::fill(h.source.begin(), h.source.end(), Real(0));
+  if (!params.viscous_heating) return;
+  const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
+  for_each_block_colored([&](uint32_t p) {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Real power = viscous_power_[p] * inv_vol;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k)
+          h.source[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] += s.w[0][i] * s.w[1][j] * s.w[2][k] * power;
+  });
+}
 
 // Normalized nodal T, T' and material; nodes with heat capacity are active (the rest insulate);
 // active nodes of a fixed-temperature wall hold its T (Dirichlet); faces of active nodes towards
-// empty nodes lose heat by convection when surface_h > 0.
+// empty nodes lose heat by convection when surface_h > 0, and so do convective walls.
 void Solver::heat_grid_from_particles() {
   HeatGrid& h = *heat_;
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
@@ -381,19 +401,35 @@ void Solver::heat_grid_from_particles() {
         h.q_rate[f] = open ? h.q_rate[f] / face_mc_[f] : 0;
       }
     }
-    if (!(params.surface_h > 0) || !h.active[i]) continue;
-    int open = 0;
-    for (int d = 0; d < 3; ++d) {
-      open += c[d] > 0 && !h.active[i - stride[d]];
-      open += c[d] + 1 < n_[d] && !h.active[i + stride[d]];
+    if (!h.active[i]) continue;
+    if (params.surface_h > 0) {
+      int open = 0;
+      for (int d = 0; d < 3; ++d) {
+        open += c[d] > 0 && !h.active[i - stride[d]];
+        open += c[d] + 1 < n_[d] && !h.active[i + stride[d]];
+      }
+      h.h_conv[i] = open * params.surface_h;
     }
-    h.h_conv[i] = open * params.surface_h;
+    const int b = constrained_[i];
+    if (!b || !(boundaries_[b - 1].h_conv > 0)) continue;
+    // A convective wall acts on its outermost node layer (signed distance in (-dx, 0]), one node per
+    // dx^2 of wall. 2 fill scales it by the covered share of that dx^2: the layer on the wall plane of
+    // a body resting there is half filled, so the weights sum to the contact area (derivations.md).
+    const Boundary& w = boundaries_[b - 1];
+    Real dist = 0;
+    for (int a = 0; a < 3; ++a) dist += (grid_origin_[a] + c[a] * grid_.dx - w.point[a]) * w.normal[a];
+    if (dist <= -grid_.dx * (1 - Real(1e-9))) continue;
+    const Real hw = w.h_conv * std::min(Real(1), 2 * fill_[i]);
+    if (!(hw > 0)) continue;
+    h.T_amb[i] = (h.h_conv[i] * h.T_amb[i] + hw * w.T_ambient) / (h.h_conv[i] + hw);  // one Robin term
+    h.h_conv[i] += hw;
   }
 }
 
 // ---- phase: the semi-implicit GS4-I C-F heat solve on the nodes (sec. 6.1.2, docs/heat.md) ------
 void Solver::solve_heat(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kHeat);
+  p2g_heat_source();
   heat_grid_from_particles();
   heat_T0_ = heat_->T;
   if (carries_q_) heat_q0_ = heat_->q;
@@ -539,6 +575,9 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     sigma.s[1] -= pressure;
     sigma.s[2] -= pressure;
     const Real vol = particles.mass[p] / rho_pred;  // = V0 J~ when the density comes from J
+    // Viscous dissipation heats the liquid; the pressure's work is the EOS's (reversible) and the
+    // neo-Hookean solid's is stored, so neither is a heat source.
+    if (heat_ && params.viscous_heating) viscous_power_[p] = solid ? Real(0) : vol * ddot(sl + snl, D);
     Real vs[3][3];  // -V_p sigma, expanded once outside the stencil loop
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) vs[r][c] = -vol * sym_at(sigma, r, c);
@@ -829,6 +868,7 @@ StepReport Solver::initialize_rates() {
     for (int r = 0; r < 3; ++r) particles.a[3 * p + r] = acc[r];
   }
   if (heat_) {  // T'_0 = the grid's consistent rate, interpolated (the PIC part of eq. 42)
+    p2g_heat_source();
     heat_grid_from_particles();
     heat_->init_rates();
 #pragma omp parallel for schedule(static)

@@ -56,6 +56,7 @@ struct Boundary {
   Real friction;
   bool has_temperature = false;  // a fixed-temperature wall (hot pan, cold bed)
   Real temperature = 0;
+  Real h_conv = 0, T_ambient = 0;  // a convective wall: -k dT/dn = h_conv (T - T_ambient); 0: insulated
 };
 
 struct GridSpec {
@@ -78,6 +79,7 @@ struct SolverParams {
   Gs4First heat;
   Real surface_h = 0, ambient_T = 0;
   Real heat_flip = 1;  // FLIP fraction of the T, T' transfer (docs/derivations.md: PIC smooths T every step)
+  bool viscous_heating = false;  // (sigma_L + sigma_NL) : D~ of fluid particles as the heat source
   Real heat_tol = Real(1e-10);
   int heat_max_iter = 200;
 };
@@ -144,6 +146,7 @@ class Solver {
   void g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c);
   // The stencil of the q_NL faces of component d (at x_i + h/2 e_d) for the transfer position of p.
   Stencil face_stencil(size_t p, int d) const;
+  void p2g_heat_source();  // the particles' viscous power to the nodes' source (per unit volume)
 
   template <class Body>
   void for_each_block_colored(Body&& body);
@@ -190,8 +193,11 @@ class Solver {
   // q_NL travels with the particles only where it has a history: some material with tau > 0 and
   // F_T < 1 (otherwise q_NL is algebraic or zero, and the transfers would only cost time).
   bool carries_q_ = false;
+  bool walls_convect_ = false;         // some wall has h_conv > 0
+  std::vector<Real> fill_;             // per node: sum w V_p / h^3, the filled volume fraction
   std::vector<Real> face_mc_;          // 3 per node: the m c weight of each q_NL face
   std::vector<Real> heat_q0_;          // nodal q_NL before the solve (FLIP increments)
+  std::vector<Real> viscous_power_;    // per particle: V~ (sigma_L + sigma_NL) : D~ of the step (W)
   std::vector<Real> q_convect_;        // 3 per particle: L~ q^p, the upper-convected rate of q_NL
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }

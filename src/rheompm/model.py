@@ -117,11 +117,11 @@ class Model:
 
 def box_walls(origin, size, walls: dict) -> list[dict]:
     """Core boundary dicts for the six domain walls; walls maps 'x_min' etc. to (type, friction,
-    temperature or None)."""
+    thermal), thermal None or a dict of the core's thermal wall keys (temperature; h and T_ambient)."""
     out = []
     for a, axis in enumerate("xyz"):
         for side in ("min", "max"):
-            kind, friction, temperature = walls[f"{axis}_{side}"]
+            kind, friction, thermal = walls[f"{axis}_{side}"]
             point = list(origin)
             normal = [0.0, 0.0, 0.0]
             if side == "min":
@@ -129,19 +129,14 @@ def box_walls(origin, size, walls: dict) -> list[dict]:
             else:
                 point[a] = origin[a] + size[a]
                 normal[a] = -1.0
-            out.append(_with_temperature(
-                dict(point=point, normal=normal, type=WALL_CODES[kind], friction=float(friction)), temperature))
+            out.append(dict(point=point, normal=normal, type=WALL_CODES[kind], friction=float(friction),
+                            **(thermal or {})))
     return out
 
 
-def ground_plane(height: float, kind: str, friction: float, temperature: float | None = None) -> dict:
-    return _with_temperature(
-        dict(point=[0.0, height, 0.0], normal=[0.0, 1.0, 0.0], type=WALL_CODES[kind], friction=float(friction)),
-        temperature)
-
-
-def _with_temperature(wall: dict, temperature: float | None) -> dict:
-    return wall if temperature is None else {**wall, "temperature": float(temperature)}
+def ground_plane(height: float, kind: str, friction: float, thermal: dict | None = None) -> dict:
+    return dict(point=[0.0, height, 0.0], normal=[0.0, 1.0, 0.0], type=WALL_CODES[kind], friction=float(friction),
+                **(thermal or {}))
 
 
 def as_vec3(v) -> tuple:

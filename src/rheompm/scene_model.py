@@ -63,12 +63,19 @@ def model_from_scene(scene) -> Model:
         params = {k: v for k, v in params.items() if k != "temperature"}
         bodies.append(BodyModel(b.shape, params, index[b.material], b.particles_per_cell, as_vec3(b.velocity),
                                 float(b.temperature) if thermal else 0.0))
-    walls = {name: (w.type, w.friction, w.temperature) for name in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
+    ambient = (scene.thermal or Thermal()).ambient_temperature
+
+    def wall_thermal(w) -> dict:
+        out = {} if w.temperature is None else {"temperature": float(w.temperature)}
+        if w.h is not None:
+            out.update(h=float(w.h), T_ambient=float(ambient if w.T_ambient is None else w.T_ambient))
+        return out
+    walls = {name: (w.type, w.friction, wall_thermal(w)) for name in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
              for w in [getattr(scene.boundaries, name)]}
     boundaries = box_walls(scene.domain.origin, scene.domain.size, walls)
     if scene.boundaries.ground is not None:
         g = scene.boundaries.ground
-        boundaries.insert(0, ground_plane(g.height, g.type, g.friction, g.temperature))
+        boundaries.insert(0, ground_plane(g.height, g.type, g.friction, wall_thermal(g)))
     s = scene.solver
     return Model(
         origin=as_vec3(scene.domain.origin), size=as_vec3(scene.domain.size), dx=float(scene.domain.cell_size),
@@ -82,5 +89,4 @@ def model_from_scene(scene) -> Model:
 
 def thermal_settings(t) -> dict:
     return dict(surface_h=float(t.surface_h), ambient_T=float(t.ambient_temperature), flip=float(t.flip),
-                tol=float(t.tol),
-                max_iter=int(t.max_iter))
+                tol=float(t.tol), max_iter=int(t.max_iter), viscous_heating=bool(t.viscous_heating))

@@ -61,6 +61,7 @@ def thermal_problems(scene: Scene) -> list[str]:
     if not scene.thermal_enabled:
         used = [f"bodies[{i}].temperature" for i, b in enumerate(scene.bodies) if b.temperature is not None]
         used += [f"{name}.temperature" for name, w in walls if w.temperature is not None]
+        used += [f"{name}.{f}" for name, w in walls for f in ("h", "T_ambient") if getattr(w, f) is not None]
         for i, m in enumerate(scene.materials):
             used += [f"materials[{i}].{f}" for f in ("heat_capacity", "melting_point", "solid_shear_modulus",
                                                       "viscosity_table", "cross_wlf") if getattr(m, f) is not None]
@@ -73,6 +74,11 @@ def thermal_problems(scene: Scene) -> list[str]:
             problems.append(f"{', '.join(used)}: need heat transfer; add a [thermal] section and give every "
                             "material a conductivity and heat_capacity")
         return problems
+    for name, w in walls:
+        if w.h is not None and w.temperature is not None:
+            problems.append(f"{name}.h: a wall with a fixed temperature has no convective flux; give h or temperature")
+        if w.T_ambient is not None and w.h is None:
+            problems.append(f"{name}.T_ambient: given without h (the wall's heat-transfer coefficient)")
     for i, m in enumerate(scene.materials):
         where = f"materials[{i}] ({m.name!r})"
         for name in ("conductivity", "heat_capacity"):

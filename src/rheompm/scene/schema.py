@@ -220,6 +220,8 @@ class Wall(Section):
     type: Literal["sticky", "slip", "separate"] = "separate"
     friction: Annotated[float, Field(ge=0)] = 0.0
     temperature: float | None = None  # fixed temperature of the wall's nodes (thermal scenes)
+    h: Annotated[float, Field(gt=0)] | None = None  # convective wall: -k dT/dn = h (T - T_ambient)
+    T_ambient: float | None = None  # default: [thermal] ambient_temperature
 
 
 class Ground(Wall):
@@ -244,6 +246,7 @@ class Thermal(Section):
     flip: Annotated[float, Field(ge=0, le=1)] = 1.0  # FLIP fraction of the temperature transfer
     tol: Annotated[float, Field(gt=0, lt=1)] = 1e-10
     max_iter: Annotated[int, Field(ge=1)] = 200
+    viscous_heating: bool = False  # (sigma_L + sigma_NL) : D of the liquid as a heat source
 
 
 class Output(Section):
