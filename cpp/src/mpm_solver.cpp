@@ -350,7 +350,8 @@ void Solver::p2g_heat_source() {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k)
-          h.source[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] += s.w[0][i] * s.w[1][j] * s.w[2][k] * power;
+          h.source[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] +=
+              s.w[0][i] * s.w[1][j] * s.w[2][k] * power;
   });
 }
 
@@ -508,9 +509,11 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     if (carries_q_) {
       // The upper-convected part of tau (Dq/Dt - L q) + q = -k (1 - F_T) grad T, explicit: L~ q^p.
       Real qp[3];
-      for (int a = 0; a < 3; ++a) qp[a] = heat_predict(heat_coeffs, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
+      for (int a = 0; a < 3; ++a)
+        qp[a] = heat_predict(heat_coeffs, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
       for (int r = 0; r < 3; ++r)
-        q_convect_[3 * p + r] = mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
+        q_convect_[3 * p + r] =
+            mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
     }
     Real rho_pred;
     if (!density_from_J) {
