@@ -83,7 +83,8 @@ def test_cattaneo_slab_follows_the_damped_heat_wave(tmp_path):
     # oscillating; a 5% error in omega moves the curve by ~0.1.
     t, a = cosine_mode_history(simulation(tmp_path, SLAB.replace("fps = 20", "fps = 40"), ft=1.0, tau=0.0), 4)
     lam = -np.polyfit(t[1:], np.log(a[1:]), 1)[0]
-    assert 2.5 * np.pi**2 < lam < 3.5 * np.pi**2, lam
+    # Between the continuum D pi^2 and the (7/4)^2 surface-node excess (measured 3.02 D pi^2).
+    assert 0.9 * np.pi**2 < lam < 3.5 * np.pi**2, lam
     tau = 0.5
     t, a = cosine_mode_history(simulation(tmp_path, SLAB, ft=0.0, tau=tau), 16)
     gamma, omega = 1 / (2 * tau), np.sqrt(4 * tau * lam - 1) / (2 * tau)
