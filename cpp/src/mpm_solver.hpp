@@ -27,6 +27,7 @@ struct Particles {
   std::vector<Real> mass, volume0, J, pressure;    // 1 per particle
   std::vector<Real> density, density_rate;         // 1, used when density comes from continuity
   std::vector<Real> T, T_rate;                     // 1, temperature and its rate (thermal scenes)
+  std::vector<Real> q_nl, q_nl_rate;               // 3, non-local heat flux q_NL and its rate
   std::vector<int32_t> material;                   // index into the material table
   std::vector<int64_t> id;                         // stable particle id (arrays are reordered)
   size_t size() const { return mass.size(); }
@@ -55,6 +56,7 @@ struct Boundary {
   Real friction;
   bool has_temperature = false;  // a fixed-temperature wall (hot pan, cold bed)
   Real temperature = 0;
+  Real h_conv = 0, T_ambient = 0;  // a convective wall: -k dT/dn = h_conv (T - T_ambient); 0: insulated
 };
 
 struct GridSpec {
@@ -77,6 +79,7 @@ struct SolverParams {
   Gs4First heat;
   Real surface_h = 0, ambient_T = 0;
   Real heat_flip = 1;  // FLIP fraction of the T, T' transfer (docs/derivations.md: PIC smooths T every step)
+  bool viscous_heating = false;  // (sigma_L + sigma_NL) : D~ of fluid particles as the heat source
   Real heat_tol = Real(1e-10);
   int heat_max_iter = 200;
 };
@@ -140,7 +143,10 @@ class Solver {
   void p2g_heat();
   void heat_grid_from_particles();
   void solve_heat(Real dt, StepReport& report);
-  void g2p_heat(size_t p, const Stencil& s);
+  void g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c);
+  // The stencil of the q_NL faces of component d (at x_i + h/2 e_d) for the transfer position of p.
+  Stencil face_stencil(size_t p, int d) const;
+  void p2g_heat_source();  // the particles' viscous power to the nodes' source (per unit volume)
 
   template <class Body>
   void for_each_block_colored(Body&& body);
@@ -184,6 +190,15 @@ class Solver {
 
   std::unique_ptr<HeatGrid> heat_;     // on the MPM nodes; only in thermal scenes
   std::vector<Real> heat_T0_;          // nodal T before the solve (for the FLIP increments)
+  // q_NL travels with the particles only where it has a history: some material with tau > 0 and
+  // F_T < 1 (otherwise q_NL is algebraic or zero, and the transfers would only cost time).
+  bool carries_q_ = false;
+  bool walls_convect_ = false;         // some wall has h_conv > 0
+  std::vector<Real> fill_;             // per node: sum w V_p / h^3, the filled volume fraction
+  std::vector<Real> face_mc_;          // 3 per node: the m c weight of each q_NL face
+  std::vector<Real> heat_q0_;          // nodal q_NL before the solve (FLIP increments)
+  std::vector<Real> viscous_power_;    // per particle: V~ (sigma_L + sigma_NL) : D~ of the step (W)
+  std::vector<Real> q_convect_;        // 3 per particle: L~ q^p, the upper-convected rate of q_NL
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
 };
