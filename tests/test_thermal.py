@@ -95,10 +95,8 @@ def test_solid_cube_bounces_and_keeps_its_shape(tmp_path):
     assert max(bottoms[vy.index(max(vy)):]) > min(bottoms) + 0.002  # it leaves the floor
 
 
-def test_total_heat_is_conserved_with_insulated_walls(tmp_path):
-    # Hot and cold halves, no fixed-temperature wall, insulated free surface: the transfers conserve
-    # sum m c T exactly (m c weights) and the grid solve to round-off, so only round-off may change it.
-    text = CUBE.replace(', temperature = 1.0', '').replace("""[[bodies]]
+# The cube as two halves, cold and hot, on an insulated floor (no fixed-temperature wall).
+HALVES = CUBE.replace(', temperature = 1.0', '').replace("""[[bodies]]
 shape = "box"
 material = "wax"
 center = [0.2, 0.075, 0.2]
@@ -116,7 +114,12 @@ material = "wax"
 center = [0.2375, 0.075, 0.2]
 size = [0.075, 0.15, 0.15]
 temperature = 1.0""")
-    sim = Simulation.from_scene(scene(tmp_path, text))
+
+
+def test_total_heat_is_conserved_with_insulated_walls(tmp_path):
+    # Hot and cold halves, no fixed-temperature wall, insulated free surface: the transfers conserve
+    # sum m c T exactly (m c weights) and the grid solve to round-off, so only round-off may change it.
+    sim = Simulation.from_scene(scene(tmp_path, HALVES))
     heat0 = sim.total_heat()
     spread0 = np.ptp(sim.particles["T"])
     for _ in range(4):

@@ -11,6 +11,7 @@ from rheompm.scene import load_scene
 from rheompm.simulation import Simulation
 
 from test_thermal import CUBE
+from test_thermal import HALVES as FOURIER_HALVES
 
 # A slab at rest (no gravity; the Tait pressure is zero at rho0), 1 x 1/8 x 1/8, D = k / (rho c) = 1.
 SLAB = """
@@ -151,24 +152,7 @@ def test_q_nl_is_upper_convected_with_the_flow(tmp_path):
     np.testing.assert_allclose(p["q_nl"][inner], expected, atol=0.01 * np.exp(-sim.time / 0.5))
 
 
-HALVES = CUBE.replace(', temperature = 1.0', '').replace("""[[bodies]]
-shape = "box"
-material = "wax"
-center = [0.2, 0.075, 0.2]
-size = [0.15, 0.15, 0.15]
-temperature = 0.0""", """[[bodies]]
-shape = "box"
-material = "wax"
-center = [0.1625, 0.075, 0.2]
-size = [0.075, 0.15, 0.15]
-temperature = 0.0
-
-[[bodies]]
-shape = "box"
-material = "wax"
-center = [0.2375, 0.075, 0.2]
-size = [0.075, 0.15, 0.15]
-temperature = 1.0""").replace("conductivity = 0.01", "conductivity = 0.01\nF_T = 0.3\ntau = 0.05")
+HALVES = FOURIER_HALVES.replace("conductivity = 0.01", "conductivity = 0.01\nF_T = 0.3\ntau = 0.05")
 
 
 def test_heat_is_conserved_with_q_nl_on_the_particles(tmp_path):
