@@ -94,6 +94,53 @@ Boundary boundary_from_dict(const nb::dict& d) {
   return b;
 }
 
+using Field = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Points = nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
+
+// {shape, type, friction, bound_radius, thickness, invert} plus the shape's fields: half (box), radius
+// (sphere, cylinder), half_height (cylinder), profile [r0, y0, r1, ...] and closed (revolve),
+// lattice (flat, k fastest), dims, lattice_origin, spacing (lattice); optional temperature.
+Collider collider_from_dict(const nb::dict& d) {
+  Collider c;
+  ColliderGeometry& g = c.geometry;
+  g.shape = nb::cast<int>(d["shape"]);
+  c.type = nb::cast<int>(d["type"]);
+  c.friction = nb::cast<Real>(d["friction"]);
+  c.bound_radius = nb::cast<Real>(d["bound_radius"]);
+  g.thickness = nb::cast<Real>(d["thickness"]);
+  g.invert = nb::cast<bool>(d["invert"]);
+  if (d.contains("temperature")) {
+    c.has_temperature = true;
+    c.temperature = nb::cast<Real>(d["temperature"]);
+  }
+  if (d.contains("half")) {
+    const auto h = nb::cast<std::array<Real, 3>>(d["half"]);
+    std::copy(h.begin(), h.end(), g.half);
+  }
+  if (d.contains("radius")) g.radius = nb::cast<Real>(d["radius"]);
+  if (d.contains("half_height")) g.half_height = nb::cast<Real>(d["half_height"]);
+  if (d.contains("profile")) {
+    c.profile = nb::cast<std::vector<Real>>(d["profile"]);
+    g.profile_closed = nb::cast<bool>(d["closed"]);
+    if (c.profile.size() < 4 || c.profile.size() % 2) throw std::invalid_argument("profile needs >= 2 (r, y) points");
+  }
+  if (d.contains("lattice")) {
+    const Field f = nb::cast<Field>(d["lattice"]);
+    c.lattice.assign(f.data(), f.data() + f.size());
+    const auto dims = nb::cast<std::array<int, 3>>(d["dims"]);
+    const auto o = nb::cast<std::array<Real, 3>>(d["lattice_origin"]);
+    for (int a = 0; a < 3; ++a) {
+      if (dims[a] < 2) throw std::invalid_argument("a collider lattice needs >= 2 points per axis");
+      g.dims[a] = dims[a];
+      g.lattice_origin[a] = o[a];
+    }
+    g.spacing = nb::cast<Real>(d["spacing"]);
+    if (c.lattice.size() != size_t(dims[0]) * dims[1] * dims[2])
+      throw std::invalid_argument("collider lattice size does not match its dims");
+  }
+  return c;
+}
+
 nb::dict report_dict(const StepReport& r) {
   nb::dict d;
   d["ok"] = r.ok;
@@ -104,6 +151,7 @@ nb::dict report_dict(const StepReport& r) {
   d["max_sound_speed"] = r.max_sound_speed;
   d["clamped"] = r.clamped;
   d["heat_iterations"] = r.heat_iterations;
+  d["pushed"] = r.pushed;
   return d;
 }
 
@@ -113,9 +161,9 @@ void bind_mpm(nb::module_& root) {
   nb::module_ m = root.def_submodule("mpm", "Explicit GS4 MPM solver");
   m.def("set_num_threads", [](int n) { omp_set_num_threads(n); }, nb::arg("n"));
   m.def("max_threads", [] { return omp_get_max_threads(); });
-  m.attr("STICKY") = int(kSticky);
-  m.attr("SLIP") = int(kSlip);
-  m.attr("SEPARATE") = int(kSeparate);
+  m.attr("STICKY") = int(kContactSticky);
+  m.attr("SLIP") = int(kContactSlip);
+  m.attr("SEPARATE") = int(kContactSeparate);
   m.attr("DENSITY_FROM_J") = int(kDensityFromJ);
   m.attr("DENSITY_CONTINUITY") = int(kDensityContinuity);
 
@@ -157,6 +205,24 @@ void bind_mpm(nb::module_& root) {
           nb::arg("origin"), nb::arg("size"), nb::arg("dx"), nb::arg("dynamics"), nb::arg("stress"),
           nb::arg("flip"), nb::arg("gravity"), nb::arg("density_mode"), nb::arg("materials"),
           nb::arg("boundaries"), nb::arg("thermal") = nb::none())
+      .def("add_collider", [](Solver& s, const nb::dict& d) { return s.add_collider(collider_from_dict(d)); },
+           nb::arg("collider"), "Add a rigid collider (see collider_from_dict); returns its index.")
+      .def("set_collider_pose",
+           [](Solver& s, size_t i, std::array<Real, 9> R, std::array<Real, 3> t, std::array<Real, 3> v,
+              std::array<Real, 3> omega) { s.set_collider_pose(i, R.data(), t.data(), v.data(), omega.data()); },
+           nb::arg("index"), nb::arg("R"), nb::arg("t"), nb::arg("v"), nb::arg("omega"),
+           "Pose at the end of the next step (world = R local + t, R row-major) and the solid's velocity.")
+      .def("collider_sdf",
+           [](const Solver& s, size_t i, const Points& points) {
+             if (i >= s.colliders().size()) throw std::out_of_range("no collider " + std::to_string(i));
+             std::vector<Real> out(points.shape(0));
+             for (size_t p = 0; p < out.size(); ++p) {
+               const Real x[3] = {Real(points(p, 0)), Real(points(p, 1)), Real(points(p, 2))};
+               out[p] = s.colliders()[i].sdf(x, 0);
+             }
+             return out;
+           },
+           nb::arg("index"), nb::arg("points"), "Signed distance of collider index at world points (N, 3).")
       .def("resize", [](Solver& s, size_t n) { s.particles.resize(n); }, nb::arg("n"),
            "Resize the particle arrays (invalidates views obtained before).")
       .def_prop_ro("num_particles", [](const Solver& s) { return s.particles.size(); })

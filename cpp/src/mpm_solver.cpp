@@ -12,6 +12,7 @@
 #include <cstring>
 #include <limits>
 #include <stdexcept>
+#include <string>
 
 #include "rheompm/bspline.hpp"
 
@@ -384,6 +385,11 @@ void Solver::heat_grid_from_particles() {
       h.T[i] = boundaries_[b - 1].temperature;
       h.T_rate[i] = 0;
     }
+    if (const int c = colliders_.empty() ? 0 : collider_of_[i]; c && colliders_[c - 1].has_temperature) {
+      h.fixed[i] = 1;
+      h.T[i] = colliders_[c - 1].temperature;
+      h.T_rate[i] = 0;
+    }
   }
   const int64_t sx = int64_t(n_[1]) * n_[2], sy = n_[2];
 #pragma omp parallel for schedule(static)
@@ -613,35 +619,94 @@ void Solver::grid_update(Real) {
   });
 }
 
-// ---- phase: walls and ground ------------------------------------------------------------------
+// ---- colliders ----------------------------------------------------------------------------------
+Real Collider::sdf(const Real x[3], Real h, Real* normal) const {
+  const Real d[3] = {x[0] - t[0], x[1] - t[1], x[2] - t[2]};
+  Real p[3];
+  for (int a = 0; a < 3; ++a) p[a] = R[a] * d[0] + R[3 + a] * d[1] + R[6 + a] * d[2];  // R^T d
+  const Real phi = collider_sdf(geometry, p);
+  if (normal) {
+    Real nl[3];
+    collider_normal(geometry, p, h, nl);
+    for (int a = 0; a < 3; ++a) normal[a] = R[3 * a] * nl[0] + R[3 * a + 1] * nl[1] + R[3 * a + 2] * nl[2];
+  }
+  return phi;
+}
+
+void Collider::velocity_at(const Real x[3], Real out[3]) const {
+  const Real r[3] = {x[0] - t[0], x[1] - t[1], x[2] - t[2]};
+  out[0] = v[0] + omega[1] * r[2] - omega[2] * r[1];
+  out[1] = v[1] + omega[2] * r[0] - omega[0] * r[2];
+  out[2] = v[2] + omega[0] * r[1] - omega[1] * r[0];
+}
+
+size_t Solver::add_collider(Collider c) {
+  if (colliders_.size() >= 254) throw std::invalid_argument("at most 254 colliders");
+  colliders_.push_back(std::move(c));
+  for (Collider& col : colliders_) col.attach_data();  // the vector may have moved them
+  collider_of_.assign(nodes_.size(), 0);
+  return colliders_.size() - 1;
+}
+
+void Solver::set_collider_pose(size_t index, const Real R[9], const Real t[3], const Real v[3],
+                               const Real omega[3]) {
+  if (index >= colliders_.size()) throw std::out_of_range("no collider " + std::to_string(index));
+  Collider& c = colliders_[index];
+  std::copy(R, R + 9, c.R);
+  std::copy(t, t + 3, c.t);
+  std::copy(v, v + 3, c.v);
+  std::copy(omega, omega + 3, c.omega);
+}
+
+// Part of normalize: each node with mass takes the first collider whose solid contains it (phi <= 0).
+void Solver::mark_collider_nodes() {
+  if (colliders_.empty()) return;
+  for_each_active_node([&](size_t i, Node& n) {
+    collider_of_[i] = 0;
+    if (n.m <= 0) return;
+    const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
+    for (size_t c = 0; c < colliders_.size(); ++c) {
+      const Collider& col = colliders_[c];
+      const Real r = std::sqrt((xi[0] - col.t[0]) * (xi[0] - col.t[0]) + (xi[1] - col.t[1]) * (xi[1] - col.t[1]) +
+                               (xi[2] - col.t[2]) * (xi[2] - col.t[2]));
+      if (r > col.bound_radius + grid_.dx) continue;
+      if (col.sdf(xi, 0) <= 0) {
+        collider_of_[i] = static_cast<uint8_t>(c + 1);
+        return;
+      }
+    }
+  });
+}
+
+// ---- phase: walls, ground and colliders ---------------------------------------------------------
 // The node's new velocity v^{n+1} = v + l4 dt a + l5 dt (abar - a)/W1L6 is constrained, and abar is
 // replaced by the value that produces the constrained velocity, so that every particle update
-// (PIC, FLIP, positions) sees the wall.
+// (PIC, FLIP, positions) sees the wall. A collider constrains the velocity relative to its own
+// velocity at the node, with its outward normal there, after the walls.
 void Solver::apply_boundaries(Real dt) {
   PhaseTimer timer(phase_seconds_, kBoundaries);
-  if (boundaries_.empty()) return;
+  if (boundaries_.empty() && colliders_.empty()) return;
   const Gs4Second& g = params.dynamics;
   for_each_active_node([&](size_t i, Node& n) {
     const int b = constrained_[i];
-    if (b == 0 || n.m <= 0) return;
-    const Boundary& w = boundaries_[b - 1];
+    const int c = colliders_.empty() ? 0 : collider_of_[i];
+    if ((b == 0 && c == 0) || n.m <= 0) return;
     Real vn[3];
     for (int a = 0; a < 3; ++a)
       vn[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * gs4_acceleration_increment(g, n.abar[a], n.a[a]);
-    if (w.type == kSticky) {
-      for (int a = 0; a < 3; ++a) vn[a] = 0;
-    } else {
-      const Real vnorm = vn[0] * w.normal[0] + vn[1] * w.normal[1] + vn[2] * w.normal[2];
-      if (w.type == kSlip || vnorm < 0) {
-        Real vt[3];
-        for (int a = 0; a < 3; ++a) vt[a] = vn[a] - vnorm * w.normal[a];
-        if (w.type == kSeparate && w.friction > 0) {  // Coulomb: tangential slip slowed by mu |v_n|
-          const Real speed_t = std::sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2]);
-          const Real scale = speed_t > 0 ? std::max(Real(0), 1 + w.friction * vnorm / speed_t) : 0;
-          for (int a = 0; a < 3; ++a) vt[a] *= scale;
-        }
-        for (int a = 0; a < 3; ++a) vn[a] = vt[a];
-      }
+    if (b) {
+      const Boundary& w = boundaries_[b - 1];
+      contact_velocity(w.type, w.friction, w.normal, vn);
+    }
+    if (c) {
+      const Collider& col = colliders_[c - 1];
+      const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
+      Real normal[3], vc[3];
+      col.sdf(xi, Real(0.5) * grid_.dx, normal);
+      col.velocity_at(xi, vc);
+      for (int a = 0; a < 3; ++a) vn[a] -= vc[a];
+      contact_velocity(col.type, col.friction, normal, vn);
+      for (int a = 0; a < 3; ++a) vn[a] += vc[a];
     }
     for (int a = 0; a < 3; ++a)
       n.abar[a] = n.a[a] + g.W1L6 * (vn[a] - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
@@ -826,6 +891,35 @@ void Solver::clamp_to_domain(StepReport& report) {
   report.clamped = clamped;
 }
 
+// Part of collide: a particle that ended inside a collider goes to its surface along the normal, and
+// its velocity relative to the solid loses what points into it (sticky: takes the solid's velocity).
+int64_t Solver::push_out_of_colliders() {
+  if (colliders_.empty()) return 0;
+  PhaseTimer timer(phase_seconds_, kCollide);
+  const int64_t np = int64_t(particles.size());
+  int64_t pushed = 0;
+#pragma omp parallel for schedule(static) reduction(+ : pushed)
+  for (int64_t p = 0; p < np; ++p) {
+    Real* x = &particles.x[3 * p];
+    for (const Collider& col : colliders_) {
+      const Real r2 = (x[0] - col.t[0]) * (x[0] - col.t[0]) + (x[1] - col.t[1]) * (x[1] - col.t[1]) +
+                      (x[2] - col.t[2]) * (x[2] - col.t[2]);
+      if (r2 > col.bound_radius * col.bound_radius) continue;
+      Real normal[3];
+      const Real phi = col.sdf(x, Real(0.5) * grid_.dx, normal);
+      if (!(phi < 0)) continue;
+      for (int a = 0; a < 3; ++a) x[a] -= phi * normal[a];
+      Real vc[3], vrel[3];
+      col.velocity_at(x, vc);
+      for (int a = 0; a < 3; ++a) vrel[a] = particles.v[3 * p + a] - vc[a];
+      contact_velocity(col.type, col.friction, normal, vrel);
+      for (int a = 0; a < 3; ++a) particles.v[3 * p + a] = vc[a] + vrel[a];
+      ++pushed;
+    }
+  }
+  return pushed;
+}
+
 // Consistent initial rates ("acceleration from equilibrium"): a_0 = f(x_0)/m + g interpolated to
 // the particles (with the walls' constraints), sigma_NL'_0 and rho'_0 from the initial velocity field.
 // Without this, GS4 starts from a_0 = 0 and the first steps carry an O(1) acceleration error.
@@ -837,6 +931,7 @@ StepReport Solver::initialize_rates() {
   sort_by_block();
   p2g();
   normalize_grid(0);
+  mark_collider_nodes();
   stress_and_force(0, report);
   initializing_ = false;
   if (!report.ok) return report;
@@ -844,13 +939,14 @@ StepReport Solver::initialize_rates() {
     if (n.m <= 0) return;
     Real acc[3];
     for (int a = 0; a < 3; ++a) acc[a] = n.f[a] / n.m + params.gravity[a];
-    if (const int b = constrained_[i]) {
-      const Boundary& w = boundaries_[b - 1];
-      const Real anorm = acc[0] * w.normal[0] + acc[1] * w.normal[1] + acc[2] * w.normal[2];
-      for (int a = 0; a < 3; ++a) {
-        if (w.type == kSticky) acc[a] = 0;
-        else if (w.type == kSlip || anorm < 0) acc[a] -= anorm * w.normal[a];
-      }
+    // The contacts constrain the acceleration as they do velocities (without friction; a collider's
+    // own acceleration is taken as zero at the start).
+    if (const int b = constrained_[i]) contact_velocity(boundaries_[b - 1].type, 0, boundaries_[b - 1].normal, acc);
+    if (const int c = colliders_.empty() ? 0 : collider_of_[i]) {
+      const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
+      Real normal[3];
+      colliders_[c - 1].sdf(xi, Real(0.5) * grid_.dx, normal);
+      contact_velocity(colliders_[c - 1].type, 0, normal, acc);
     }
     for (int a = 0; a < 3; ++a) n.abar[a] = acc[a];
   });
@@ -918,6 +1014,7 @@ StepReport Solver::step(Real dt) {
   ++steps;
   p2g();
   normalize_grid(dt);
+  mark_collider_nodes();
   stress_and_force(dt, report);
   if (!report.ok) return report;
   if (heat_) {
@@ -929,6 +1026,7 @@ StepReport Solver::step(Real dt) {
   prepare_transfer_back(dt);
   g2p(dt, report);
   if (!report.ok) return report;
+  report.pushed = push_out_of_colliders();
   clamp_to_domain(report);
   return report;
 }

@@ -12,6 +12,7 @@
 #include "rheompm/gs4.hpp"
 #include "heat_grid.hpp"
 #include "rheompm/bspline.hpp"
+#include "rheompm/collider.hpp"
 #include "rheompm/mat3.hpp"
 #include "rheompm/thermal.hpp"
 #include "rheompm/viscosity.hpp"
@@ -46,7 +47,6 @@ struct Material {
   ThermalMaterial thermal;
 };
 
-enum WallType : int { kSticky = 0, kSlip = 1, kSeparate = 2 };
 
 // A half-space boundary: nodes with dot(x - point, normal) <= 0 are constrained.
 struct Boundary {
@@ -57,6 +57,27 @@ struct Boundary {
   bool has_temperature = false;  // a fixed-temperature wall (hot pan, cold bed)
   Real temperature = 0;
   Real h_conv = 0, T_ambient = 0;  // a convective wall: -k dT/dn = h_conv (T - T_ambient); 0: insulated
+};
+
+// A rigid collider (static or scripted): its field in its own frame and its pose at the end of the
+// current step, world x = R local + t, with the solid's velocity v + omega x (x - t) there.
+struct Collider {
+  ColliderGeometry geometry;  // profile / lattice point into the vectors below (see attach_data)
+  std::vector<Real> profile, lattice;
+  int type = kContactSticky;
+  Real friction = 0;
+  bool has_temperature = false;  // its nodes hold this temperature (a hot pan, a cold bed)
+  Real temperature = 0;
+  Real bound_radius = 0;  // the solid lies within this radius of the local origin (inf: inverted)
+  Real R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, t[3] = {0, 0, 0}, v[3] = {0, 0, 0}, omega[3] = {0, 0, 0};
+  void attach_data() {
+    geometry.profile = profile.data();
+    geometry.profile_points = int(profile.size() / 2);
+    geometry.lattice = lattice.data();
+  }
+  // phi at a world point, and (when normal != nullptr) the unit outward normal in world axes.
+  Real sdf(const Real x[3], Real h, Real* normal = nullptr) const;
+  void velocity_at(const Real x[3], Real out[3]) const;
 };
 
 struct GridSpec {
@@ -94,6 +115,7 @@ struct StepReport {
   Real max_sound_speed = 0;
   int64_t clamped = 0;
   int heat_iterations = 0;  // PCG iterations of the heat solve (thermal scenes)
+  int64_t pushed = 0;       // particles moved out of a collider by the collide phase
 };
 
 class Solver {
@@ -106,6 +128,11 @@ class Solver {
   const int* nodes() const { return n_; }
   const std::vector<Material>& materials() const { return materials_; }
   SolverParams params;
+
+  // Colliders are added once, before the first step; their poses are set before every step.
+  size_t add_collider(Collider c);
+  void set_collider_pose(size_t index, const Real R[9], const Real t[3], const Real v[3], const Real omega[3]);
+  const std::vector<Collider>& colliders() const { return colliders_; }
 
   StepReport step(Real dt);
   // Sets a, sigma_NL' and rho' consistent with the current positions, velocities and stresses.
@@ -134,10 +161,12 @@ class Solver {
   void normalize_grid(Real dt);
   void stress_and_force(Real dt, StepReport& report);
   void grid_update(Real dt);
+  void mark_collider_nodes();
   void apply_boundaries(Real dt);
   void prepare_transfer_back(Real dt);
   void g2p(Real dt, StepReport& report);
   void clamp_to_domain(StepReport& report);
+  int64_t push_out_of_colliders();  // particles inside a collider to its surface; returns how many
   // Thermal coupling (sec. 6.1.2): P2G of m c, m c T, m c T' and the nodal material into heat_,
   // the nodal boundary conditions and the solve; G2P with the PIC/FLIP blend (eqs. 42-44).
   void p2g_heat();
@@ -178,6 +207,8 @@ class Solver {
   };
   std::vector<Node> nodes_;
   std::vector<uint8_t> constrained_;  // per node: index+1 of the boundary acting there, 0 if none
+  std::vector<Collider> colliders_;
+  std::vector<uint8_t> collider_of_;  // per node with mass: index+1 of the first collider containing it
 
   std::vector<Real> x_pred_;           // predicted positions x~ (3 per particle)
   std::vector<uint32_t> block_of_;     // block index of each particle
@@ -201,6 +232,11 @@ class Solver {
   std::vector<Real> q_convect_;        // 3 per particle: L~ q^p, the upper-convected rate of q_NL
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
+  // Coordinate a of node idx.
+  Real node_position(size_t idx, int a) const {
+    const size_t c = a == 0 ? idx / (size_t(n_[1]) * n_[2]) : (a == 1 ? (idx / n_[2]) % n_[1] : idx % n_[2]);
+    return grid_origin_[a] + Real(c) * grid_.dx;
+  }
 };
 
 }  // namespace rheompm

@@ -6,6 +6,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "rheompm/triangle_distance.hpp"
 #include "rheompm/winding.hpp"
 
 namespace rheompm {
@@ -114,6 +115,37 @@ void WindingTree::winding_numbers(const Real* points, size_t n, Real beta, Real*
 #pragma omp parallel for schedule(dynamic, 256)
   for (long i = 0; i < long(n); ++i)
     out[i] = winding_number({points[3 * i], points[3 * i + 1], points[3 * i + 2]}, beta);
+}
+
+Real WindingTree::distance(Vec3 q) const {
+  if (nodes_.empty()) return INFINITY;
+  int stack[kMaxDepth + 1];
+  int top = 0;
+  stack[top++] = 0;
+  Real best2 = INFINITY;
+  while (top > 0) {
+    const Node& node = nodes_[stack[--top]];
+    const Vec3 d = node.centre - q;
+    const Real gap = std::sqrt(dot(d, d)) - node.radius;
+    if (gap > 0 && gap * gap >= best2) continue;  // no triangle of this node can be closer
+    if (node.left < 0) {
+      for (int k = node.first; k < node.first + node.count; ++k) {
+        const auto& f = faces_[order_[k]];
+        best2 = std::min(best2, point_triangle_distance2(q, vertices_[f[0]], vertices_[f[1]], vertices_[f[2]]));
+      }
+    } else {  // nearer child last, so it is searched first and prunes the other
+      const Vec3 l = nodes_[node.left].centre - q, r = nodes_[node.right].centre - q;
+      const bool left_nearer = dot(l, l) < dot(r, r);
+      stack[top++] = left_nearer ? node.right : node.left;
+      stack[top++] = left_nearer ? node.left : node.right;
+    }
+  }
+  return std::sqrt(best2);
+}
+
+void WindingTree::distances(const Real* points, size_t n, Real* out) const {
+#pragma omp parallel for schedule(dynamic, 256)
+  for (long i = 0; i < long(n); ++i) out[i] = distance({points[3 * i], points[3 * i + 1], points[3 * i + 2]});
 }
 
 }  // namespace rheompm

@@ -1,4 +1,4 @@
-// Fast generalized winding number of a triangle mesh (Barill et al. 2018, to second order): a bounding-volume
+// Fast generalized winding number (and nearest-triangle distance) of a triangle mesh (Barill et al. 2018, to second order): a bounding-volume
 // tree over the triangles; a node far from the query point (distance > beta * its radius) contributes its
 // Taylor expansion, a near one its children or, at a leaf, the exact solid angles of its triangles.
 #pragma once
@@ -18,6 +18,9 @@ class WindingTree {
   Real winding_number(Vec3 q, Real beta) const;
   // w at n points (x, y, z interleaved), in parallel over the points.
   void winding_numbers(const Real* points, size_t n, Real beta, Real* out) const;
+  // Distance from q to the nearest triangle (branch and bound: a node's triangles lie within its radius).
+  Real distance(Vec3 q) const;
+  void distances(const Real* points, size_t n, Real* out) const;
 
  private:
   struct Node {

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 
+from .colliders import collider_model
 from .errors import InputError
 from .materials import viscosity
 from .scene.schema import Thermal
@@ -84,6 +85,8 @@ def model_from_scene(scene) -> Model:
         frame_dt=1.0 / scene.time.fps, end_time=scene.time.end, materials=materials, bodies=tuple(bodies),
         boundaries=tuple(boundaries),
         thermal=thermal_settings(scene.thermal or Thermal()) if thermal else None,
+        colliders=tuple(collider_model(i, c, float(scene.domain.cell_size), c.temperature if thermal else None)
+                        for i, c in enumerate(scene.colliders)),
     )
 
 

@@ -52,6 +52,8 @@ class Simulation:
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
             model.thermal_params(),
         )
+        for collider in model.colliders:
+            self.solver.add_collider(collider.core)
         self.limits = model.step_limits()
         if min(self.limits.oscillation, self.limits.damping) == 0.0:
             raise InputError(
@@ -110,6 +112,7 @@ class Simulation:
 
     def initialize_rates(self) -> None:
         """Acceleration and stress/density rates consistent with the current state (GS4 needs them)."""
+        self._pose_colliders(self.time, self.time)
         report = self.solver.initialize_rates()
         if not report["ok"]:
             self._fail(report["quantity"], int(report["particle"]))
@@ -145,11 +148,20 @@ class Simulation:
             self.last_max_speed = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
             self.last_sound_speed = max(m.sound_speed for m in self.model.materials)
         max_dt = self.model.max_dt if self.model.max_dt > 0 else self.model.frame_dt
+        # A moving collider pushes the liquid at its own speed from the step it touches it on.
+        horizon = self.time + max_dt
+        solid_speed = max((c.max_speed(self.time, horizon) for c in self.model.colliders), default=0.0)
         return stable_dt(
-            self.model.dx, self.last_max_speed, self.last_sound_speed, self.rates, self.limits, self.model.cfl, max_dt
+            self.model.dx, max(self.last_max_speed, solid_speed), self.last_sound_speed, self.rates, self.limits, self.model.cfl, max_dt
         )
 
+    def _pose_colliders(self, t0: float, t1: float) -> None:
+        """Each collider's pose at t1 and the rigid velocity that brings it there from t0."""
+        for i, collider in enumerate(self.model.colliders):
+            self.solver.set_collider_pose(i, *collider.step_pose(t0, t1).core_args())
+
     def step(self, dt: float) -> dict:
+        self._pose_colliders(self.time, self.time + dt)
         report = self.solver.step(dt)
         if not report["ok"]:
             self._fail(report["quantity"], int(report["particle"]))

@@ -184,6 +184,19 @@ def _uniform_scale(value):
     return [value] * 3 if isinstance(value, (int, float)) and not isinstance(value, bool) else value
 
 
+def _readable_solid_mesh(path: str, info: ValidationInfo) -> str:
+    """Resolve a relative mesh path against the scene file's directory (the ``base_dir`` context of
+    load_scene) and read the mesh now, so that a bad file is reported with the other problems."""
+    from ..mesh import load_mesh
+
+    resolved = Path((info.context or {}).get("base_dir", "."), os.path.expanduser(path)).absolute()
+    try:
+        load_mesh(resolved)
+    except InputError as err:  # its message starts with the resolved path
+        raise ValueError(str(err)) from None
+    return str(resolved)
+
+
 class MeshBody(_Body):
     """A triangle mesh file (OBJ, STL, PLY) filled by the winding number (rheompm/mesh.py)."""
 
@@ -192,19 +205,7 @@ class MeshBody(_Body):
     scale: Annotated[PositiveVec3, BeforeValidator(_uniform_scale)] = [1.0, 1.0, 1.0]
     rotation: Vec3 = [0.0, 0.0, 0.0]  # degrees about x, then y, then z (fixed axes)
 
-    @field_validator("path")
-    @classmethod
-    def _readable_solid_mesh(cls, path: str, info: ValidationInfo) -> str:
-        """Resolve a relative path against the scene file's directory (the ``base_dir`` context of
-        load_scene) and read the mesh now, so that a bad file is reported with the other problems."""
-        from ..mesh import load_mesh
-
-        resolved = Path((info.context or {}).get("base_dir", "."), os.path.expanduser(path)).absolute()
-        try:
-            load_mesh(resolved)
-        except InputError as err:  # its message starts with the resolved path
-            raise ValueError(str(err)) from None
-        return str(resolved)
+    _resolve_path = field_validator("path")(_readable_solid_mesh)
 
     def bounds(self) -> tuple[list[float], list[float]]:
         from ..mesh import load_mesh, placed_vertices
@@ -214,6 +215,85 @@ class MeshBody(_Body):
 
 
 Body = Annotated[Union[Box, Sphere, Cylinder, MeshBody], Field(discriminator="shape")]
+
+
+class Keyframe(Section):
+    """A pose of a collider at time t; an omitted center or rotation is the collider's own."""
+
+    t: Annotated[float, Field(ge=0)]
+    center: Vec3 | None = None
+    rotation: Vec3 | None = None  # degrees about x, then y, then z (fixed axes)
+
+
+class _Collider(Section):
+    """A rigid object the liquid cannot enter: a signed distance field evaluated at the grid nodes
+    (rheompm/colliders.py, docs/colliders.md). Static unless keyframes script its pose."""
+
+    shape: str  # narrowed by each shape, like bodies
+    center: Vec3
+    rotation: Vec3 = [0.0, 0.0, 0.0]
+    type: Literal["sticky", "slip", "separate"] = "sticky"
+    friction: Annotated[float, Field(ge=0)] = 0.0
+    thickness: Annotated[float, Field(ge=0)] = 0.0  # > 0: only a shell this thick around the surface is solid
+    invert: bool = False  # the solid is the outside (a container)
+    temperature: float | None = None  # fixed temperature of its nodes (thermal scenes)
+    keyframes: list[Keyframe] = []
+    interpolation: Literal["linear", "smooth"] = "linear"
+
+    @model_validator(mode="after")
+    def _keyframes_in_order(self) -> _Collider:
+        times = [k.t for k in self.keyframes]
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise ValueError(f"keyframes: times must increase, got {times}")
+        return self
+
+
+class BoxCollider(_Collider):
+    shape: Literal["box"]
+    size: PositiveVec3
+
+
+class SphereCollider(_Collider):
+    shape: Literal["sphere"]
+    radius: Annotated[float, Field(gt=0)]
+
+
+class CylinderCollider(_Collider):
+    shape: Literal["cylinder"]
+    radius: Annotated[float, Field(gt=0)]
+    height: Annotated[float, Field(gt=0)]
+    axis: Literal["x", "y", "z"] = "y"
+
+
+class RevolveCollider(_Collider):
+    """A surface of revolution about the local y axis from its meridian polyline [[r, y], ...]:
+    closed, a solid; open, a sheet that needs a thickness (a bowl, a funnel, an hourglass)."""
+
+    shape: Literal["revolve"]
+    profile: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=2)]
+    closed: bool = False
+
+    @model_validator(mode="after")
+    def _usable_profile(self) -> RevolveCollider:
+        if any(r < 0 for r, _ in self.profile):
+            raise ValueError("profile: radii (the first number of each point) must be >= 0")
+        if not self.closed and self.thickness <= 0:
+            raise ValueError("an open profile is a sheet: give it a thickness > 0 (or closed = true)")
+        if self.closed and len(self.profile) < 3:
+            raise ValueError("a closed profile needs at least 3 points")
+        return self
+
+
+class MeshCollider(_Collider):
+    shape: Literal["mesh"]
+    path: Annotated[str, Field(min_length=1)]
+    scale: Annotated[PositiveVec3, BeforeValidator(_uniform_scale)] = [1.0, 1.0, 1.0]
+
+    _resolve_path = field_validator("path")(_readable_solid_mesh)
+
+
+Collider = Annotated[Union[BoxCollider, SphereCollider, CylinderCollider, RevolveCollider, MeshCollider],
+                     Field(discriminator="shape")]
 
 
 class Wall(Section):
@@ -273,6 +353,7 @@ class Scene(Section):
     materials: Annotated[list[Material], Field(min_length=1)]
     bodies: Annotated[list[Body], Field(min_length=1)]
     boundaries: Boundaries = Boundaries()
+    colliders: list[Collider] = []
     thermal: Thermal | None = None
     output: Output = Output()
 
