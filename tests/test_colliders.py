@@ -211,3 +211,66 @@ def test_bad_colliders_are_named(change, message):
         collider.pop("size")
     with pytest.raises(InputError, match=message.replace("[", r"\[").replace("]", r"\]")):
         scene([collider], [{"shape": "sphere", "material": "w", "center": [0, 0.3, 0], "radius": 0.05}])
+
+
+def test_run_writes_collider_surfaces_and_draws_them(tmp_path):
+    import plyfile
+
+    from rheompm.runner import Run
+    from rheompm.io import read_particles_ply
+
+    lid = {"shape": "box", "center": [0, 0.4, 0], "size": [0.2, 0.05, 0.2],
+           "keyframes": [{"t": 0.0}, {"t": 0.1, "center": [0, 0.3, 0]}]}
+    text = f"""
+[domain]
+size = [0.6, 0.5, 0.6]
+origin = [-0.3, 0.0, -0.3]
+cells = 12
+[time]
+end = 0.1
+fps = 20
+[[materials]]
+name = "w"
+model = "newtonian"
+mu = 1.0
+sound_speed = 10.0
+[[bodies]]
+shape = "sphere"
+material = "w"
+center = [0.0, 0.1, 0.0]
+radius = 0.08
+[[colliders]]
+shape = "box"
+center = {lid["center"]}
+size = {lid["size"]}
+keyframes = [{{t = 0.0}}, {{t = 0.1, center = [0.0, 0.3, 0.0]}}]
+[output]
+preview_resolution = [160, 120]
+"""
+    (tmp_path / "lid.toml").write_text(text)
+    run = Run.start(tmp_path / "lid.toml", tmp_path / "out")
+    run.run_to()
+    meshes = sorted((tmp_path / "out" / "frames").glob("colliders_*.ply"))
+    assert [m.name for m in meshes] == ["colliders_00000.ply", "colliders_00001.ply", "colliders_00002.ply"]
+    last = plyfile.PlyData.read(str(meshes[-1]))
+    y = np.asarray(last["vertex"]["y"])
+    np.testing.assert_allclose([y.min(), y.max()], [0.275, 0.325], atol=1e-9)  # moved down by 0.1 m
+    assert len(last["face"]) == 12 and np.all(np.asarray(last["vertex"]["collider"]) == 0)
+    assert read_particles_ply(tmp_path / "out" / "frames" / "frame_00002.ply")["x"].size > 0
+    assert (tmp_path / "out" / "preview" / "frame_00002.png").stat().st_size > 0
+
+
+def test_preview_draws_solids_grey_and_cuts_containers_away():
+    from rheompm.render.camera import Camera
+    from rheompm.render.preview import _visible_solid_points, render_image
+
+    lo, hi = np.zeros(3), np.ones(3)
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.2).vertices + 0.5
+    image = render_image(np.zeros((0, 3)), np.zeros(0), lo, hi, size=(120, 90), solids=[(sphere, None)])
+    camera = Camera.framing(lo, hi, 120, 90)
+    u, v, _ = camera.project(np.array([[0.5, 0.5, 0.5]]))
+    centre = image[int(v[0]), int(u[0])]
+    assert np.ptp(centre) < 0.05 and centre.mean() > 0.3  # grey, lit
+    kept = _visible_solid_points(camera, [(sphere, [0.5, 0.5, 0.5])])
+    assert 0.4 < len(kept) / len(sphere) < 0.6
+    assert np.all((kept - 0.5) @ camera.forward > 0)  # only the far half

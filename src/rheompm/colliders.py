@@ -139,11 +139,27 @@ def _mesh_field(c, dx: float):
     return v, faces, dict(lattice=np.ascontiguousarray(phi), dims=dims, lattice_origin=lo.tolist(), spacing=spacing)
 
 
-def sample_surface(model: ColliderModel, t: float, spacing: float, rng_seed: int = 0) -> np.ndarray:
-    """Points on the collider's surface at time t, about one per spacing^2 (for previews)."""
+def preview_solids(models, t: float, spacing: float) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """(surface points at time t, about one per spacing^2; cut-away centre or None) per collider, for
+    render_particles. Hollow colliders (inverted, shells) are cut away on the camera's side."""
     import trimesh
 
-    surface = trimesh.Trimesh(model.world_surface(t), model.surface_faces, process=False)
-    count = int(min(200_000, max(200, surface.area / spacing ** 2)))
-    points, _ = trimesh.sample.sample_surface(surface, count, seed=rng_seed)
-    return np.asarray(points)
+    out = []
+    for model in models:
+        surface = trimesh.Trimesh(model.world_surface(t), model.surface_faces, process=False)
+        count = int(min(200_000, max(200, surface.area / spacing ** 2)))
+        points, _ = trimesh.sample.sample_surface_even(surface, count, seed=0)
+        hollow = model.core["invert"] or model.core["thickness"] > 0
+        out.append((np.asarray(points), model.motion.pose(t)[1] if hollow else None))
+    return out
+
+
+def surfaces_ply(models, t: float) -> bytes:
+    """Every collider's triangle surface at time t as one binary PLY, a `collider` index per vertex."""
+    import trimesh
+
+    parts = [trimesh.Trimesh(m.world_surface(t), m.surface_faces, process=False) for m in models]
+    mesh = trimesh.util.concatenate(parts)
+    mesh.vertex_attributes["collider"] = np.concatenate(
+        [np.full(len(p.vertices), i, dtype=np.int32) for i, p in enumerate(parts)])
+    return trimesh.exchange.ply.export_ply(mesh, encoding="binary", include_attributes=True)

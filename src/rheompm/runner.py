@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
+from .colliders import preview_solids, surfaces_ply
 from .errors import InputError
 from .io import DiagnosticsCSV, atomic_write, write_particles_ply, write_run_json
 from .scene import load_scene
@@ -176,6 +177,9 @@ class Run:
         scalars = frame_attributes(sim, output.attributes)
         write_particles_ply(self.frames_dir / f"frame_{stats.frame:05d}.ply", p["x"],
                             p["v"] if "v" in output.attributes else None, scalars)
+        colliders = sim.model.colliders
+        if colliders and (stats.frame == 0 or any(c.motion.moves for c in colliders)):
+            atomic_write(self.frames_dir / f"colliders_{stats.frame:05d}.ply", surfaces_ply(colliders, sim.time))
         if output.preview:
             self.write_preview(stats.frame)
 
@@ -200,9 +204,10 @@ class Run:
                 vmin, vmax = self._temperature_scale
         lo = np.asarray(sim.model.origin)
         path = self.preview_dir / f"frame_{frame:05d}.png"
+        solids = preview_solids(sim.model.colliders, sim.time, 0.5 * sim.model.dx) if sim.model.colliders else None
         render_particles(path, p["x"], values, lo, lo + np.asarray(sim.model.size), vmin=vmin, vmax=vmax,
                          size=tuple(output.preview_resolution), title=f"t = {sim.time:.3f} s   frame {frame}",
-                         label=COLOR_LABELS.get(color, color))
+                         label=COLOR_LABELS.get(color, color), solids=solids)
         return path
 
     def write_video(self) -> Path | None:

@@ -144,9 +144,27 @@ def _edges(camera: Camera, lo, hi, width, height):
     return buffer.reshape(height, width)
 
 
+_SOLID_COLOR = np.array([0.62, 0.63, 0.66])
+
+
+def _visible_solid_points(camera: Camera, solids) -> np.ndarray:
+    """Surface points of the colliders; a hollow one (a container) is cut away on the camera's side of
+    its centre, so the liquid inside stays in view."""
+    kept = [np.zeros((0, 3))]
+    for points, cut_centre in solids or ():
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        if cut_centre is not None:
+            points = points[(points - np.asarray(cut_centre, dtype=float)) @ camera.forward > 0]
+        kept.append(points)
+    return np.concatenate(kept)
+
+
 def render_image(positions, values, domain_lo, domain_hi, colormap="viridis", vmin=None, vmax=None,
-                 size=(800, 600), particle_radius=None) -> np.ndarray:
-    """The shaded picture as an (height, width, 3) float array in [0, 1], without colour bar."""
+                 size=(800, 600), particle_radius=None, solids=None) -> np.ndarray:
+    """The shaded picture as an (height, width, 3) float array in [0, 1], without colour bar.
+
+    ``solids``: (points, cut_centre) per collider, surface points drawn in grey; cut_centre (or None)
+    removes the points nearer the camera than it (a cut-away of containers)."""
     import matplotlib
 
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
@@ -165,10 +183,13 @@ def render_image(positions, values, domain_lo, domain_hi, colormap="viridis", vm
     image = image * (1 - coverage[..., None]) + floor_colour * coverage[..., None]
 
     particle_depth = np.full((height, width), np.inf)
-    if len(positions):
-        winner, offset, particle_depth = _splat(camera, positions, radius, width, height)
-        low, high = _value_range(values, vmin, vmax)
+    solid_points = _visible_solid_points(camera, solids)
+    if len(positions) or len(solid_points):
+        everything = np.concatenate([positions, solid_points])
+        winner, offset, particle_depth = _splat(camera, everything, radius, width, height)
+        low, high = _value_range(values, vmin, vmax) if len(values) else (0.0, 1.0)
         colours = matplotlib.colormaps[colormap](np.clip((values - low) / (high - low), 0, 1))[:, :3]
+        colours = np.concatenate([colours.reshape(-1, 3), np.broadcast_to(_SOLID_COLOR, solid_points.shape)])
         shaded = _shade(camera, colours[np.maximum(winner, 0)], offset)
         front = (winner >= 0) & (particle_depth < floor_depth)
         image[front] = shaded[front]
@@ -187,17 +208,17 @@ def _value_range(values, vmin, vmax) -> tuple[float, float]:
 
 
 def render_particles(path_png, positions, values, domain_lo, domain_hi, colormap="viridis", vmin=None,
-                     vmax=None, size=(800, 600), title=None, label=None, particle_radius=None) -> None:
+                     vmax=None, size=(800, 600), title=None, label=None, particle_radius=None, solids=None) -> None:
     """Render particles coloured by ``values`` to a PNG of exactly ``size`` = (width, height) pixels,
     with a colour bar (captioned ``label``) and an optional ``title``; written atomically.
 
-    ``particle_radius`` [m] defaults to 0.7 x the mean particle spacing."""
+    ``particle_radius`` [m] defaults to 0.7 x the mean particle spacing; ``solids`` as in render_image."""
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
 
     width, height = size
-    image = render_image(positions, values, domain_lo, domain_hi, colormap, vmin, vmax, size, particle_radius)
+    image = render_image(positions, values, domain_lo, domain_hi, colormap, vmin, vmax, size, particle_radius, solids)
     values = np.asarray(values, dtype=float).reshape(-1)
     low, high = _value_range(values, vmin, vmax) if len(values) else (0.0, 1.0)
 
