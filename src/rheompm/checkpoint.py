@@ -15,8 +15,9 @@ from .simulation import PARTICLE_ARRAYS, Simulation
 
 # 2 added T and T_rate: format 1 files (no heat transfer) load with T = T' = 0. 3 added q_nl and
 # q_nl_rate: format 2 files load with q_NL = 0, which is their state (format 2 scenes could not have
-# F_T < 1 with tau > 0, so q_NL was zero or algebraic and had no history).
-FORMAT = 3
+# F_T < 1 with tau > 0, so q_NL was zero or algebraic and had no history). 4 added the emitters' state
+# (particles inserted by each, next particle id): older files had no emitters, and next id = max id + 1.
+FORMAT = 4
 ADDED_IN = {"T": 2, "T_rate": 2, "q_nl": 3, "q_nl_rate": 3}
 _NAME = re.compile(r"checkpoint_(\d{5,})\.npz$")
 
@@ -31,6 +32,7 @@ def save_checkpoint(sim: Simulation, directory: Path, keep: int = 2) -> Path:
     meta = dict(
         format=FORMAT, frame=sim.frame, time=sim.time, steps=int(sim.solver.steps),
         last_max_speed=sim.last_max_speed, last_sound_speed=sim.last_sound_speed, speed_limit=sim.speed_limit,
+        emitted=list(sim.emitted), next_id=sim.next_id,
     )
     arrays = {name: np.array(view) for name, view in sim.particles.items()}
     path = checkpoint_path(directory, sim.frame)
@@ -51,7 +53,7 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
-            if meta.get("format") not in (1, 2, FORMAT):
+            if meta.get("format") not in range(1, FORMAT + 1):
                 raise InputError(f"{path}: checkpoint format {meta.get('format')} is not 1 to {FORMAT}")
             if meta["format"] == 1 and sim.thermal:
                 raise InputError(f"{path}: a format-1 checkpoint holds no temperatures, and this scene is thermal")
@@ -68,3 +70,8 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
     sim.last_max_speed = meta["last_max_speed"]
     sim.last_sound_speed = meta["last_sound_speed"]
     sim.speed_limit = float(meta["speed_limit"])
+    emitted = meta.get("emitted", [])
+    if len(emitted) != len(sim.emitted):
+        raise InputError(f"{path}: the checkpoint has {len(emitted)} emitter(s), the scene {len(sim.emitted)}")
+    sim.emitted = [int(k) for k in emitted]
+    sim.next_id = int(meta["next_id"]) if "next_id" in meta else (int(views["id"].max()) + 1 if n else 0)

@@ -79,6 +79,7 @@ class Model:
     bodies: tuple
     boundaries: tuple = field(default_factory=tuple)  # dicts for the core
     thermal: dict | None = None  # surface_h, ambient_T, tol, max_iter; None: no heat transfer
+    emitters: tuple = ()  # rheompm.emitter.EmitterModel
 
     @property
     def num_frames(self) -> int:

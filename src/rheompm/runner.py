@@ -85,10 +85,11 @@ class Run:
         self.extra_columns = EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
         # Fixed colour scale for speed previews: the fastest initial body or a fall across the domain.
         g = float(np.linalg.norm(sim.model.gravity))
-        v0 = max((float(np.linalg.norm(b.velocity)) for b in sim.model.bodies), default=0.0)
+        v0 = max([float(np.linalg.norm(b.velocity)) for b in sim.model.bodies]
+                 + [e.max_speed for e in sim.model.emitters], default=0.0)
         self._speed_scale = max(v0, math.sqrt(2.0 * g * max(sim.model.size)), 1e-6)
-        temps = [b.temperature for b in sim.model.bodies] + [w["temperature"] for w in sim.model.boundaries
-                                                               if "temperature" in w]
+        temps = [b.temperature for b in sim.model.bodies] + [e.temperature for e in sim.model.emitters]
+        temps += [w["temperature"] for w in sim.model.boundaries if "temperature" in w]
         if sim.thermal and sim.model.thermal["surface_h"] > 0:
             temps.append(sim.model.thermal["ambient_T"])
         lo_t, hi_t = min(temps), max(temps)

@@ -8,6 +8,8 @@ import warnings
 from .errors import InputError
 from .materials import viscosity
 from .scene.schema import Thermal
+from .emitter import EmitterModel, clip_volume, gcode_knots
+from .gcode import ignored_summary, read_gcode
 from .model import BodyModel, MaterialModel, Model, as_vec3, box_walls, ground_plane
 
 
@@ -84,9 +86,38 @@ def model_from_scene(scene) -> Model:
         frame_dt=1.0 / scene.time.fps, end_time=scene.time.end, materials=materials, bodies=tuple(bodies),
         boundaries=tuple(boundaries),
         thermal=thermal_settings(scene.thermal or Thermal()) if thermal else None,
+        emitters=emitter_models(scene),
     )
 
 
 def thermal_settings(t) -> dict:
     return dict(surface_h=float(t.surface_h), ambient_T=float(t.ambient_temperature), flip=float(t.flip),
                 tol=float(t.tol), max_iter=int(t.max_iter), viscous_heating=bool(t.viscous_heating))
+
+
+def emitter_knots(emitter, end_time: float) -> tuple:
+    """(path_t, path_x, volume_t, volume_v) of an emitter: its nozzle path and cumulative volume, emission
+    ending at `end` (default: the scene's time.end)."""
+    end = emitter.end if emitter.end is not None else end_time
+    if emitter.gcode is not None:
+        t, x, v = gcode_knots(emitter.gcode, emitter.start)
+        vt, vv = clip_volume(t, v, end)
+        return t, x, vt, vv
+    path_t = [k.t for k in emitter.path]
+    path_x = [k.position for k in emitter.path]
+    duration = max(end - emitter.start, 0.0)
+    return path_t, path_x, [emitter.start, emitter.start + duration], [0.0, emitter.rate * duration]
+
+
+def emitter_models(scene) -> tuple:
+    index = {m.name: i for i, m in enumerate(scene.materials)}
+    out = []
+    for i, e in enumerate(scene.emitters):
+        if e.gcode is not None:
+            note = ignored_summary(read_gcode(e.gcode.file))
+            if note:
+                warnings.warn(f"emitters[{i}].gcode: {note}", stacklevel=3)
+        out.append(EmitterModel.build(
+            index[e.material], float(e.temperature) if scene.thermal_enabled else 0.0, e.shape, e.radius,
+            e.direction, e.velocity, *emitter_knots(e, scene.time.end), scene.domain.cell_size, e.particles_per_cell))
+    return tuple(out)

@@ -65,6 +65,9 @@ class Simulation:
         self.last_max_speed: float | None = None
         self.last_sound_speed: float | None = None
         self.speed_limit = math.inf
+        # Emitters: particles inserted so far by each, and the id the next inserted particle gets.
+        self.emitted = [0] * len(model.emitters)
+        self.next_id = 0
 
     # ---- construction ----------------------------------------------------------------------------
     @classmethod
@@ -105,6 +108,7 @@ class Simulation:
             p["T"][sl] = body.temperature
             start += len(pts)
         p["id"][:] = np.arange(n)
+        self.next_id = n
         self._set_speed_limit()
         self.initialize_rates()
 
@@ -117,7 +121,8 @@ class Simulation:
     def _set_speed_limit(self) -> None:
         """A speed no liquid here can reach: beyond it the run has blown up."""
         v = self.particles["v"]
-        v0 = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
+        v0 = max([float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0]
+                 + [e.max_speed for e in self.model.emitters])
         g = float(np.linalg.norm(self.model.gravity))
         fall = math.sqrt(2.0 * g * max(self.model.size))
         waves = max(m.sound_speed for m in self.model.materials) + self.rates.elastic_speed
@@ -145,9 +150,14 @@ class Simulation:
             self.last_max_speed = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
             self.last_sound_speed = max(m.sound_speed for m in self.model.materials)
         max_dt = self.model.max_dt if self.model.max_dt > 0 else self.model.frame_dt
-        return stable_dt(
-            self.model.dx, self.last_max_speed, self.last_sound_speed, self.rates, self.limits, self.model.cfl, max_dt
-        )
+        speed, sound = self.last_max_speed, self.last_sound_speed
+        # A nozzle still emitting bounds the step by its exit speed, so that particles inserted after the
+        # step have flown less than a cell (also while the domain is still empty).
+        for e in self.model.emitters:
+            if self.time < e.end:
+                speed = max(speed, e.max_speed)
+                sound = max(sound, self.model.materials[e.material].sound_speed)
+        return stable_dt(self.model.dx, speed, sound, self.rates, self.limits, self.model.cfl, max_dt)
 
     def step(self, dt: float) -> dict:
         report = self.solver.step(dt)
@@ -160,7 +170,45 @@ class Simulation:
             speeds = np.linalg.norm(self.particles["v"], axis=1)
             self._fail(f"speed {self.last_max_speed:.4g} m/s above the runaway limit {self.speed_limit:.4g} m/s",
                        int(np.argmax(speeds)))
+        self.emit()
         return report
+
+    def emit(self) -> int:
+        """Insert the particles the emitters released up to now (docs/printing.md); returns how many.
+
+        New particles are stress-free with F = I, J = 1, rho = rho0, T = T_inj, and a = gravity (their free
+        flight, the acceleration the GS4 predictor of the next step uses)."""
+        added = 0
+        for i, e in enumerate(self.model.emitters):
+            first, last = self.emitted[i], e.count(self.time)
+            if last <= first:
+                continue
+            x, v = e.new_particles(first, last, self.time, self.model.gravity)
+            n0, k = self.num_particles, last - first
+            self.solver.resize(n0 + k)
+            p = self.particles
+            rows = slice(n0, n0 + k)
+            mat = self.model.materials[e.material]
+            for name in PARTICLE_ARRAYS:
+                p[name][rows] = 0
+            p["F"][rows, 0] = p["F"][rows, 4] = p["F"][rows, 8] = 1.0
+            p["J"][rows] = 1.0
+            p["x"][rows] = x
+            p["v"][rows] = v
+            p["a"][rows] = self.model.gravity
+            p["volume0"][rows] = e.particle_volume
+            p["mass"][rows] = e.particle_volume * mat.density
+            p["density"][rows] = mat.density
+            p["material"][rows] = e.material
+            p["T"][rows] = e.temperature
+            p["id"][rows] = np.arange(self.next_id, self.next_id + k)
+            self.next_id += k
+            self.emitted[i] = last
+            added += k
+            # The next step's size must allow for the new particles' speed and sound speed.
+            self.last_max_speed = max(self.last_max_speed, float(np.max(np.linalg.norm(v, axis=1))))
+            self.last_sound_speed = max(self.last_sound_speed, mat.sound_speed)
+        return added
 
     def _fail(self, quantity: str, index: int) -> None:
         where = f"particle {int(self.particles['id'][index])} has" if 0 <= index < self.num_particles else "the run has"

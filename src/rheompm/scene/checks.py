@@ -4,6 +4,8 @@ from __future__ import annotations
 import warnings
 from collections import Counter
 
+import numpy as np
+
 from ..errors import InputError
 from ..materials import viscosity
 from .schema import THERMAL_ATTRIBUTES, WALL_NAMES, Scene
@@ -48,7 +50,39 @@ def cross_section_problems(scene: Scene) -> list[str]:
         problems.append(
             f"boundaries.ground.height = {ground.height:g}: must lie within the domain y = [{lo[1]:g}, {hi[1]:g}] m"
         )
-    return problems + thermal_problems(scene)
+    return problems + thermal_problems(scene) + emitter_problems(scene)
+
+
+def emitter_problems(scene: Scene) -> list[str]:
+    """Emitter materials exist, and the nozzle, with its disk, stays inside the domain wherever it emits."""
+    from ..scene_model import emitter_knots
+
+    problems = []
+    names = [m.name for m in scene.materials]
+    lo, hi = scene.domain.lo, scene.domain.hi
+    tol = _GEOMETRY_TOLERANCE * max(scene.domain.size)
+    for i, e in enumerate(scene.emitters):
+        if e.material not in names:
+            problems.append(
+                f"emitters[{i}].material = {e.material!r}: no such material; defined: {', '.join(map(repr, names))}")
+        path_t, path_x, volume_t, volume_v = (np.asarray(a, dtype=float) for a in emitter_knots(e, scene.time.end))
+        if e.gcode is not None:  # the G-code's travel moves may leave the domain: only extrusion counts
+            emitting = np.flatnonzero(np.diff(np.interp(path_t, volume_t, volume_v)) > 0)
+            points, field = path_x[np.union1d(emitting, emitting + 1)], f"emitters[{i}].gcode"
+        else:
+            points, field = path_x, f"emitters[{i}].path"
+        if len(points) == 0:
+            problems.append(f"{field}: emits nothing between start = {e.start:g} s and the end of the emission")
+            continue
+        d = np.asarray(e.direction, dtype=float) / np.linalg.norm(e.direction)
+        reach = (e.radius or 0.0) * np.sqrt(np.clip(1.0 - d**2, 0.0, 1.0))  # the disk's half extent per axis
+        p_lo, p_hi = points.min(axis=0) - reach, points.max(axis=0) + reach
+        for axis, name in enumerate("xyz"):
+            if p_lo[axis] < lo[axis] - tol or p_hi[axis] > hi[axis] + tol:
+                problems.append(
+                    f"{field}: the nozzle spans {name} = [{p_lo[axis]:g}, {p_hi[axis]:g}] m where it emits, "
+                    f"outside the domain {name} = [{lo[axis]:g}, {hi[axis]:g}] m")
+    return problems
 
 
 def thermal_problems(scene: Scene) -> list[str]:
@@ -60,6 +94,7 @@ def thermal_problems(scene: Scene) -> list[str]:
         walls.append(("boundaries.ground", scene.boundaries.ground))
     if not scene.thermal_enabled:
         used = [f"bodies[{i}].temperature" for i, b in enumerate(scene.bodies) if b.temperature is not None]
+        used += [f"emitters[{i}].temperature" for i, e in enumerate(scene.emitters) if e.temperature is not None]
         used += [f"{name}.temperature" for name, w in walls if w.temperature is not None]
         used += [f"{name}.{f}" for name, w in walls for f in ("h", "T_ambient") if getattr(w, f) is not None]
         for i, m in enumerate(scene.materials):
@@ -104,4 +139,7 @@ def thermal_problems(scene: Scene) -> list[str]:
     for i, b in enumerate(scene.bodies):
         if b.temperature is None:
             problems.append(f"bodies[{i}].temperature: required in a thermal scene (initial temperature)")
+    for i, e in enumerate(scene.emitters):
+        if e.temperature is None:
+            problems.append(f"emitters[{i}].temperature: required in a thermal scene (T_inj of the new material)")
     return problems

@@ -94,7 +94,8 @@ def format_error(error: dict) -> str:
         return f"{path} = {value!r}: {hint}allowed: {', '.join(map(repr, allowed))}"
     if kind == "value_error":
         # A model-level rule (see the validators in schema.py); its message already says what is allowed.
-        return f"{path}: {error['msg'].removeprefix('Value error, ')}"
+        message = error["msg"].removeprefix("Value error, ")
+        return f"{path}: {message}" if path else message  # a scene-level rule names its fields itself
     return f"{path} = {_describe(value)}: {error['msg']}"
 
 

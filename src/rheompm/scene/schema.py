@@ -216,6 +216,69 @@ class MeshBody(_Body):
 Body = Annotated[Union[Box, Sphere, Cylinder, MeshBody], Field(discriminator="shape")]
 
 
+class Keyframe(Section):
+    t: Annotated[float, Field(ge=0)]  # s
+    position: Vec3  # m
+
+
+class GCodeProgram(Section):
+    """A G-code file driving an emitter: scene position = offset + scale * R (printer position), with R
+    turning the printer's Z-up frame into the scene's y-up one (docs/printing.md)."""
+
+    file: Annotated[str, Field(min_length=1)]
+    scale: Annotated[float, Field(gt=0)] = 1.0  # scene metres per printer metre; volumes scale by scale^3
+    offset: Vec3 = [0.0, 0.0, 0.0]  # m, where the printer origin goes
+    filament_diameter: Annotated[float, Field(gt=0)] = 1.75e-3  # m
+    time_scale: Annotated[float, Field(gt=0)] = 1.0  # simulated seconds per printer second
+
+    @field_validator("file")
+    @classmethod
+    def _readable_gcode(cls, path: str, info: ValidationInfo) -> str:
+        """Resolve against the scene's directory like mesh paths, and parse now so that a bad file is
+        reported with the other problems."""
+        from ..gcode import read_gcode
+
+        resolved = Path((info.context or {}).get("base_dir", "."), os.path.expanduser(path)).absolute()
+        try:
+            read_gcode(resolved)
+        except InputError as err:  # its message starts with the resolved path (and line)
+            raise ValueError(str(err)) from None
+        return str(resolved)
+
+
+class Emitter(Section):
+    """A nozzle: the volume source Q delta(x - x_s) of the paper's eq. 13, inserting particles."""
+
+    material: str
+    shape: Literal["point", "disk"] = "point"
+    radius: Annotated[float, Field(gt=0)] | None = None  # m, disk only
+    direction: Vec3 = [0.0, -1.0, 0.0]  # the nozzle's axis (and the disk's normal)
+    velocity: Annotated[float, Field(gt=0)] | None = None  # m/s exit speed; default rate / area
+    rate: Annotated[float, Field(gt=0)] | None = None  # m^3/s, with `path`
+    path: Annotated[list[Keyframe], Field(min_length=1)] | None = None
+    gcode: GCodeProgram | None = None
+    start: Annotated[float, Field(ge=0)] = 0.0  # s
+    end: Annotated[float, Field(gt=0)] | None = None  # s; default: the scene's time.end
+    particles_per_cell: Literal[1, 8, 27] = 8
+    temperature: float | None = None  # T_inj (thermal scenes)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Emitter:
+        if self.gcode is not None and (self.rate is not None or self.path is not None):
+            raise ValueError("give either `gcode` or `rate` with `path`, not both")
+        if self.gcode is None and (self.rate is None or self.path is None):
+            raise ValueError("give `rate` [m^3/s] and a keyframed `path` ([{t, position}, ...]), or `gcode`")
+        if self.path is not None and any(b.t <= a.t for a, b in zip(self.path, self.path[1:])):
+            raise ValueError(f"path: keyframe times must increase, got {[k.t for k in self.path]}")
+        if (self.shape == "disk") != (self.radius is not None):
+            raise ValueError("a \"disk\" emitter needs a `radius`; a \"point\" emitter has none")
+        if not any(self.direction):
+            raise ValueError("direction: must not be the zero vector")
+        if self.end is not None and self.end <= self.start:
+            raise ValueError(f"end = {self.end:g} s must come after start = {self.start:g} s")
+        return self
+
+
 class Wall(Section):
     type: Literal["sticky", "slip", "separate"] = "separate"
     friction: Annotated[float, Field(ge=0)] = 0.0
@@ -271,10 +334,17 @@ class Scene(Section):
     time: Time
     solver: Solver = Solver()
     materials: Annotated[list[Material], Field(min_length=1)]
-    bodies: Annotated[list[Body], Field(min_length=1)]
+    bodies: list[Body] = []
+    emitters: list[Emitter] = []
     boundaries: Boundaries = Boundaries()
     thermal: Thermal | None = None
     output: Output = Output()
+
+    @model_validator(mode="after")
+    def _has_matter(self) -> Scene:
+        if not self.bodies and not self.emitters:
+            raise ValueError("bodies: give at least one body ([[bodies]]) or an emitter ([[emitters]])")
+        return self
 
     @property
     def thermal_enabled(self) -> bool:
@@ -288,4 +358,8 @@ class Scene(Section):
         import tomli_w
 
         # TOML has no null: unset optionals (dx or cells, max_dt, ground, viscosity fields) are left out.
-        return tomli_w.dumps(self.model_dump(exclude_none=True))
+        data = self.model_dump(exclude_none=True)
+        for key in ("bodies", "emitters"):  # an empty list is the default; TOML would print it as `x = []`
+            if not data[key]:
+                del data[key]
+        return tomli_w.dumps(data)
