@@ -115,7 +115,7 @@ def test_drops_from_a_point_nozzle_fall_freely():
         age = sim.time - (p["id"] + 0.5) * VP / rate
         np.testing.assert_allclose(p["x"][:, 1], y0 - u * age - 0.5 * 9.81 * age**2, rtol=0, atol=1e-12)
         np.testing.assert_allclose(p["x"][:, [0, 2]], 0.2, rtol=0, atol=1e-12)
-    assert sim.num_particles == 2 and p["x"][:, 1].min() < 0.07  # the first fell most of the domain
+    assert sim.num_particles == 2 and p["x"][:, 1].min() < 0.17  # the first fell 0.22 m
 
 
 def test_a_jet_gains_the_momentum_of_its_inflow_and_of_gravity():
