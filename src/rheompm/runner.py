@@ -169,7 +169,8 @@ class Run:
                    dt_min=stats.dt_min if stats.substeps else 0.0, dt_max=stats.dt_max, wall_s=wall_s,
                    clamped=stats.clamped, **diag)
         if sim.thermal:
-            row.update(fluid_fraction=1.0 - float(sim.phase().mean()), heat=sim.total_heat())
+            phase = sim.phase()  # empty before an emitter's first particle: count that as no fluid
+            row.update(fluid_fraction=1.0 - float(phase.mean()) if len(phase) else 0.0, heat=sim.total_heat())
         self.diagnostics.append(row)
         if stats.frame % output.frame_stride != 0:
             return
