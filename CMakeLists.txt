@@ -37,4 +37,4 @@ endif()
 install(TARGETS _core LIBRARY DESTINATION rheompm)
 # The paper's scenes travel with the package, so `rheompm run cube_impact_1` and the studies work
 # from an installed copy too (rheompm/scene_library.py), with the meshes they read.
-install(DIRECTORY scenes/ DESTINATION rheompm/scenes FILES_MATCHING PATTERN "*.toml" PATTERN "*.obj")
+install(DIRECTORY scenes/ DESTINATION rheompm/scenes FILES_MATCHING PATTERN "*.toml" PATTERN "*.obj" PATTERN "*.gcode")
