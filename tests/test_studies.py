@@ -56,15 +56,18 @@ def test_droplet_spreads_and_resolutions_agree(tmp_path):
 
 
 def test_efficiency_times_every_scene(tmp_path):
+    from rheompm.scene import load_scene
     from rheompm.scene_library import scenes_dir
 
     s = quick("efficiency", tmp_path)
     rows = {r["scene"]: r for r in s["scenes"]}
     assert set(rows) == {p.name for p in scenes_dir().glob("*.toml")} and len(rows) >= 8
     for r in rows.values():
-        assert r["seconds_per_step"] > 0 and r["particles"] > 0
+        # A scene without bodies (3d_printing: an emitter fills it later) starts with no particles.
+        starts_empty = not load_scene(scenes_dir() / r["scene"]).bodies
+        assert r["seconds_per_step"] > 0 and (r["particles"] > 0 or starts_empty)
         # Occupied nodes: at least the cells the particles sit in, at most the whole grid.
-        assert 0 < r["occupied_nodes_mean"] <= r["grid_nodes"]
+        assert (0 < r["occupied_nodes_mean"] or starts_empty) and r["occupied_nodes_mean"] <= r["grid_nodes"]
     assert s["machine"]["cpu_model"] is not None
 
 
