@@ -30,7 +30,8 @@ def _faces(s, axis):
     k1, k2 = s.k[lo], s.k[hi]
     with np.errstate(invalid="ignore", divide="ignore"):
         kf = np.where(k1 + k2 > 0, 2 * k1 * k2 / (k1 + k2), 0.0)
-    return lo, hi, both, kf, 0.5 * (s.ft[lo] + s.ft[hi]), 0.5 * (s.tau[lo] + s.tau[hi])
+    fill = 2 * s.fill[lo] * s.fill[hi] / (s.fill[lo] + s.fill[hi])
+    return lo, hi, both, kf, 0.5 * (s.ft[lo] + s.ft[hi]), 0.5 * (s.tau[lo] + s.tau[hi]), fill
 
 
 def reference_step(s, dt):
@@ -53,11 +54,12 @@ def reference_step(s, dt):
         if T.shape[axis] == 1:
             faces.append(None)
             continue
-        lo, hi, both, kf, ftf, tauf = _faces(s, axis)
+        lo, hi, both, kf, ftf, tauf, fill = _faces(s, axis)
         a = tauf * p.W1L6 + b
-        keff = np.where(both, kf * (ftf + (1 - ftf) * b / a), 0.0)
+        # The face passes its fill times the material's fluxes (local and q_NL alike).
+        keff = np.where(both, fill * kf * (ftf + (1 - ftf) * b / a), 0.0)
         qp = q[lo + (axis,)] + pr * qr[lo + (axis,)]
-        qstar = np.where(both, tauf * (p.W1L6 * qp - b * qr[lo + (axis,)]) / a, 0.0)
+        qstar = np.where(both, fill * tauf * (p.W1L6 * qp - b * qr[lo + (axis,)]) / a, 0.0)
         flux = -keff * (Tp[hi] - Tp[lo]) / h + qstar
         div[lo] += flux / h
         div[hi] -= flux / h
@@ -108,6 +110,7 @@ def random_blob(shape, seed, *, ft=None, tau=None):
     s.T[...] = rng.normal(size=shape)
     s.q[...] = rng.normal(size=shape + (3,))
     s.source[...] = rng.normal(size=shape)
+    s.fill[...] = rng.uniform(0.2, 1.0, shape)
     s.init_rates()
     s.T_rate[...] += 0.1 * rng.normal(size=shape)  # an arbitrary (not only consistent) old rate
     s.q_rate[...] += 0.1 * rng.normal(size=shape + (3,))
@@ -339,7 +342,8 @@ def test_total_heat_conserved_with_insulated_walls():
 
 
 @pytest.mark.parametrize(
-    "field,value,match", [("k", -1.0, "k must"), ("tau", -0.1, "tau must"), ("ft", 1.5, "ft must"), ("rho_c", 0.0, "rho_c")]
+    "field,value,match", [("k", -1.0, "k must"), ("tau", -0.1, "tau must"), ("ft", 1.5, "ft must"), ("rho_c", 0.0, "rho_c"),
+                        ("fill", 0.0, "fill must")]
 )
 def test_bad_material_is_rejected(field, value, match):
     s = HeatSolver((4, 4, 4), 0.1)

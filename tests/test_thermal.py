@@ -121,11 +121,13 @@ def test_total_heat_is_conserved_with_insulated_walls(tmp_path):
     # sum m c T exactly (m c weights) and the grid solve to round-off, so only round-off may change it.
     sim = Simulation.from_scene(scene(tmp_path, HALVES))
     heat0 = sim.total_heat()
-    spread0 = np.ptp(sim.particles["T"])
+    cold = sim.particles["T"] < 0.5
     for _ in range(4):
         sim.advance_frame()
     assert abs(sim.total_heat() - heat0) <= 1e-11 * heat0
-    assert np.ptp(sim.particles["T"]) < 0.9 * spread0  # heat did flow between the halves
+    # Heat did flow between the halves: measured 0.34 (1D contact estimate sqrt(D t / pi) / L = 0.17;
+    # the rest is the O(dx) interface layer of halves 3 cells wide).
+    assert sim.particles["T"][cold].mean() > 0.1
     assert 0.1 < (1.0 - sim.phase().mean()) < 0.9  # the hot half is melt, the cold half solid
 
 

@@ -76,23 +76,24 @@ def cosine_mode_history(sim, frames):
 
 
 def test_cattaneo_slab_follows_the_damped_heat_wave(tmp_path):
-    # The mode's Fourier decay rate lam = D_eff k^2 measures the discrete conduction operator (with the
-    # MPM's partly filled surface nodes it is ~3 D k^2 for this thin slab: docs/derivations.md). The
-    # Cattaneo slab (F_T = 0) must then follow tau s^2 + s + lam = 0: a wave decaying at 1/(2 tau) with
-    # omega = sqrt(4 tau lam - 1) / (2 tau), starting from q_NL = 0, T' = 0. Without q_NL on the
-    # particles (its history reset every step) the mode decays like Fourier's instead, without
-    # oscillating; a 5% error in omega moves the curve by ~0.1.
+    # The slab is 4 cells thick, so most of its nodes are partly filled surface nodes: the faces'
+    # fill fraction must make both the Fourier conduction and the q_NL flux per unit volume of
+    # material (docs/derivations.md, "surface-node conduction"). Then the Fourier mode (F_T = 1)
+    # decays at D pi^2 (without the fill: 3.02 D pi^2, measured) and the Cattaneo slab (F_T = 0)
+    # follows tau s^2 + s + D pi^2 = 0: a wave decaying at 1/(2 tau) with
+    # omega = sqrt(4 tau D pi^2 - 1) / (2 tau), from q_NL = 0, T' = 0. Without q_NL on the particles
+    # (its history reset every step) the mode decays like Fourier's instead, without oscillating;
+    # a 5% error in omega moves the curve by ~0.1.
     t, a = cosine_mode_history(simulation(tmp_path, SLAB.replace("fps = 20", "fps = 40"), ft=1.0, tau=0.0), 4)
     lam = -np.polyfit(t[1:], np.log(a[1:]), 1)[0]
-    # Between the continuum D pi^2 and the (7/4)^2 surface-node excess (measured 3.02 D pi^2).
-    assert 0.9 * np.pi**2 < lam < 3.5 * np.pi**2, lam
+    assert abs(lam / np.pi**2 - 1) < 0.03, lam / np.pi**2  # measured 0.996
     tau = 0.5
     t, a = cosine_mode_history(simulation(tmp_path, SLAB, ft=0.0, tau=tau), 16)
-    gamma, omega = 1 / (2 * tau), np.sqrt(4 * tau * lam - 1) / (2 * tau)
+    gamma, omega = 1 / (2 * tau), np.sqrt(4 * tau * np.pi**2 - 1) / (2 * tau)
     expected = np.exp(-gamma * t) * (np.cos(omega * t) + gamma / omega * np.sin(omega * t))
-    assert a.min() < -0.5  # it overshoots: a wave, not diffusion
-    # Measured 0.009 (of the initial amplitude 1): the Fourier fit and the GS4 time error.
-    np.testing.assert_allclose(a, expected, atol=0.02)
+    assert a.min() < -0.4  # it overshoots: a wave, not diffusion
+    # Measured 0.0092 (of the initial amplitude 1): the O(h^2) of the grid and the GS4 time error.
+    np.testing.assert_allclose(a, expected, atol=0.015)
 
 
 ROTATING = """

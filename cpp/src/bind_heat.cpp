@@ -70,6 +70,7 @@ void bind_heat(nb::module_& root) {
   .def_prop_ro(#name, [](HeatGrid& g) { return grid_view(g, g.name, comps); }, nb::rv_policy::reference_internal)
           RHEOMPM_HEAT_VIEW(T, 1) RHEOMPM_HEAT_VIEW(T_rate, 1) RHEOMPM_HEAT_VIEW(q, 3) RHEOMPM_HEAT_VIEW(q_rate, 3)
               RHEOMPM_HEAT_VIEW(rho_c, 1) RHEOMPM_HEAT_VIEW(k, 1) RHEOMPM_HEAT_VIEW(ft, 1) RHEOMPM_HEAT_VIEW(tau, 1)
+                  RHEOMPM_HEAT_VIEW(fill, 1)
                   RHEOMPM_HEAT_VIEW(source, 1) RHEOMPM_HEAT_VIEW(h_conv, 1) RHEOMPM_HEAT_VIEW(T_amb, 1)
                       RHEOMPM_HEAT_VIEW(active, 1) RHEOMPM_HEAT_VIEW(fixed, 1);
 #undef RHEOMPM_HEAT_VIEW

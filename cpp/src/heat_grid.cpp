@@ -51,6 +51,7 @@ HeatGrid::HeatGrid(int nx, int ny, int nz, Real h) : n_{nx, ny, nz}, h_(h) {
   k.assign(n, 1);
   ft.assign(n, 1);
   tau.assign(n, 0);
+  fill.assign(n, 1);
   source.assign(n, 0);
   h_conv.assign(n, 0);
   T_amb.assign(n, 0);
@@ -77,18 +78,23 @@ void HeatGrid::validate(Real dt) const {
       throw std::invalid_argument("F_T must lie in [0, 1], got " + std::to_string(ft[i]) + " at " + node_name(i));
     if (!(tau[i] >= 0) || !std::isfinite(tau[i]))
       throw std::invalid_argument("tau must be >= 0, got " + std::to_string(tau[i]) + " at " + node_name(i));
+    if (!(fill[i] > 0) || !std::isfinite(fill[i]))
+      throw std::invalid_argument("fill must be > 0 on active nodes, got " + std::to_string(fill[i]) + " at " +
+                                  node_name(i));
     if (!(h_conv[i] >= 0) || !std::isfinite(h_conv[i]))
       throw std::invalid_argument("h_conv must be >= 0, got " + std::to_string(h_conv[i]) + " at " + node_name(i));
   }
 }
 
 // Face properties between active nodes i and j: conductivities in series (harmonic mean), F_T and
-// tau averaged.
-void HeatGrid::face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf) const {
+// tau averaged; the filled share of the face in series too. kf, ftf, tauf are the material's (the
+// laws per unit area of material); the face passes fillf times those fluxes.
+void HeatGrid::face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf, Real& fillf) const {
   const Real ks = k[i] + k[j];
   kf = ks > 0 ? 2 * k[i] * k[j] / ks : 0;
   ftf = Real(0.5) * (ft[i] + ft[j]);
   tauf = Real(0.5) * (tau[i] + tau[j]);
+  fillf = 2 * fill[i] * fill[j] / (fill[i] + fill[j]);
 }
 
 void HeatGrid::init_rates() {
@@ -106,8 +112,8 @@ void HeatGrid::init_rates() {
         q[f] = q_rate[f] = 0;
         continue;
       }
-      Real kf, ftf, tauf;
-      face(i, j, kf, ftf, tauf);
+      Real kf, ftf, tauf, fillf;
+      face(i, j, kf, ftf, tauf, fillf);
       const Real nonlocal = -kf * (1 - ftf) * (T[j] - T[i]) / h_;
       if (tauf > 0) {
         q_rate[f] = (nonlocal - q[f]) / tauf;
@@ -129,15 +135,15 @@ void HeatGrid::init_rates() {
     for (int d = 0; d < 3; ++d) {
       if (c[d] + 1 < n_[d] && active[i + id.s[d]]) {
         const size_t j = i + id.s[d];
-        Real kf, ftf, tauf;
-        face(i, j, kf, ftf, tauf);
-        div += -kf * ftf * (T[j] - T[i]) / h_ + q[3 * i + d];
+        Real kf, ftf, tauf, fillf;
+        face(i, j, kf, ftf, tauf, fillf);
+        div += fillf * (-kf * ftf * (T[j] - T[i]) / h_ + q[3 * i + d]);
       }
       if (c[d] > 0 && active[i - id.s[d]]) {
         const size_t j = i - id.s[d];
-        Real kf, ftf, tauf;
-        face(j, i, kf, ftf, tauf);
-        div -= -kf * ftf * (T[i] - T[j]) / h_ + q[3 * j + d];
+        Real kf, ftf, tauf, fillf;
+        face(j, i, kf, ftf, tauf, fillf);
+        div -= fillf * (-kf * ftf * (T[i] - T[j]) / h_ + q[3 * j + d]);
       }
     }
     T_rate[i] = (source[i] - div / h_ - h_conv[i] / h_ * (T[i] - T_amb[i])) / rho_c[i];
@@ -176,10 +182,11 @@ void HeatGrid::build_fine() {
         q[f] = q_rate[f] = keff_[f] = qstar_[f] = L.w[f] = 0;
         continue;
       }
-      Real kf, ftf, tauf;
-      face(i, j, kf, ftf, tauf);
-      keff_[f] = heat_effective_conductivity(c_, kf, ftf, tauf);
-      qstar_[f] = heat_q_history(c_, tauf, heat_predict(c_, q[f], q_rate[f]), q_rate[f]);
+      Real kf, ftf, tauf, fillf;
+      face(i, j, kf, ftf, tauf, fillf);
+      // keff_ and qstar_ are per unit face area (the fill folded in); q itself stays the material's.
+      keff_[f] = fillf * heat_effective_conductivity(c_, kf, ftf, tauf);
+      qstar_[f] = fillf * heat_q_history(c_, tauf, heat_predict(c_, q[f], q_rate[f]), q_rate[f]);
       L.w[f] = c_.b * keff_[f] * inv_h2;
     }
   }
@@ -549,8 +556,8 @@ HeatSolveInfo HeatGrid::step(Real dt) {
       const size_t f = 3 * size_t(i) + d;
       if (c[d] + 1 >= n_[d] || !active[i] || !active[i + id.s[d]]) continue;
       const size_t j = size_t(i) + id.s[d];
-      Real kf, ftf, tauf;
-      face(i, j, kf, ftf, tauf);
+      Real kf, ftf, tauf, fillf;
+      face(i, j, kf, ftf, tauf, fillf);
       const Real nonlocal = -kf * (1 - ftf) * (Tp_[j] - Tp_[i]) / h_;
       const Real dq = heat_q_rate_increment(c_, tauf, nonlocal, heat_predict(c_, q[f], q_rate[f]), q_rate[f]);
       heat_update(c_, q[f], q_rate[f], dq);

@@ -9,6 +9,9 @@
 // Boundary conditions: `fixed` nodes keep their T (Dirichlet); faces towards inactive nodes or the
 // grid walls carry no flux (insulated) unless the node has h_conv > 0, which adds a convective flux
 // h_conv (T - T_amb) (h_conv is the sum of the heat-transfer coefficients of its flagged faces).
+// `fill` is the share of a node's cell that holds material (1 on a plain grid; the MPM's partly filled
+// surface nodes have less): a face conducts, and passes q_NL, through the harmonic mean of its two
+// nodes' fills, so the per-unit-volume material laws hold on every face (docs/derivations.md).
 #pragma once
 #include <cstddef>
 #include <cstdint>
@@ -46,7 +49,7 @@ class HeatGrid {
 
   // Per-node state and material (numpy views in Python). q and q_rate hold 3 values per node.
   std::vector<Real> T, T_rate, q, q_rate;
-  std::vector<Real> rho_c, k, ft, tau, source, h_conv, T_amb;
+  std::vector<Real> rho_c, k, ft, tau, fill, source, h_conv, T_amb;
   std::vector<uint8_t> active, fixed;
 
   Gs4First params;
@@ -80,7 +83,7 @@ class HeatGrid {
   std::vector<HeatLevel> levels_;
 
   void validate(Real dt) const;
-  void face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf) const;
+  void face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf, Real& fillf) const;
   void build_fine();
   void build_hierarchy();
   void apply_level(const HeatLevel& L, const std::vector<Real>& x, std::vector<Real>& y) const;

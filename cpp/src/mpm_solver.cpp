@@ -285,12 +285,13 @@ void Solver::p2g() {
 
 // Heat sums with the weight w m c (eq. 31 weights by m; with one c per material the two agree, and
 // m c makes sum_i rho_c_i T_i h^3 equal sum_p m_p c_p T_p exactly, so the transfers conserve heat).
+// The filled volume fraction sum w V_p / h^3 scales the faces' conduction (a partly filled surface
+// node would otherwise conduct as if full: docs/derivations.md, "surface-node conduction").
 void Solver::p2g_heat() {
   HeatGrid& h = *heat_;
-  for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.q, &h.q_rate})
+  for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.fill, &h.q, &h.q_rate})
     std::fill(a->begin(), a->end(), Real(0));
   if (carries_q_) face_mc_.assign(h.q.size(), 0);
-  if (walls_convect_) fill_.assign(h.size(), 0);
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
@@ -309,7 +310,7 @@ void Solver::p2g_heat() {
           h.k[idx] += w * tm.k;
           h.ft[idx] += w * tm.ft;
           h.tau[idx] += w * tm.tau;
-          if (walls_convect_) fill_[idx] += wn * fill;
+          h.fill[idx] += wn * fill;
         }
     if (!carries_q_) return;
     // q_NL component d to the faces of direction d with the stencil shifted by half a cell: the same
@@ -370,6 +371,7 @@ void Solver::heat_grid_from_particles() {
     if (!(mc > 0)) {
       h.rho_c[i] = 1;  // unused: inactive nodes are not in the system
       h.ft[i] = 1;
+      h.fill[i] = 1;
       continue;
     }
     const Real inv = 1 / mc;
@@ -420,7 +422,7 @@ void Solver::heat_grid_from_particles() {
     Real dist = 0;
     for (int a = 0; a < 3; ++a) dist += (grid_origin_[a] + c[a] * grid_.dx - w.point[a]) * w.normal[a];
     if (dist <= -grid_.dx * (1 - Real(1e-9))) continue;
-    const Real hw = w.h_conv * std::min(Real(1), 2 * fill_[i]);
+    const Real hw = w.h_conv * std::min(Real(1), 2 * h.fill[i]);
     if (!(hw > 0)) continue;
     h.T_amb[i] = (h.h_conv[i] * h.T_amb[i] + hw * w.T_ambient) / (h.h_conv[i] + hw);  // one Robin term
     h.h_conv[i] += hw;

@@ -194,7 +194,6 @@ class Solver {
   // F_T < 1 (otherwise q_NL is algebraic or zero, and the transfers would only cost time).
   bool carries_q_ = false;
   bool walls_convect_ = false;         // some wall has h_conv > 0
-  std::vector<Real> fill_;             // per node: sum w V_p / h^3, the filled volume fraction
   std::vector<Real> face_mc_;          // 3 per node: the m c weight of each q_NL face
   std::vector<Real> heat_q0_;          // nodal q_NL before the solve (FLIP increments)
   std::vector<Real> viscous_power_;    // per particle: V~ (sigma_L + sigma_NL) : D~ of the step (W)

@@ -29,7 +29,8 @@ class HeatSolver:
     """C-F heat transfer on an (nx, ny, nz) node grid of spacing h.
 
     Material fields (per node): ``rho_c`` (> 0), ``k`` (>= 0), ``ft`` (F_T in [0, 1]: 1 is Fourier,
-    0 Cattaneo), ``tau`` (>= 0). State: ``T``, ``T_rate`` (nodes) and ``q``, ``q_rate`` (q_NL; component
+    0 Cattaneo), ``tau`` (>= 0), ``fill`` (> 0, default 1: the filled share of the node's cell; a face
+    passes the harmonic mean of its nodes' fills times the material's fluxes). State: ``T``, ``T_rate`` (nodes) and ``q``, ``q_rate`` (q_NL; component
     d of a node is the flux through its face towards +d). ``active`` marks nodes with material (others
     are outside: their faces are insulated), ``fixed`` the Dirichlet nodes (T held), ``source`` a heat
     source per unit volume, ``h_conv`` / ``T_amb`` the convective boundary (see ``mark_convective``).
@@ -95,6 +96,7 @@ class HeatSolver:
     k = property(lambda self: self._g.k)
     ft = property(lambda self: self._g.ft)
     tau = property(lambda self: self._g.tau)
+    fill = property(lambda self: self._g.fill)
     source = property(lambda self: self._g.source)
     h_conv = property(lambda self: self._g.h_conv)
     T_amb = property(lambda self: self._g.T_amb)
@@ -103,13 +105,14 @@ class HeatSolver:
     num_levels = property(lambda self: self._g.num_levels)
     residual_history = property(lambda self: np.asarray(self._g.residual_history))
 
-    def set_material(self, *, rho_c=None, k=None, ft=None, tau=None) -> None:
+    def set_material(self, *, rho_c=None, k=None, ft=None, tau=None, fill=None) -> None:
         """Set material fields from scalars or arrays of the grid's shape, validated."""
         checks = {
             "rho_c": (rho_c, lambda v: v > 0, "> 0"),
             "k": (k, lambda v: v >= 0, ">= 0"),
             "ft": (ft, lambda v: (v >= 0) & (v <= 1), "in [0, 1] (F_T)"),
             "tau": (tau, lambda v: v >= 0, ">= 0"),
+            "fill": (fill, lambda v: v > 0, "> 0"),
         }
         for name, (value, ok, what) in checks.items():
             if value is None:
