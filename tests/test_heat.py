@@ -185,7 +185,7 @@ def test_mg_pcg_iterations_nearly_flat_and_fast_reduction():
         hist = s.residual_history
         iters[n] = len(hist)
         factors[n] = hist[-1] ** (1 / len(hist))
-    # measured: 12, 14, 17 iterations; mean reduction per iteration 0.14, 0.18, 0.25
+    # measured: 12, 13, 16 iterations; mean reduction per iteration 0.12, 0.17, 0.22
     assert iters[64] <= 1.6 * iters[16], iters
     assert max(factors.values()) < 0.3, factors
 

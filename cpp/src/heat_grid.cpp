@@ -213,8 +213,10 @@ void HeatGrid::build_fine() {
 }
 
 // Coarser levels by rediscretization (McAdams et al. 2010): a coarse node is active if any child is,
-// fixed if any child is; the non-conduction diagonal is averaged over active children and the face
-// weight is the mean of the fine faces it covers, times 1/4 for the doubled spacing.
+// fixed if any child is; the non-conduction diagonal (heat capacity, Robin term) is the mean over all
+// children, inactive ones counting zero (a coarse cell half outside the body has half the capacity;
+// averaging over active children only overweighted surface cells: one PCG iteration more at 32^3 and
+// 64^3), and the face weight is the mean of the fine faces it covers, times 1/4 for the doubled spacing.
 void HeatGrid::build_hierarchy() {
   size_t l = 0;
   while (true) {
@@ -237,22 +239,22 @@ void HeatGrid::build_hierarchy() {
       int c[3];
       ci.coords(I, c);
       Real sum = 0;
-      int count = 0;
+      int children = 0;
       uint8_t act = 0, fix = 0;
       for (int a = 2 * c[0]; a < std::min(2 * c[0] + 2, F.n[0]); ++a)
         for (int b = 2 * c[1]; b < std::min(2 * c[1] + 2, F.n[1]); ++b)
           for (int e = 2 * c[2]; e < std::min(2 * c[2] + 2, F.n[2]); ++e) {
             const size_t i = fi(a, b, e);
+            ++children;
             if (!F.active[i]) continue;
             act = 1;
             fix |= F.fixed[i];
             sum += F.diag0[i];
-            ++count;
           }
       C.active[I] = act;
       C.fixed[I] = fix;
       C.free[I] = act && !fix;
-      C.diag0[I] = count ? sum / count : 0;
+      C.diag0[I] = sum / children;
       for (int d = 0; d < 3; ++d) {
         if (c[d] + 1 >= C.n[d]) continue;
         // fine faces crossing this coarse face: children on the high side of I in direction d
