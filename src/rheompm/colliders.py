@@ -148,7 +148,7 @@ def preview_solids(models, t: float, spacing: float) -> list[tuple[np.ndarray, n
     for model in models:
         surface = trimesh.Trimesh(model.world_surface(t), model.surface_faces, process=False)
         count = int(min(200_000, max(200, surface.area / spacing ** 2)))
-        points, _ = trimesh.sample.sample_surface_even(surface, count, seed=0)
+        points, _ = trimesh.sample.sample_surface(surface, count, seed=0)
         hollow = model.core["invert"] or model.core["thickness"] > 0
         out.append((np.asarray(points), model.motion.pose(t)[1] if hollow else None))
     return out
