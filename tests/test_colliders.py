@@ -274,3 +274,47 @@ def test_preview_draws_solids_grey_and_cuts_containers_away():
     kept = _visible_solid_points(camera, [(sphere, [0.5, 0.5, 0.5])])
     assert 0.4 < len(kept) / len(sphere) < 0.6
     assert np.all((kept - 0.5) @ camera.forward > 0)  # only the far half
+
+
+def test_resume_with_a_moving_collider_is_bit_identical(tmp_path):
+    """Collider poses are functions of time, so a resumed run meets them exactly where it left off."""
+    from rheompm.cli import main
+
+    text = """
+[domain]
+size = [0.4, 0.3, 0.4]
+cells = 16
+[time]
+end = 0.2
+fps = 20
+[[materials]]
+name = "w"
+model = "newtonian"
+mu = 5.0
+sound_speed = 10.0
+[[bodies]]
+shape = "box"
+material = "w"
+center = [0.2, 0.06, 0.2]
+size = [0.2, 0.1, 0.2]
+[[colliders]]
+shape = "cylinder"
+center = [0.2, 0.25, 0.2]
+radius = 0.05
+height = 0.1
+interpolation = "smooth"
+keyframes = [{t = 0.0}, {t = 0.15, center = [0.25, 0.08, 0.2], rotation = [0.0, 0.0, 30.0]}]
+[output]
+preview = false
+"""
+    scene = tmp_path / "press.toml"
+    scene.write_text(text)
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    assert main(["run", str(scene), "--out", str(straight), "--quiet"]) == 0
+    assert main(["run", str(scene), "--out", str(split), "--frames", "2", "--quiet"]) == 0
+    assert main(["resume", str(split), "--quiet"]) == 0
+    with np.load(straight / "checkpoints" / "checkpoint_00004.npz") as a, \
+            np.load(split / "checkpoints" / "checkpoint_00004.npz") as b:
+        assert a.files == b.files
+        for key in a.files:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
