@@ -134,6 +134,7 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
     heat_->max_iter = params.heat_max_iter;
     for (const Boundary& b : boundaries_) walls_convect_ = walls_convect_ || b.h_conv > 0;
     for (const Material& m : materials_) carries_q_ = carries_q_ || (m.thermal.tau > 0 && m.thermal.ft < 1);
+    for (const Material& m : materials_) latent_ = latent_ || m.thermal.latent_heat > 0;
   }
 }
 
@@ -286,6 +287,8 @@ void Solver::p2g() {
 
 // Heat sums with the weight w m c (eq. 31 weights by m; with one c per material the two agree, and
 // m c makes sum_i rho_c_i T_i h^3 equal sum_p m_p c_p T_p exactly, so the transfers conserve heat).
+// With latent heat the nodes also sum m, m H and m c / c_eff(T_p) (the capacity, below), and T'
+// enters as the heat power m c_eff T' (so that sum rho_c_i T'_i h^3 is the particles' power).
 // The filled volume fraction sum w V_p / h^3 scales the faces' conduction (a partly filled surface
 // node would otherwise conduct as if full: docs/derivations.md, "surface-node conduction").
 void Solver::p2g_heat() {
@@ -293,6 +296,11 @@ void Solver::p2g_heat() {
   for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.fill, &h.q, &h.q_rate})
     std::fill(a->begin(), a->end(), Real(0));
   if (carries_q_) face_mc_.assign(h.q.size(), 0);
+  if (latent_) {
+    node_m_.assign(h.size(), 0);
+    node_H_.assign(h.size(), 0);
+    node_r_.assign(h.size(), 0);
+  }
   for_each_block_colored([&](uint32_t p) {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
@@ -307,11 +315,16 @@ void Solver::p2g_heat() {
           const Real wn = s.w[0][i] * s.w[1][j] * s.w[2][k], w = wn * mc;
           h.rho_c[idx] += w;
           h.T[idx] += w * T;
-          h.T_rate[idx] += w * rate;
+          h.T_rate[idx] += (latent_ ? wn * particles.mass[p] * effective_heat_capacity(tm, T) : w) * rate;
           h.k[idx] += w * tm.k;
           h.ft[idx] += w * tm.ft;
           h.tau[idx] += w * tm.tau;
           h.fill[idx] += wn * fill;
+          if (latent_) {
+            node_m_[idx] += wn * particles.mass[p];
+            node_H_[idx] += wn * particles.mass[p] * enthalpy(tm, T);
+            node_r_[idx] += w / effective_heat_capacity(tm, T);
+          }
         }
     if (!carries_q_) return;
     // q_NL component d to the faces of direction d with the stencil shifted by half a cell: the same
@@ -377,11 +390,14 @@ void Solver::heat_grid_from_particles() {
     }
     const Real inv = 1 / mc;
     h.T[i] *= inv;
-    h.T_rate[i] *= inv;
+    h.T_rate[i] *= latent_ ? node_r_[i] / (mc * node_m_[i]) : inv;  // latent: power / capacity
     h.k[i] *= inv;
     h.ft[i] = std::min(Real(1), h.ft[i] * inv);
     h.tau[i] *= inv;
-    h.rho_c[i] = mc * inv_vol;
+    // Latent heat: a node's heat Q goes to its particles as Q / M per unit mass (g2p_heat), which
+    // moves the m c-weighted T_i by Q sum(w m c / c_eff) / (M sum w m c): the capacity is that ratio.
+    // The GS4 balance conserves sum rho_c T only if sum rho_c T' = 0, hence T' from the power.
+    h.rho_c[i] = (latent_ ? mc * node_m_[i] / node_r_[i] : mc) * inv_vol;
     if (const int b = constrained_[i]; b && boundaries_[b - 1].has_temperature) {
       h.fixed[i] = 1;
       h.T[i] = boundaries_[b - 1].temperature;
@@ -443,6 +459,23 @@ void Solver::solve_heat(Real dt, StepReport& report) {
   heat_T0_ = heat_->T;
   if (carries_q_) heat_q0_ = heat_->q;
   const HeatSolveInfo info = heat_->step(dt);
+  if (latent_) {
+    // Heat gained per unit mass, Q_i / M_i with Q_i = rho_c_i h^3 dT_i (what the grid conserves),
+    // and the new specific enthalpy (sum w m H + Q_i) / M_i. Fixed nodes are walls: not used.
+    HeatGrid& h = *heat_;
+    const Real vol = grid_.dx * grid_.dx * grid_.dx;
+    node_dH_.resize(h.size());
+    const int64_t nn = int64_t(h.size());
+#pragma omp parallel for schedule(static)
+    for (int64_t i = 0; i < nn; ++i) {
+      if (!h.active[i] || h.fixed[i]) {
+        node_dH_[i] = node_H_[i] = 0;
+        continue;
+      }
+      node_dH_[i] = h.rho_c[i] * vol * (h.T[i] - heat_T0_[i]) / node_m_[i];
+      node_H_[i] = node_H_[i] / node_m_[i] + node_dH_[i];
+    }
+  }
   report.heat_iterations = info.iterations;
   if (!info.converged) {
     report.ok = false;
@@ -826,31 +859,61 @@ void Solver::g2p(Real dt, StepReport& report) {
 // Fixed-temperature nodes give their value in the FLIP part (their increment would be a jump each
 // step), so particles touching a hot pan take its temperature. Both forms conserve sum m c T with
 // the m c-weighted P2G (docs/derivations.md, "Thermal coupling and phase change").
+// Latent heat (any material): the transferred quantity is the conserved one, the specific enthalpy,
+// as FLIP transfers velocity for momentum: H_p += sum w Q_i / M_i over the free nodes (PIC: the
+// nodes' new sum w m H / M), so sum m H changes by sum Q_i exactly, the grid's heat change; then
+// T = H^-1. Taking Q as c_eff(T_p) sum w dT_i instead gave a mushy particle c_eff / c times its
+// neighbours' share (stripes, T far above the wall's). Fixed nodes mix H towards the wall's
+// (w_fixed = 1 gives exactly the wall's T). T' is the interpolated heat power per unit mass
+// sum w rho_c_i h^3 T'_i / M_i over the particle's new c_eff.
 void Solver::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
   const HeatGrid& h = *heat_;
-  Real T = 0, rate = 0, dT = 0, w_fixed = 0, T_fixed = 0;
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j)
-      for (int k = 0; k < 3; ++k) {
-        const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
-        const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
-        T += w * h.T[idx];
-        rate += w * h.T_rate[idx];
-        if (h.fixed[idx]) {
-          w_fixed += w;
-          T_fixed += w * h.T[idx];
-        } else {
-          dT += w * (h.T[idx] - heat_T0_[idx]);
-        }
-      }
+  const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
   const Real alpha = params.heat_flip;
   Real& Tp = particles.T[p];
-  Tp = (1 - alpha) * T + alpha * ((1 - w_fixed) * Tp + dT + T_fixed);
-  particles.T_rate[p] = rate;
+  if (latent_) {
+    const Real vol = grid_.dx * grid_.dx * grid_.dx;
+    Real power = 0, H_pic = 0, dH = 0, w_fixed = 0, H_fixed = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
+          if (h.fixed[idx]) {
+            w_fixed += w;
+            H_fixed += w * enthalpy(tm, h.T[idx]);
+          } else {
+            power += w * h.rho_c[idx] * vol * h.T_rate[idx] / node_m_[idx];
+            H_pic += w * node_H_[idx];
+            dH += w * node_dH_[idx];
+          }
+        }
+    const Real H = H_fixed + (1 - alpha) * H_pic + alpha * ((1 - w_fixed) * enthalpy(tm, Tp) + dH);
+    Tp = temperature_of_enthalpy(tm, H);
+    particles.T_rate[p] = power / effective_heat_capacity(tm, Tp);
+  } else {
+    Real T = 0, rate = 0, dT = 0, w_fixed = 0, T_fixed = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
+          T += w * h.T[idx];
+          rate += w * h.T_rate[idx];
+          if (h.fixed[idx]) {
+            w_fixed += w;
+            T_fixed += w * h.T[idx];
+          } else {
+            dT += w * (h.T[idx] - heat_T0_[idx]);
+          }
+        }
+    Tp = (1 - alpha) * T + alpha * ((1 - w_fixed) * Tp + dT + T_fixed);
+    particles.T_rate[p] = rate;
+  }
   if (!carries_q_) return;
   // q_NL the same way from its faces, then the explicit upper-convected part: the GS4-I rate
   // increment of tau q' + q = ... + tau L~ q^p is the grid's plus tau L~ q^p / (tau W1L6 + W2L5 dt).
-  const Real tau = materials_[particles.material[p]].thermal.tau;
+  const Real tau = tm.tau;
   for (int d = 0; d < 3; ++d) {
     const Stencil f = face_stencil(p, d);
     Real q = 0, qr = 0, dq = 0;
@@ -977,13 +1040,18 @@ StepReport Solver::initialize_rates() {
       Real X[3];
       for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
       const Stencil s = quadratic_stencil(X, inv_dx_);
-      Real rate = 0;
+      Real rate = 0;  // latent heat: the power per unit mass over c_eff, as in g2p_heat
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j)
-          for (int k = 0; k < 3; ++k)
-            rate += s.w[0][i] * s.w[1][j] * s.w[2][k] *
-                    heat_->T_rate[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
-      particles.T_rate[p] = rate;
+          for (int k = 0; k < 3; ++k) {
+            const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+            const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
+            rate += latent_ ? (heat_->fixed[idx] ? Real(0) : w * heat_->rho_c[idx] * heat_->T_rate[idx] / node_m_[idx])
+                            : w * heat_->T_rate[idx];
+          }
+      const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
+      particles.T_rate[p] = latent_ ? rate * grid_.dx * grid_.dx * grid_.dx / effective_heat_capacity(tm, particles.T[p])
+                                    : rate;
       if (!carries_q_) continue;
       for (int d = 0; d < 3; ++d) {  // q'_0 = the grid's relaxation rate + the upper-convected L q_0
         const Stencil f = face_stencil(p, d);

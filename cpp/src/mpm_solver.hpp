@@ -226,6 +226,12 @@ class Solver {
   bool carries_q_ = false;
   bool walls_convect_ = false;         // some wall has h_conv > 0
   std::vector<Real> face_mc_;          // 3 per node: the m c weight of each q_NL face
+  // Latent heat in some material: every particle then takes its heat as specific enthalpy, from
+  // the nodes' Q_i / M_i (docs/derivations.md, "Latent heat"). Per node: M_i = sum w m, then
+  // sum w m H_p and, after the solve, the new specific enthalpy (PIC) and its increment (FLIP);
+  // node_r_ = sum w m c / c_eff(T_p) sets the nodal heat capacity.
+  bool latent_ = false;
+  std::vector<Real> node_m_, node_H_, node_dH_, node_r_;
   std::vector<Real> heat_q0_;          // nodal q_NL before the solve (FLIP increments)
   std::vector<Real> viscous_power_;    // per particle: V~ (sigma_L + sigma_NL) : D~ of the step (W)
   std::vector<Real> q_convect_;        // 3 per particle: L~ q^p, the upper-convected rate of q_NL

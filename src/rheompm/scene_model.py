@@ -49,6 +49,8 @@ def thermal_material(material) -> dict:
         k=float(material.conductivity), c=float(material.heat_capacity), ft=float(material.F_T),
         tau=float(material.tau), has_solid=solid, melting_point=float(material.melting_point) if solid else 0.0,
         shear_modulus=float(material.solid_shear_modulus) if solid else 0.0,
+        latent_heat=float(material.latent_heat),
+        melting_range=float(material.melting_range) if material.melting_range is not None else 0.0,
         law=VISCOSITY_LAWS[material.viscosity_law], table_T=[float(t) for t, _ in table],
         table_mu=[float(mu) for _, mu in table], **{k: float(v) for k, v in wlf.items()},
     )

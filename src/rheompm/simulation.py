@@ -263,10 +263,21 @@ class Simulation:
         return (p["T"] < tm[p["material"]]).astype(np.int32)
 
     def total_heat(self) -> float:
-        """sum m c T over the particles [J when T is in K and c in J/(kg K)]."""
+        """sum m H(T) over the particles, H = c T + L phi(T) with the melt fraction phi of the
+        material's latent heat (docs/derivations.md) [J when T is in K and c in J/(kg K)]."""
         p = self.particles
-        c = np.array([m.thermal["c"] if m.thermal else 0.0 for m in self.model.materials])
-        return float(np.sum(p["mass"] * c[p["material"]] * p["T"]))
+        heat = 0.0
+        for index, m in enumerate(self.model.materials):
+            if not m.thermal:
+                continue
+            mine = p["material"] == index
+            T, th = p["T"][mine], m.thermal
+            H = th["c"] * T
+            if th["latent_heat"] > 0:
+                s = np.clip((T - th["melting_point"]) / th["melting_range"] + 0.5, 0.0, 1.0)
+                H = H + th["latent_heat"] * np.where(s <= 0.5, 2 * s**2, 1 - 2 * (1 - s)**2)
+            heat += float(np.sum(p["mass"][mine] * H))
+        return heat
 
     def diagnostics(self) -> dict:
         p = self.particles

@@ -1,5 +1,7 @@
-// Thermal material physics of the MPM (paper sec. 4.6): temperature-dependent viscosity mu(T) and
-// the solid phase (I_s = 1 below the melting point T_m, neo-Hookean stress, eq. 15).
+// Thermal material physics of the MPM (paper sec. 4.6): temperature-dependent viscosity mu(T), the
+// solid phase (I_s = 1 below the melting point T_m, neo-Hookean stress, eq. 15) and latent heat
+// (apparent heat capacity c + L delta(T - T_m), a hat of width melting_range, with the enthalpy
+// H(T) = c T + L phi(T) that the particles conserve).
 // Derivations and deviations: docs/derivations.md, "Thermal coupling and phase change".
 #pragma once
 #include <algorithm>
@@ -17,6 +19,8 @@ struct ThermalMaterial {
   bool has_solid = false;              // a solid phase below melting_point
   Real melting_point = 0;              // T_m
   Real shear_modulus = 0;              // G of the neo-Hookean solid
+  Real latent_heat = 0;                // L per unit mass, released over T_m +- melting_range / 2
+  Real melting_range = 0;              // full width of the hat delta (> 0 where latent_heat > 0)
   int law = kViscosityConstant;
   // Table: log(mu) linear in T between points (T ascending), constant beyond the ends.
   int table_size = 0;
@@ -66,6 +70,45 @@ RHEOMPM_HD Sym3 neo_hookean_deviatoric(const Mat3& F, Real G) {
   const Real third_tr = trace(B) / 3;
   for (int d = 0; d < 3; ++d) B.s[d] -= third_tr;
   return (G * std::pow(det3(F), Real(-5) / 3)) * B;
+}
+
+// Melt fraction phi(T): the integral of the hat delta of width w = melting_range centred on T_m,
+// 0 below T_m - w/2, 1/2 at T_m, 1 above T_m + w/2 (piecewise quadratic, C^1).
+RHEOMPM_HD Real melt_fraction(const ThermalMaterial& m, Real T) {
+  const Real s = (T - m.melting_point) / m.melting_range + Real(0.5);
+  if (s <= 0) return 0;
+  if (s >= 1) return 1;
+  return s <= Real(0.5) ? 2 * s * s : 1 - 2 * (1 - s) * (1 - s);
+}
+
+// Apparent heat capacity dH/dT = c + L delta(T - T_m), delta the hat of unit integral.
+RHEOMPM_HD Real effective_heat_capacity(const ThermalMaterial& m, Real T) {
+  if (!(m.latent_heat > 0)) return m.c;
+  const Real s = (T - m.melting_point) / m.melting_range + Real(0.5);
+  if (s <= 0 || s >= 1) return m.c;
+  return m.c + m.latent_heat / m.melting_range * 4 * std::min(s, 1 - s);
+}
+
+// Specific enthalpy H(T) = c T + L phi(T).
+RHEOMPM_HD Real enthalpy(const ThermalMaterial& m, Real T) {
+  return m.latent_heat > 0 ? m.c * T + m.latent_heat * melt_fraction(m, T) : m.c * T;
+}
+
+// The inverse of H (strictly increasing since c > 0): closed form on each piece; the quadratic's
+// root is written as 2 r / (b + sqrt(b^2 + 4 a r)), which has no cancellation for r >= 0.
+RHEOMPM_HD Real temperature_of_enthalpy(const ThermalMaterial& m, Real H) {
+  if (!(m.latent_heat > 0)) return H / m.c;
+  const Real L = m.latent_heat, w = m.melting_range;
+  const Real Ta = m.melting_point - w / 2, Tb = m.melting_point + w / 2;
+  if (H <= m.c * Ta) return H / m.c;
+  if (H >= m.c * Tb + L) return (H - L) / m.c;
+  const Real b = m.c * w;  // H = c (Ta + w s) + 2 L s^2 on the lower half, s = (T - Ta) / w
+  if (H <= m.c * m.melting_point + L / 2) {
+    const Real r = H - m.c * Ta;
+    return Ta + w * (2 * r / (b + std::sqrt(b * b + 8 * L * r)));
+  }
+  const Real r = m.c * Tb + L - H;  // upper half in u = 1 - s: H = c (Tb - w u) + L (1 - 2 u^2)
+  return Tb - w * (2 * r / (b + std::sqrt(b * b + 8 * L * r)));
 }
 
 }  // namespace rheompm

@@ -99,7 +99,10 @@ def thermal_problems(scene: Scene) -> list[str]:
         used += [f"{name}.{f}" for name, w in walls for f in ("h", "T_ambient") if getattr(w, f) is not None]
         for i, m in enumerate(scene.materials):
             used += [f"materials[{i}].{f}" for f in ("heat_capacity", "melting_point", "solid_shear_modulus",
-                                                      "viscosity_table", "cross_wlf") if getattr(m, f) is not None]
+                                                      "melting_range", "viscosity_table", "cross_wlf")
+                     if getattr(m, f) is not None]
+            if m.latent_heat:
+                used.append(f"materials[{i}].latent_heat")
             if m.viscosity_law != "constant":
                 used.append(f"materials[{i}].viscosity_law")
         used += [f"output.attributes {a!r}" for a in THERMAL_ATTRIBUTES if a in scene.output.attributes]
@@ -123,6 +126,13 @@ def thermal_problems(scene: Scene) -> list[str]:
             problems.append(f"{where}.melting_point: required when solid_shear_modulus asks for a solid phase")
         if m.melting_point is not None and m.solid_shear_modulus is None:
             problems.append(f"{where}.solid_shear_modulus: required when melting_point asks for a solid phase")
+        if m.latent_heat > 0 and m.melting_point is None:
+            problems.append(f"{where}.latent_heat: needs a melting_point (and solid_shear_modulus) to melt at")
+        if m.latent_heat > 0 and m.melting_range is None:
+            problems.append(f"{where}.melting_range: required when latent_heat > 0 (the width in T over "
+                            "which the latent heat is absorbed)")
+        if m.melting_range is not None and not m.latent_heat > 0:
+            problems.append(f"{where}.melting_range: given without latent_heat > 0")
         if m.viscosity_law == "table":
             if m.viscosity_table is None:
                 problems.append(f"{where}.viscosity_table: required by viscosity_law = \"table\" ([[T, mu], ...])")

@@ -112,6 +112,8 @@ class Material(Section):
     tau: Annotated[float, Field(ge=0)] = 0.0
     melting_point: float | None = None
     solid_shear_modulus: Annotated[float, Field(gt=0)] | None = None
+    latent_heat: Annotated[float, Field(ge=0)] = 0.0  # L [J/kg], released over melting_range about T_m
+    melting_range: Annotated[float, Field(gt=0)] | None = None  # required when latent_heat > 0
     viscosity_law: Literal["constant", "table", "cross-wlf"] = "constant"
     viscosity_table: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
                                Field(min_length=2, max_length=16)] | None = None
