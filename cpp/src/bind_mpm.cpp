@@ -56,7 +56,7 @@ Material material_from_dict(const nb::dict& d) {
     th.latent_heat = get(t, "latent_heat");
     th.melting_range = get(t, "melting_range");
     if (th.latent_heat < 0 || (th.latent_heat > 0 && !(th.melting_range > 0 && th.has_solid)))
-      throw std::invalid_argument("latent_heat needs latent_heat >= 0 and, when > 0, melting_range > 0 and a melting_point");
+      throw std::invalid_argument("latent_heat must be >= 0; > 0 needs melting_range > 0 and a melting_point");
     th.law = static_cast<int>(get(t, "law"));
     const auto table_T = nb::cast<std::vector<Real>>(t["table_T"]);
     const auto table_mu = nb::cast<std::vector<Real>>(t["table_mu"]);

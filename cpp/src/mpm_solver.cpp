@@ -1046,12 +1046,14 @@ StepReport Solver::initialize_rates() {
           for (int k = 0; k < 3; ++k) {
             const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
             const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
-            rate += latent_ ? (heat_->fixed[idx] ? Real(0) : w * heat_->rho_c[idx] * heat_->T_rate[idx] / node_m_[idx])
-                            : w * heat_->T_rate[idx];
+            if (!latent_)
+              rate += w * heat_->T_rate[idx];
+            else if (!heat_->fixed[idx])
+              rate += w * heat_->rho_c[idx] * heat_->T_rate[idx] / node_m_[idx];
           }
       const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
-      particles.T_rate[p] = latent_ ? rate * grid_.dx * grid_.dx * grid_.dx / effective_heat_capacity(tm, particles.T[p])
-                                    : rate;
+      const Real vol = grid_.dx * grid_.dx * grid_.dx;
+      particles.T_rate[p] = latent_ ? rate * vol / effective_heat_capacity(tm, particles.T[p]) : rate;
       if (!carries_q_) continue;
       for (int d = 0; d < 3; ++d) {  // q'_0 = the grid's relaxation rate + the upper-convected L q_0
         const Stencil f = face_stencil(p, d);
