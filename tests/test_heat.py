@@ -185,7 +185,7 @@ def test_mg_pcg_iterations_nearly_flat_and_fast_reduction():
         hist = s.residual_history
         iters[n] = len(hist)
         factors[n] = hist[-1] ** (1 / len(hist))
-    # measured: 12, 13, 16 iterations; mean reduction per iteration 0.12, 0.17, 0.22
+    # measured: 11, 13, 15 iterations; mean reduction per iteration 0.12, 0.16, 0.21
     assert iters[64] <= 1.6 * iters[16], iters
     assert max(factors.values()) < 0.3, factors
 
@@ -197,6 +197,37 @@ def test_mg_pcg_well_conditioned_step():
     assert its[1] <= 1.5 * its[0], its
     s = pan_blob(32, 0.01)
     assert s.residual_history[-1] ** (1 / len(s.residual_history)) < 0.2
+
+
+def nearly_empty_shell(seed, tiny):
+    """An MPM-like drop: ~200 active nodes, no fixed node, mass-dominated step (rho c W1L6 / b ~ 1e6
+    against k / h^2 ~ 1e3), whose surface shell has rho c and fill down to `tiny` of a full node (nodes
+    reached only by near-zero B-spline weights: the MPM's print_drop scene had 1e-32)."""
+    rng = np.random.default_rng(seed)
+    n = 12
+    s = HeatSolver((n, n, n), 0.0125, params=gs4.first_order(0.5), tol=1e-10, max_iter=200)
+    g = np.arange(n) - 5.3
+    X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
+    r = np.sqrt(X**2 + Y**2 + 1.5 * Z**2)
+    s.active[...] = r < 4.0
+    shell = s.active & (r >= 2.5)
+    scale = np.where(shell, tiny ** rng.uniform(0.3, 1.0, X.shape), 1.0)
+    s.set_material(rho_c=500.0 * scale, k=0.2, ft=1.0, tau=0.0, fill=0.5 * scale)
+    s.T[...] = np.where(s.active, 200 + rng.normal(size=X.shape), 0.0)
+    s.init_rates()
+    return s
+
+
+@pytest.mark.parametrize("tiny", [1e-6, 1e-12, 1e-30])
+def test_mg_pcg_nearly_empty_nodes_converge_in_few_iterations(tiny):
+    # Before the lumped-Galerkin coarse capacity (coarse diag0 = mean of the 8 children) a coarse node
+    # over nearly empty children divided the residual restricted from its full neighbours by a near-zero
+    # diagonal: 8-12 iterations at 1e-6, 33-54 at 1e-12, no convergence in 2000 at 1e-30. Now 4.
+    for seed in range(3):
+        s = nearly_empty_shell(seed, tiny)
+        info = s.step(3.6e-4)
+        assert info.iterations <= 6, (seed, info.iterations)
+        assert s.residual_history[-1] <= 1e-10
 
 
 def test_non_convergence_is_reported():

@@ -37,6 +37,73 @@ Real dot(const std::vector<Real>& a, const std::vector<Real>& b) {
 
 std::string node_name(size_t i) { return "node " + std::to_string(i); }
 
+// Restriction at free coarse node I: the transpose of the prolongation below over the free fine nodes,
+// scaled so that the weights sum to 1 (0.375 for the two children, 0.125 for the next fine node out,
+// per dimension).
+Real restrict_node(const HeatLevel& F, const HeatLevel& C, size_t I, const std::vector<Real>& v) {
+  const Idx fi(F.n), ci(C.n);
+  int c[3];
+  ci.coords(I, c);
+  int lo[3], hi[3];
+  for (int d = 0; d < 3; ++d) {
+    lo[d] = F.n[d] == 1 ? 0 : std::max(2 * c[d] - 1, 0);
+    hi[d] = F.n[d] == 1 ? 1 : std::min(2 * c[d] + 3, F.n[d]);
+  }
+  Real s = 0;
+  for (int a = lo[0]; a < hi[0]; ++a)
+    for (int b = lo[1]; b < hi[1]; ++b)
+      for (int e = lo[2]; e < hi[2]; ++e) {
+        const size_t i = fi(a, b, e);
+        if (!F.free[i]) continue;
+        const int f[3] = {a, b, e};
+        Real wt = 1;
+        for (int d = 0; d < 3; ++d)
+          if (F.n[d] > 1) wt *= (f[d] == 2 * c[d] || f[d] == 2 * c[d] + 1) ? Real(0.375) : Real(0.125);
+        s += wt * v[i];
+      }
+  return s;
+}
+
+// Trilinear (cell-centred) prolongation at fine node i of the coarse values x on the free coarse
+// nodes (x == nullptr: of 1, i.e. the row sum of P).
+Real prolongate_node(const HeatLevel& F, const HeatLevel& C, size_t i, const std::vector<Real>* x) {
+  const Idx fi(F.n), ci(C.n);
+  int f[3];
+  fi.coords(i, f);
+  int I0[3], I1[3];
+  Real w1[3];
+  for (int d = 0; d < 3; ++d) {
+    I0[d] = f[d] / 2;
+    I1[d] = F.n[d] == 1 ? -1 : (f[d] % 2 == 0 ? I0[d] - 1 : I0[d] + 1);
+    if (I1[d] >= C.n[d]) I1[d] = -1;
+    w1[d] = F.n[d] == 1 ? Real(1) : Real(0.75);
+  }
+  Real s = 0;
+  for (int m = 0; m < 8; ++m) {
+    int cc[3];
+    Real wt = 1;
+    bool ok = true;
+    for (int d = 0; d < 3; ++d) {
+      const bool other = (m >> d) & 1;
+      if (other) {
+        if (I1[d] < 0) {
+          ok = false;
+          break;
+        }
+        cc[d] = I1[d];
+        wt *= Real(0.25);
+      } else {
+        cc[d] = I0[d];
+        wt *= w1[d];
+      }
+    }
+    if (!ok) continue;
+    const size_t I = ci(cc[0], cc[1], cc[2]);
+    if (C.free[I]) s += wt * (x ? (*x)[I] : Real(1));
+  }
+  return s;
+}
+
 }  // namespace
 
 HeatGrid::HeatGrid(int nx, int ny, int nz, Real h) : n_{nx, ny, nz}, h_(h) {
@@ -213,10 +280,16 @@ void HeatGrid::build_fine() {
 }
 
 // Coarser levels by rediscretization (McAdams et al. 2010): a coarse node is active if any child is,
-// fixed if any child is; the non-conduction diagonal (heat capacity, Robin term) is the mean over all
-// children, inactive ones counting zero (a coarse cell half outside the body has half the capacity;
-// averaging over active children only overweighted surface cells: one PCG iteration more at 32^3 and
-// 64^3), and the face weight is the mean of the fine faces it covers, times 1/4 for the doubled spacing.
+// fixed if any child is, and the face weight is the mean of the fine faces it covers, times 1/4 for
+// the doubled spacing. The non-conduction diagonal (heat capacity, Robin term) is the larger of the
+// mean over all 8 children (inactive ones counting zero) and the row-lumped Galerkin value
+// sum_i R_Ii diag0_i sum_J P_iJ over the free fine nodes i that the restriction reads. The child mean
+// alone let a coarse node over nearly empty children (MPM surface nodes with rho c and fill 1e-6 ..
+// 1e-32 of a full node) divide the residual it restricts from its full neighbours by a near-zero
+// diagonal: a huge coarse correction, preconditioner eigenvalues up to ~1e30, stalled PCG. Lumping a
+// non-negative matrix only raises it in the SPD order (and the max raises it further), so the coarse
+// correction cannot overshoot the mass part; the child mean kept where larger saves one iteration at
+// dt = 1 (docs/heat.md, "Solver").
 void HeatGrid::build_hierarchy() {
   size_t l = 0;
   while (true) {
@@ -238,9 +311,9 @@ void HeatGrid::build_hierarchy() {
     for (long I = 0; I < nc; ++I) {
       int c[3];
       ci.coords(I, c);
+      uint8_t act = 0, fix = 0;
       Real sum = 0;
       int children = 0;
-      uint8_t act = 0, fix = 0;
       for (int a = 2 * c[0]; a < std::min(2 * c[0] + 2, F.n[0]); ++a)
         for (int b = 2 * c[1]; b < std::min(2 * c[1] + 2, F.n[1]); ++b)
           for (int e = 2 * c[2]; e < std::min(2 * c[2] + 2, F.n[2]); ++e) {
@@ -276,6 +349,16 @@ void HeatGrid::build_hierarchy() {
         C.w[3 * size_t(I) + d] = ws / faces / 4;
       }
     }
+    // Lumped Galerkin non-conduction diagonal: the free fine nodes' diag0 times their prolongation
+    // row sums (1 inside, less next to non-free coarse nodes), gathered with the restriction weights.
+    const long nf = long(F.size());
+    F.tmp.resize(nf);
+#pragma omp parallel for schedule(static)
+    for (long i = 0; i < nf; ++i) {
+      F.tmp[i] = F.free[i] ? F.diag0[i] * prolongate_node(F, C, size_t(i), nullptr) : 0;
+    }
+#pragma omp parallel for schedule(static)
+    for (long I = 0; I < nc; ++I) C.diag0[I] = C.free[I] ? std::max(C.diag0[I], restrict_node(F, C, size_t(I), F.tmp)) : 0;
 #pragma omp parallel for schedule(static)
     for (long I = 0; I < nc; ++I) {
       int c[3];
@@ -384,76 +467,17 @@ void HeatGrid::vcycle(size_t l) {
   for (int s = 0; s < kPreSmooth; ++s) jacobi(L);
   apply_level(L, L.x, L.tmp);
   HeatLevel& C = levels_[l + 1];
-  const Idx fi(L.n), ci(C.n);
   const long nc = long(C.size()), nf = long(L.size());
-  // Restriction: the transpose of the trilinear prolongation below, scaled so the weights sum to 1.
+  // Restriction of the residual (restrict_node: the transpose of the prolongation, weights summing to 1).
 #pragma omp parallel for schedule(static)
-  for (long I = 0; I < nc; ++I) {
-    if (!C.free[I]) {
-      C.r[I] = 0;
-      continue;
-    }
-    int c[3];
-    ci.coords(I, c);
-    int lo[3], hi[3];
-    for (int d = 0; d < 3; ++d) {
-      lo[d] = L.n[d] == 1 ? 0 : std::max(2 * c[d] - 1, 0);
-      hi[d] = L.n[d] == 1 ? 1 : std::min(2 * c[d] + 3, L.n[d]);
-    }
-    Real s = 0;
-    for (int a = lo[0]; a < hi[0]; ++a)
-      for (int b = lo[1]; b < hi[1]; ++b)
-        for (int e = lo[2]; e < hi[2]; ++e) {
-          const size_t i = fi(a, b, e);
-          if (!L.free[i]) continue;
-          const int f[3] = {a, b, e};
-          Real wt = 1;
-          for (int d = 0; d < 3; ++d)
-            if (L.n[d] > 1) wt *= (f[d] == 2 * c[d] || f[d] == 2 * c[d] + 1) ? Real(0.375) : Real(0.125);
-          s += wt * (L.r[i] - L.tmp[i]);
-        }
-    C.r[I] = s;
-  }
+  for (long i = 0; i < nf; ++i) L.tmp[i] = L.r[i] - L.tmp[i];
+#pragma omp parallel for schedule(static)
+  for (long I = 0; I < nc; ++I) C.r[I] = C.free[I] ? restrict_node(L, C, size_t(I), L.tmp) : 0;
   vcycle(l + 1);
   // Trilinear (cell-centred) prolongation of the coarse correction onto the free fine nodes.
 #pragma omp parallel for schedule(static)
-  for (long i = 0; i < nf; ++i) {
-    if (!L.free[i]) continue;
-    int f[3];
-    fi.coords(i, f);
-    int I0[3], I1[3];
-    Real w1[3];
-    for (int d = 0; d < 3; ++d) {
-      I0[d] = f[d] / 2;
-      I1[d] = L.n[d] == 1 ? -1 : (f[d] % 2 == 0 ? I0[d] - 1 : I0[d] + 1);
-      if (I1[d] >= C.n[d]) I1[d] = -1;
-      w1[d] = L.n[d] == 1 ? Real(1) : Real(0.75);
-    }
-    Real s = 0;
-    for (int m = 0; m < 8; ++m) {
-      int cc[3];
-      Real wt = 1;
-      bool ok = true;
-      for (int d = 0; d < 3; ++d) {
-        const bool other = (m >> d) & 1;
-        if (other) {
-          if (I1[d] < 0) {
-            ok = false;
-            break;
-          }
-          cc[d] = I1[d];
-          wt *= Real(0.25);
-        } else {
-          cc[d] = I0[d];
-          wt *= w1[d];
-        }
-      }
-      if (!ok) continue;
-      const size_t I = ci(cc[0], cc[1], cc[2]);
-      if (C.free[I]) s += wt * C.x[I];
-    }
-    L.x[i] += s;
-  }
+  for (long i = 0; i < nf; ++i)
+    if (L.free[i]) L.x[i] += prolongate_node(L, C, size_t(i), &C.x);
   for (int s = 0; s < kPreSmooth; ++s) jacobi(L);
   for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, L.boundary, false);
 }
