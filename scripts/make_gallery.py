@@ -4,7 +4,7 @@ with the picture), so the pictures are what `rheompm run NAME` produces.
 
     python3 scripts/make_gallery.py [--only NAME ...] [--threads N]
 
-Takes about half an hour on 2 cores (every scene is run up to its picture frame); --only refreshes some.
+Takes about 10 minutes on 2 idle cores (every scene is run up to its picture frame); --only refreshes some.
 """
 from __future__ import annotations
 
@@ -26,9 +26,9 @@ PICTURES = ROOT / "docs" / "gallery"
 MOMENTS = {
     "cube_impact_1": 0.6, "cube_impact_2": 0.3, "cube_impact_3": 0.3, "cube_impact_4": 0.3,
     "ball_impact_1": 0.3, "ball_impact_2": 0.3, "two_cubes": 0.6, "bunny_impact": 0.3,
-    "hourglass_1": 0.5, "hourglass_2": 0.5, "stamping_bunny": 1.3, "bunny_piling": 0.8,
-    "coiling_1": 1.0, "coiling_2": 1.0, "coiling_3": 1.0, "buckling_1": 1.5, "buckling_2": 1.5,
-    "3d_printing": 3.5, "print_drop": 4.8, "melting_cube": 0.3, "bunny_melting_1": 0.5, "bunny_melting_2": 0.5,
+    "hourglass_1": 1.0, "hourglass_2": 1.5, "stamping_bunny": 1.7, "bunny_piling": 1.2,
+    "coiling_1": 2.0, "coiling_2": 2.0, "coiling_3": 2.0, "buckling_1": 1.5, "buckling_2": 1.5,
+    "3d_printing": 3.5, "print_drop": 4.8, "melting_cube": 0.3, "bunny_melting_1": 1.0, "bunny_melting_2": 1.0,
 }
 
 
