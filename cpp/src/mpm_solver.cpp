@@ -258,9 +258,7 @@ void Solver::p2g() {
   PhaseTimer timer(phase_seconds_, kP2G);
   for_each_active_node([](size_t, Node& n) { std::memset(static_cast<void*>(&n), 0, sizeof(Node)); });
   for_each_block_colored([&](uint32_t p) {
-    Real X[3];
-    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Stencil s = transfer_stencil(p);
     // Copied to locals: stores to nodes could alias the particle arrays and force reloads.
     const Real m = particles.mass[p];
     const Real v[3] = {particles.v[3 * p], particles.v[3 * p + 1], particles.v[3 * p + 2]};
@@ -302,9 +300,7 @@ void Solver::p2g_heat() {
     node_r_.assign(h.size(), 0);
   }
   for_each_block_colored([&](uint32_t p) {
-    Real X[3];
-    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Stencil s = transfer_stencil(p);
     const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
     const Real mc = particles.mass[p] * tm.c, T = particles.T[p], rate = particles.T_rate[p];
     const Real fill = particles.mass[p] / particles.density[p] * inv_dx_ * inv_dx_ * inv_dx_;
@@ -330,7 +326,7 @@ void Solver::p2g_heat() {
     // q_NL component d to the faces of direction d with the stencil shifted by half a cell: the same
     // m c weighting as T, so a uniform q_NL is transferred exactly (docs/derivations.md).
     for (int d = 0; d < 3; ++d) {
-      const Stencil f = face_stencil(p, d);
+      const Stencil f = transfer_stencil(p, d);
       const Real q = particles.q_nl[3 * p + d], qr = particles.q_nl_rate[3 * p + d];
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j)
@@ -346,21 +342,13 @@ void Solver::p2g_heat() {
 }
 
 // Face d of node i sits at x_i + (h/2) e_d, so its B-spline weight at X is the node weight at X - e_d/2.
-Stencil Solver::face_stencil(size_t p, int d) const {
-  Real X[3];
-  for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - (a == d ? Real(0.5) : Real(0));
-  return quadratic_stencil(X, inv_dx_);
-}
-
 void Solver::p2g_heat_source() {
   HeatGrid& h = *heat_;
   std::fill(h.source.begin(), h.source.end(), Real(0));
   if (!params.viscous_heating) return;
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
   for_each_block_colored([&](uint32_t p) {
-    Real X[3];
-    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Stencil s = transfer_stencil(p);
     const Real power = viscous_power_[p] * inv_vol;
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
@@ -516,9 +504,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     return F;
   };
   for_each_block_colored([&](uint32_t p) {
-    Real X[3];
-    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Stencil s = transfer_stencil(p);
     const Material& mat = materials_[particles.material[p]];
     // The temperature at t_{n+W1} (eq. 30) decides the phase and the viscosity.
     const Real T_pred = heat_ ? heat_predict(heat_coeffs, particles.T[p], particles.T_rate[p]) : Real(0);
@@ -779,9 +765,7 @@ void Solver::g2p(Real dt, StepReport& report) {
   int64_t bad = std::numeric_limits<int64_t>::max();
 #pragma omp parallel for schedule(static) reduction(max : max_speed2, max_c) reduction(min : min_J, bad)
   for (int64_t p = 0; p < int64_t(np); ++p) {
-    Real X[3];
-    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Stencil s = transfer_stencil(p);
     Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, gabar[3] = {0, 0, 0};
     Mat3 dF = zero3();
     for (int i = 0; i < 3; ++i)
@@ -915,7 +899,7 @@ void Solver::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
   // increment of tau q' + q = ... + tau L~ q^p is the grid's plus tau L~ q^p / (tau W1L6 + W2L5 dt).
   const Real tau = tm.tau;
   for (int d = 0; d < 3; ++d) {
-    const Stencil f = face_stencil(p, d);
+    const Stencil f = transfer_stencil(p, d);
     Real q = 0, qr = 0, dq = 0;
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
@@ -970,9 +954,10 @@ int64_t Solver::push_out_of_colliders() {
       const Real r2 = (x[0] - col.t[0]) * (x[0] - col.t[0]) + (x[1] - col.t[1]) * (x[1] - col.t[1]) +
                       (x[2] - col.t[2]) * (x[2] - col.t[2]);
       if (r2 > col.bound_radius * col.bound_radius) continue;
-      Real normal[3];
-      const Real phi = col.sdf(x, Real(0.5) * grid_.dx, normal);
+      const Real phi = col.sdf(x, 0);
       if (!(phi < 0)) continue;
+      Real normal[3];  // six more field evaluations, paid only by particles inside
+      col.sdf(x, Real(0.5) * grid_.dx, normal);
       for (int a = 0; a < 3; ++a) x[a] -= phi * normal[a];
       Real vc[3], vrel[3];
       col.velocity_at(x, vc);
@@ -1018,9 +1003,7 @@ StepReport Solver::initialize_rates() {
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) {
-    Real X[3];
-    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Stencil s = transfer_stencil(p);
     Real acc[3] = {0, 0, 0};
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
@@ -1037,9 +1020,7 @@ StepReport Solver::initialize_rates() {
     heat_->init_rates();
 #pragma omp parallel for schedule(static)
     for (int64_t p = 0; p < np; ++p) {
-      Real X[3];
-      for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-      const Stencil s = quadratic_stencil(X, inv_dx_);
+      const Stencil s = transfer_stencil(p);
       Real rate = 0;  // latent heat: the power per unit mass over c_eff, as in g2p_heat
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j)
@@ -1056,7 +1037,7 @@ StepReport Solver::initialize_rates() {
       particles.T_rate[p] = latent_ ? rate * vol / effective_heat_capacity(tm, particles.T[p]) : rate;
       if (!carries_q_) continue;
       for (int d = 0; d < 3; ++d) {  // q'_0 = the grid's relaxation rate + the upper-convected L q_0
-        const Stencil f = face_stencil(p, d);
+        const Stencil f = transfer_stencil(p, d);
         Real qr = 0;
         for (int i = 0; i < 3; ++i)
           for (int j = 0; j < 3; ++j)
@@ -1113,9 +1094,7 @@ std::array<Real, 2> Solver::grid_mass_and_volume() {
   for (size_t p = 0; p < np; ++p) place_for_transfer(p, &particles.x[3 * p]);
   sort_by_block();
   for_each_block_colored([&](uint32_t p) {
-    Real X[3];
-    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    const Stencil s = quadratic_stencil(X, inv_dx_);
+    const Stencil s = transfer_stencil(p);
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {

@@ -173,8 +173,15 @@ class Solver {
   void heat_grid_from_particles();
   void solve_heat(Real dt, StepReport& report);
   void g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c);
-  // The stencil of the q_NL faces of component d (at x_i + h/2 e_d) for the transfer position of p.
-  Stencil face_stencil(size_t p, int d) const;
+  // The B-spline stencil of particle p at its transfer position x~; with shifted_axis = d, that of
+  // the q_NL faces of component d (at x_i + h/2 e_d).
+  // Defined here so that it inlines into the transfer loops.
+  Stencil transfer_stencil(size_t p, int shifted_axis = -1) const {
+    Real X[3];
+    for (int a = 0; a < 3; ++a)
+      X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_ - (a == shifted_axis ? Real(0.5) : Real(0));
+    return quadratic_stencil(X, inv_dx_);
+  }
   void p2g_heat_source();  // the particles' viscous power to the nodes' source (per unit volume)
 
   template <class Body>
