@@ -235,7 +235,7 @@ def test_bad_emitters_are_clear_errors(tmp_path, monkeypatch, edit, expected):
 
 
 def test_bad_gcode_files_are_reported_with_the_field(tmp_path):
-    with pytest.raises(InputError, match=r"emitters\[0\]\.gcode\.file: .*missing\.gcode: No such file"):
+    with pytest.raises(InputError, match=r"emitters\[0\]\.gcode\.file: .*missing\.gcode: no such file"):
         load_scene(gcode_scene(tmp_path).parent / "print.toml", {"emitters.0.gcode.file": "missing.gcode"})
     with pytest.raises(InputError, match=r"emitters\[0\]\.gcode\.file: .*square\.gcode:4: malformed number in 'O'"):
         load_scene(gcode_scene(tmp_path, SQUARE.replace("X30 E2", "X3O E2", 1)))

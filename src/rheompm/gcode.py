@@ -18,11 +18,11 @@ import math
 import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .input_file import file_version
 
 _MM = 1e-3
 _INCH = 25.4e-3
@@ -86,14 +86,7 @@ class Toolpath:
 
 def read_gcode(path: str | os.PathLike) -> Toolpath:
     """Parse a G-code file (cached per file version). Raises InputError naming file:line."""
-    path = Path(path)
-    try:
-        stat = path.stat()
-    except OSError as err:
-        raise InputError(f"{path}: {err.strerror}") from None
-    if not path.is_file():
-        raise InputError(f"{path}: not a file")
-    return _read(str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    return _read(*file_version(path))
 
 
 @functools.lru_cache(maxsize=16)

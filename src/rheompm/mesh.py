@@ -6,11 +6,11 @@ import functools
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .input_file import file_version
 
 #: Tree nodes farther than BETA times their radius count by their far-field expansion (Barill et al.
 #: 2018 recommend 2). Measured on the Stanford bunny: |w - exact| < 0.05 everywhere, and no point
@@ -46,16 +46,7 @@ def inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.nd
 def load_mesh(path: str | os.PathLike) -> Mesh:
     """Read a triangle mesh once per file version (the cache is keyed by path, size and mtime, so
     validation and seeding share one read but an edited file is read again)."""
-    path = Path(path)
-    try:
-        stat = path.stat()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except OSError as err:
-        raise InputError(f"{path}: {err.strerror}") from None
-    if not path.is_file():
-        raise InputError(f"{path}: not a file")
-    return _read(str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    return _read(*file_version(path))
 
 
 @functools.lru_cache(maxsize=16)
