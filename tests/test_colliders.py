@@ -63,8 +63,14 @@ def test_primitive_fields_are_exact_signed_distances():
     np.testing.assert_allclose(s.collider_sdf(3, POINTS), about_y, atol=1e-12)
 
 
+def test_a_shell_thinner_than_two_cells_is_warned_about():
+    thin = SphereCollider(shape="sphere", center=[0, 0, 0], radius=0.5, thickness=0.15)
+    with pytest.warns(UserWarning, match=r"colliders\[2\]\.thickness = 0\.15 m is under 2 dx = 0\.2 m"):
+        collider_model(2, thin, 0.1, None)
+
+
 def test_shell_and_invert_modifiers():
-    shell = collider_model(0, SphereCollider(shape="sphere", center=[0, 0, 0], radius=0.5, thickness=0.1), 0.1, None)
+    shell = collider_model(0, SphereCollider(shape="sphere", center=[0, 0, 0], radius=0.5, thickness=0.1), 0.05, None)
     cup = collider_model(1, SphereCollider(shape="sphere", center=[0, 0, 0], radius=0.5, invert=True), 0.1, None)
     s = probe_solver([shell, cup])
     r = np.linalg.norm(POINTS, axis=1)

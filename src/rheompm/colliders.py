@@ -4,12 +4,13 @@ docs/colliders.md describes the model."""
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ._core import mpm as _mpm
-from .kinematics import Motion
+from .kinematics import Motion, StepPose
 from .mesh import load_mesh, winding_numbers
 
 SHAPE_CODES = {"box": 0, "sphere": 1, "cylinder": 2, "revolve": 3, "mesh": 4}
@@ -37,7 +38,7 @@ class ColliderModel:
 
     def step_pose(self, t0: float, t1: float):
         pose = self.motion.step_pose(t0, t1)
-        return type(pose)(pose.R @ self.shape_rotation, pose.center, pose.velocity, pose.omega)
+        return StepPose(pose.R @ self.shape_rotation, pose.center, pose.velocity, pose.omega)
 
     def max_speed(self, t0: float, t1: float, samples: int = 8) -> float:
         """The speed of the solid's fastest point over [t0, t1] (from the mean velocities of `samples`
@@ -58,6 +59,10 @@ def collider_model(index: int, c, dx: float, temperature: float | None) -> Colli
     """The model of scene collider c (a validated schema object) on a grid of spacing dx."""
     import trimesh
 
+    if 0 < c.thickness < 2 * dx * (1 - 1e-9):
+        warnings.warn(f"colliders[{index}].thickness = {c.thickness:g} m is under 2 dx = {2 * dx:g} m: liquid can "
+                      "pass through the shell where no grid node lies inside it; thicken it or refine the grid",
+                      stacklevel=3)
     core = dict(shape=SHAPE_CODES[c.shape], type=CONTACT_CODES[c.type], friction=float(c.friction),
                 thickness=float(c.thickness), invert=bool(c.invert))
     if temperature is not None:
