@@ -86,31 +86,9 @@ class Simulation:
 
     def seed_bodies(self) -> None:
         """Fill the particle arrays from the model's bodies (at rest in F, stress-free)."""
-        chunks = []
         for body in self.model.bodies:
             pts, vol = sample_body(body.shape, body.params, self.model.dx, body.particles_per_cell, self.model.origin)
-            chunks.append((pts, vol, body))
-        n = sum(len(c[0]) for c in chunks)
-        self.solver.resize(n)
-        p = self.particles
-        for name in PARTICLE_ARRAYS:
-            p[name][...] = 0
-        p["F"][:, [0, 4, 8]] = 1.0
-        p["J"][:] = 1.0
-        start = 0
-        for pts, vol, body in chunks:
-            sl = slice(start, start + len(pts))
-            mat = self.model.materials[body.material]
-            p["x"][sl] = pts
-            p["v"][sl] = body.velocity
-            p["volume0"][sl] = vol
-            p["mass"][sl] = vol * mat.density
-            p["density"][sl] = mat.density
-            p["material"][sl] = body.material
-            p["T"][sl] = body.temperature
-            start += len(pts)
-        p["id"][:] = np.arange(n)
-        self.next_id = n
+            self._append_particles(pts, body.velocity, vol, body.material, body.temperature)
         self._set_speed_limit()
         self.initialize_rates()
 
@@ -196,31 +174,37 @@ class Simulation:
             if last <= first:
                 continue
             x, v = e.new_particles(first, last, self.time, self.model.gravity)
-            n0, k = self.num_particles, last - first
-            self.solver.resize(n0 + k)
-            p = self.particles
-            rows = slice(n0, n0 + k)
-            mat = self.model.materials[e.material]
-            for name in PARTICLE_ARRAYS:
-                p[name][rows] = 0
-            p["F"][rows, 0] = p["F"][rows, 4] = p["F"][rows, 8] = 1.0
-            p["J"][rows] = 1.0
-            p["x"][rows] = x
-            p["v"][rows] = v
-            p["a"][rows] = self.model.gravity
-            p["volume0"][rows] = e.particle_volume
-            p["mass"][rows] = e.particle_volume * mat.density
-            p["density"][rows] = mat.density
-            p["material"][rows] = e.material
-            p["T"][rows] = e.temperature
-            p["id"][rows] = np.arange(self.next_id, self.next_id + k)
-            self.next_id += k
+            rows = self._append_particles(x, v, e.particle_volume, e.material, e.temperature)
+            self.particles["a"][rows] = self.model.gravity
             self.emitted[i] = last
-            added += k
+            added += last - first
             # The next step's size must allow for the new particles' speed and sound speed.
             self.last_max_speed = max(self.last_max_speed, float(np.max(np.linalg.norm(v, axis=1))))
-            self.last_sound_speed = max(self.last_sound_speed, mat.sound_speed)
+            self.last_sound_speed = max(self.last_sound_speed, self.model.materials[e.material].sound_speed)
         return added
+
+    def _append_particles(self, x, v, volume, material: int, temperature: float) -> slice:
+        """New stress-free particles (F = I, J = 1, rho = rho0, every rate zero) after the existing ones,
+        with ids continuing from the last; returns their rows."""
+        n0, k = self.num_particles, len(x)
+        self.solver.resize(n0 + k)
+        p = self.particles
+        rows = slice(n0, n0 + k)
+        density = self.model.materials[material].density
+        for name in PARTICLE_ARRAYS:
+            p[name][rows] = 0
+        p["F"][rows, 0] = p["F"][rows, 4] = p["F"][rows, 8] = 1.0
+        p["J"][rows] = 1.0
+        p["x"][rows] = x
+        p["v"][rows] = v
+        p["volume0"][rows] = volume
+        p["mass"][rows] = np.asarray(volume) * density
+        p["density"][rows] = density
+        p["material"][rows] = material
+        p["T"][rows] = temperature
+        p["id"][rows] = np.arange(self.next_id, self.next_id + k)
+        self.next_id += k
+        return rows
 
     def _fail(self, quantity: str, index: int) -> None:
         where = f"particle {int(self.particles['id'][index])} has" if 0 <= index < self.num_particles else "the run has"
