@@ -151,3 +151,55 @@ def test_cli_bad_parameters(tmp_path, capsys, args, word):
     err = capsys.readouterr().err
     assert word in err and "Traceback" not in err
     assert not (tmp_path / "x.csv").exists()
+
+
+def maxwell_moduli(omega, g, lam, eta_s):
+    """Closed-form linear moduli of a Maxwell mode (modulus g, time lam) in parallel with a viscosity eta_s."""
+    wl = omega * lam
+    return g * wl**2 / (1 + wl**2), g * wl / (1 + wl**2) + eta_s * omega
+
+
+@pytest.mark.parametrize(
+    "preset, kw",
+    [
+        ("ucm", dict(mu=2.0, lambda_b=0.5)),
+        ("oldroyd-b", dict(mu=2.0, fv=0.3, lambda_b=0.5)),
+        ("xpp", dict(mu=2.0, fv=0.1, lambda_b=0.7, lambda_0s=0.2, alpha=0.3, q=4)),  # linear limit: Oldroyd-B
+    ],
+)
+def test_saos_matches_closed_forms(preset, kw):
+    v = quiet(preset, **kw)
+    omega = np.logspace(-2, 2, 5) / v.lambda_b
+    r = rheometer.saos(v, omega, gamma0=1e-3, steps_per_cycle=256)
+    assert r["periodic"].all()
+    g_storage, g_loss = maxwell_moduli(omega, (1 - v.fv) * v.mu / v.lambda_b, v.lambda_b, v.fv * v.mu)
+    scale = np.hypot(g_storage, g_loss)
+    assert np.all(np.abs(r["G_storage"] - g_storage) / scale < 1e-4)
+    assert np.all(np.abs(r["G_loss"] - g_loss) / scale < 1e-4)
+    lin = rheometer.saos_linear(v, omega)
+    assert np.allclose(lin["G_storage"], g_storage, rtol=1e-13) and np.allclose(lin["G_loss"], g_loss, rtol=1e-13)
+
+
+def test_saos_is_second_order_in_steps_per_cycle():
+    v = quiet("oldroyd-b", mu=1.0, fv=0.2, lambda_b=1.0)
+    g_storage, g_loss = maxwell_moduli(1.0, 0.8, 1.0, 0.2)
+    errs = [abs(rheometer.saos(v, [1.0], steps_per_cycle=n)["G_storage"][0] - g_storage) for n in (32, 64)]
+    assert 3.8 < errs[0] / errs[1] < 4.2
+
+
+def test_saos_xpp_large_amplitude_is_nonlinear():
+    v = quiet("xpp", mu=1.0, fv=0.01, lambda_b=1.0, lambda_0s=0.3, alpha=0.1, q=8)
+    small, large = (rheometer.saos(v, [1.0], gamma0=g, steps_per_cycle=64)["G_storage"][0] for g in (1e-3, 3.0))
+    assert abs(large - small) > 0.05 * small  # the nonlinear terms matter at large strain: the XPP is integrated
+
+
+def test_cli_saos(tmp_path):
+    out, png = tmp_path / "o.csv", tmp_path / "o.png"
+    rc = main(["rheometer", "--flow", "saos", "--model", "ucm", "--omegas", "0.1:10:3", "--out", str(out),
+               "--plot", str(png)])
+    assert rc == 0
+    header, data = _read(out)
+    assert header == "omega,G_storage,G_loss" and data.shape == (3, 3)
+    g_storage, g_loss = maxwell_moduli(data[:, 0], 1.0, 1.0, 0.0)
+    assert np.allclose(data[:, 1], g_storage, rtol=1e-3) and np.allclose(data[:, 2], g_loss, rtol=1e-3)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

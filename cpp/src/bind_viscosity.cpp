@@ -63,6 +63,13 @@ std::tuple<Vec6, double, double, bool> py_steady(const ViscosityParams& p, const
   return {from_sym(s.stress), s.t, s.residual, s.converged};
 }
 
+std::tuple<double, double, int, double, bool> py_oscillatory(const ViscosityParams& p, const Gs4First& g,
+                                                             double gamma0, double omega, int steps_per_cycle,
+                                                             double tol, int max_cycles) {
+  const Oscillation o = rheometer_oscillatory(p, g, gamma0, omega, steps_per_cycle, tol, max_cycles);
+  return {o.g_storage, o.g_loss, o.cycles, o.change, o.periodic};
+}
+
 }  // namespace
 
 void bind_viscosity(nb::module_& root) {
@@ -98,4 +105,7 @@ void bind_viscosity(nb::module_& root) {
         nb::arg("implicit") = true, "Rows (t, sxx, syy, szz, sxy, sxz, syz) of the total viscous stress.");
   m.def("steady", &py_steady, nb::arg("params"), nb::arg("gs4"), nb::arg("L"), nb::arg("lambda_ref"),
         nb::arg("tol"), nb::arg("t_max"), "(total stress, t reached, final residual, converged).");
+  m.def("oscillatory", &py_oscillatory, nb::arg("params"), nb::arg("gs4"), nb::arg("gamma0"), nb::arg("omega"),
+        nb::arg("steps_per_cycle"), nb::arg("tol"), nb::arg("max_cycles"),
+        "Oscillatory shear gamma0 sin(omega t) from rest: (G', G'', cycles, last relative change, periodic).");
 }

@@ -97,4 +97,45 @@ SteadyState rheometer_steady(const ViscosityParams& p, const Gs4First& g, const 
   return {local_viscous_stress(p, D) + s, t, res, false};
 }
 
+Oscillation rheometer_oscillatory(const ViscosityParams& p, const Gs4First& g, double gamma0, double omega,
+                                  int steps_per_cycle, double tol, int max_cycles) {
+  const double period = 2 * M_PI / omega, dt = period / steps_per_cycle;
+  auto shear = [&](double t) {
+    Mat3 L = zero3();
+    L(0, 1) = gamma0 * omega * std::cos(omega * t);
+    return L;
+  };
+  Sym3 s = zero_sym(), sdot;
+  if (int st = nonlocal_stress_rate(p, s, shear(0), sdot)) throw RheometerError(failure(st, 0, p, s));
+  const bool nonlocal = has_nonlocal_stress(p);
+  double gp = 0, gpp = 0, change = INFINITY;
+  int cycle = 0;
+  while (cycle < max_cycles && !(change < tol)) {
+    // The integrand sigma_xy(t) sin/cos(omega t) is periodic: the rectangle rule over one cycle is exact
+    // for the first harmonic of the sampled values.
+    double a = 0, b = 0;
+    for (int k = 0; k < steps_per_cycle; ++k) {
+      const double t0 = (double(cycle) * steps_per_cycle + k) * dt;
+      if (nonlocal) {
+        const int st = implicit_step_split(p, g, s, sdot, shear(t0 + g.W1 * dt), dt);
+        if (st != kStepOk) throw RheometerError(failure(st, t0, p, s));
+      }
+      const double t1 = t0 + dt;
+      const double sxy = s.s[3] + local_viscous_stress(p, sym_part(shear(t1))).s[3];
+      a += sxy * std::sin(omega * t1);
+      b += sxy * std::cos(omega * t1);
+    }
+    const double gp1 = 2 * a / (steps_per_cycle * gamma0), gpp1 = 2 * b / (steps_per_cycle * gamma0);
+    // A transient decaying like exp(-t / lambda_b) leaves about (lambda_b / period) times the last
+    // cycle's change still to come.
+    const double size = std::hypot(gp1, gpp1), remaining = std::fmax(1.0, p.lambda_b / period);
+    change = size > 0 ? remaining * std::hypot(gp1 - gp, gpp1 - gpp) / size : 0;
+    gp = gp1;
+    gpp = gpp1;
+    ++cycle;
+    if (!nonlocal) change = 0;  // the Newtonian stress has no memory: one cycle is periodic
+  }
+  return {gp, gpp, cycle, change, change < tol};
+}
+
 }  // namespace rheompm

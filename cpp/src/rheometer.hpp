@@ -31,4 +31,17 @@ struct SteadyState {
 SteadyState rheometer_steady(const ViscosityParams& p, const Gs4First& g, const Mat3& L, double lambda_ref,
                              double tol, double t_max);
 
+struct Oscillation {
+  double g_storage, g_loss;  // first harmonic of sigma_xy / gamma0: in phase with the strain, with the rate
+  int cycles;                // cycles integrated
+  double change;             // estimated relative change of (G', G'') still to come
+  bool periodic;             // change < tol
+};
+
+// Oscillatory shear gamma = gamma0 sin(omega t) from rest (L_xy = gamma0 omega cos(omega t), evaluated at
+// the GS4-I weighted time t_n + W1 dt of each step), steps_per_cycle implicit steps per cycle, cycle by
+// cycle until the first harmonic's estimated remaining relative change is below tol, or max_cycles.
+Oscillation rheometer_oscillatory(const ViscosityParams& p, const Gs4First& g, double gamma0, double omega,
+                                  int steps_per_cycle, double tol, int max_cycles);
+
 }  // namespace rheompm

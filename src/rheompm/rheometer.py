@@ -15,9 +15,12 @@ from .errors import InputError, SimulationError
 from .materials import Viscosity
 
 FLOWS = ("shear", "extension")
+#: Flows of the CLI's --flow: the start-up/steady flows and small-amplitude oscillatory shear.
+CLI_FLOWS = FLOWS + ("saos",)
 SCHEMES = ("gs4", "gs4-explicit", "backward-euler")
 STARTUP_COLUMNS = ("t", "sxx", "syy", "szz", "sxy", "sxz", "syz", "N1", "N2", "eta_plus")
 STEADY_COLUMNS = {"shear": ("rate", "eta", "psi1", "psi2"), "extension": ("rate", "eta_e")}
+SAOS_COLUMNS = ("omega", "G_storage", "G_loss")
 
 
 def velocity_gradient(flow: str, rate: float) -> list[list[float]]:
@@ -123,7 +126,7 @@ def steady_curve(
     return {**cols, "t_steady": t_steady, "converged": converged, "note": np.array(note, dtype=object)}
 
 
-def parse_rates(text: str) -> np.ndarray:
+def parse_rates(text: str, option: str = "--rates") -> np.ndarray:
     """'start:stop:count' -> count log-spaced rates from start to stop (both included)."""
     parts = text.split(":")
     try:
@@ -131,7 +134,57 @@ def parse_rates(text: str) -> np.ndarray:
         if len(parts) != 3:
             raise ValueError
     except (ValueError, IndexError):
-        raise InputError(f"--rates must be start:stop:count (e.g. 0.1:1000:25), got {text!r}") from None
+        raise InputError(f"{option} must be start:stop:count (e.g. 0.1:1000:25), got {text!r}") from None
     if not (start > 0 and stop > 0 and count >= 1 and math.isfinite(start) and math.isfinite(stop)):
-        raise InputError(f"--rates needs start > 0, stop > 0 and count >= 1, got {text!r}")
+        raise InputError(f"{option} needs start > 0, stop > 0 and count >= 1, got {text!r}")
     return np.logspace(math.log10(start), math.log10(stop), count)
+
+
+def saos_linear(visc: Viscosity, omegas) -> dict[str, np.ndarray]:
+    """Linear-viscoelastic moduli of the model: a Maxwell mode (G0, lambda_b) plus the local viscosity
+    Fv mu in G''. Exact for UCM and Oldroyd-B and the small-amplitude limit of the XPP, whose lambda_0s,
+    alpha and q act only at second order in the strain (docs/derivations.md, "SAOS")."""
+    w = np.asarray(omegas, dtype=float)
+    g_storage, g_loss = np.zeros_like(w), visc.fv * visc.mu * w
+    if visc.has_nonlocal_stress:
+        wl = w * visc.lambda_b
+        g_storage = visc.g0 * wl**2 / (1 + wl**2)
+        g_loss = g_loss + visc.g0 * wl / (1 + wl**2)
+    return {"omega": w.copy(), "G_storage": g_storage, "G_loss": g_loss}
+
+
+def saos(
+    visc: Viscosity,
+    omegas=np.logspace(-2, 2, 17),
+    gamma0: float = 1e-3,
+    steps_per_cycle: int = 256,
+    tol: float = 1e-7,
+    max_cycles: int = 5000,
+    rho_inf: float = 0.5,
+    rho_inf_s: float | None = None,
+) -> dict[str, np.ndarray]:
+    """Small-amplitude oscillatory shear gamma = gamma0 sin(omega t), integrated from rest with implicit
+    GS4-I to periodic steady state: G' and G'' are the first harmonic of sigma_xy / gamma0 over the last
+    cycle, in phase with the strain and with the rate. Also ``cycles``, ``periodic`` and ``note``."""
+    _check_positive("gamma0", gamma0)
+    _check_positive("tol", tol)
+    if steps_per_cycle < 8:
+        raise InputError(f"steps_per_cycle = {steps_per_cycle} is out of range, need at least 8")
+    params, _ = _scheme("gs4", rho_inf, rho_inf_s)
+    w = np.asarray(omegas, dtype=float)
+    out = {"omega": w.copy(), "G_storage": np.full(w.size, np.nan), "G_loss": np.full(w.size, np.nan)}
+    cycles, periodic, note = np.zeros(w.size, dtype=int), np.zeros(w.size, dtype=bool), [""] * w.size
+    cp = visc.to_params()
+    for i, omega in enumerate(w):
+        _check_positive("omega", float(omega))
+        try:
+            gp, gpp, n, change, ok = _core.oscillatory(cp, params, gamma0, float(omega), steps_per_cycle, tol, max_cycles)
+        except _core.RheometerError as err:
+            note[i] = str(err)
+            continue
+        cycles[i], periodic[i] = n, ok
+        out["G_storage"][i], out["G_loss"][i] = gp, gpp
+        if not ok:
+            note[i] = f"not periodic after {n} cycles (relative change {change:.3g} per cycle)"
+    return {**out, "cycles": cycles, "periodic": periodic, "note": np.array(note, dtype=object)}
+

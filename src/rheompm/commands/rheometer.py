@@ -34,7 +34,8 @@ def register(sub):
     p.add_argument("--alpha", type=float, help="anisotropy, usually 0..1 (xpp preset: 0.1)")
     p.add_argument("--q", type=float, help="number of arms, >= 1 (xpp preset: 8)")
     p.add_argument("--g0", type=float, help="plateau modulus [Pa] (default: (1 - fv) mu / lambda_b)")
-    p.add_argument("--flow", choices=rheometer.FLOWS, default="shear", help="flow type (default: shear)")
+    p.add_argument("--flow", choices=rheometer.CLI_FLOWS, default="shear",
+                   help="flow type (default: shear); saos: small-amplitude oscillatory shear frequency sweep")
     p.add_argument("--rate", type=float, default=1.0, help="shear or extension rate [1/s] (default: 1)")
     p.add_argument("--t-end", type=float, default=5.0, help="end time [s] (default: 5)")
     p.add_argument("--dt", type=float, default=0.01, help="time step [s] (default: 0.01)")
@@ -46,6 +47,10 @@ def register(sub):
     p.add_argument("--rates", default="0.1:1000:25", help="steady sweep start:stop:count, log-spaced (default: 0.1:1000:25)")
     p.add_argument("--tol", type=float, default=1e-6, help="steady: relative change per lambda_b (default: 1e-6)")
     p.add_argument("--t-max", type=float, help="steady: maximum time per rate [s] (default: 1000 lambda_b)")
+    p.add_argument("--omegas", default="0.01:100:17",
+                   help="saos: angular frequencies start:stop:count [rad/s], log-spaced (default: 0.01:100:17)")
+    p.add_argument("--gamma0", type=float, default=1e-3, help="saos: strain amplitude (default: 1e-3)")
+    p.add_argument("--steps-per-cycle", type=int, default=256, help="saos: time steps per cycle (default: 256)")
     p.set_defaults(func=run)
 
 
@@ -57,6 +62,8 @@ def run(args) -> int:
         visc = materials.viscosity(preset, model=args.model, **overrides)
     for w in caught:
         print(f"rheompm rheometer: warning: {w.message}", file=sys.stderr)
+    if args.flow == "saos":
+        return _saos(args, visc)
     if args.steady:
         return _steady(args, visc)
     res = rheometer.startup(visc, args.flow, args.rate, args.t_end, args.dt, args.rho_inf, args.rho_inf_s)
@@ -78,6 +85,20 @@ def _steady(args, visc) -> int:
     print(f"wrote {len(rates)} rows to {args.out} ({visc.model}, steady {args.flow})")
     if args.plot:
         _plot_steady(args.plot, res, visc, args.flow)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _saos(args, visc) -> int:
+    omegas = rheometer.parse_rates(args.omegas, "--omegas")
+    res = rheometer.saos(visc, omegas, args.gamma0, args.steps_per_cycle, rho_inf=args.rho_inf,
+                         rho_inf_s=args.rho_inf_s)
+    _write_csv(args.out, rheometer.SAOS_COLUMNS, res)
+    for omega, n, ok, note in zip(res["omega"], res["cycles"], res["periodic"], res["note"]):
+        print(f"omega {omega:10.4g}: " + (f"periodic after {n} cycles" if ok else f"NOT periodic: {note}"))
+    print(f"wrote {len(omegas)} rows to {args.out} ({visc.model}, SAOS, gamma0 {args.gamma0:g})")
+    if args.plot:
+        _plot_saos(args.plot, res, visc)
         print(f"wrote {args.plot}")
     return 0
 
@@ -138,3 +159,21 @@ def _plot_steady(path, res, visc, flow) -> None:
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     _save(plt, fig, path)
+
+
+def _plot_saos(path, res, visc) -> None:
+    plt, fig, ax = _figure()
+    dense = np.geomspace(res["omega"].min(), res["omega"].max(), 200)
+    lin = rheometer.saos_linear(visc, dense)
+    for name, label, colour in (("G_storage", "G'", "C0"), ("G_loss", "G''", "C1")):
+        ok = np.isfinite(res[name]) & (res[name] > 0)
+        ax.loglog(res["omega"][ok], res[name][ok], "o", ms=4, color=colour, label=f"{label} (integrated)")
+        pos = lin[name] > 0
+        ax.loglog(dense[pos], lin[name][pos], "-", lw=1, color=colour, alpha=0.6, label=f"{label} (linear limit)")
+    ax.set_xlabel("angular frequency omega [rad/s]")
+    ax.set_ylabel("modulus [Pa]")
+    ax.set_title(f"small-amplitude oscillatory shear, {visc.model}")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    _save(plt, fig, path)
+
