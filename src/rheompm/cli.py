@@ -10,7 +10,7 @@ import warnings
 from . import __version__
 from .errors import RheompmError
 
-COMMANDS = ("run", "resume", "rheometer", "bench", "study")
+COMMANDS = ("run", "resume", "rheometer", "bench", "study", "fit")
 
 
 def build_parser() -> argparse.ArgumentParser:
