@@ -25,6 +25,7 @@ FREE = {"newtonian": ("mu",), "ucm": ("mu", "lambda_b"), "oldroyd-b": ("mu", "fv
         "xpp": PARAMETERS}
 MODEL_FIXED = {"newtonian": {"fv": 1.0}, "ucm": {"fv": 0.0}}
 LOG = frozenset(("mu", "lambda_b", "lambda_0s", "q"))
+LOG_LIMIT = 50.0
 #: Admissible range of each parameter (natural units).
 RANGE = {"mu": (0.0, math.inf), "fv": (0.0, 1.0), "lambda_b": (0.0, math.inf), "lambda_0s": (0.0, math.inf),
          "alpha": (0.0, 1.0), "q": (1.0, math.inf)}
@@ -60,9 +61,10 @@ class ParameterSpace:
             raise InputError(f"--fix fixes every parameter of the {model} model: nothing left to fit")
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        lo = [math.log(RANGE[n][0]) if n in LOG and RANGE[n][0] > 0 else (-np.inf if n in LOG else RANGE[n][0])
+        """theta bounds; the log parameters' open ends are cut at e^-+LOG_LIMIT to keep exp finite."""
+        lo = [(math.log(RANGE[n][0]) if RANGE[n][0] > 0 else -LOG_LIMIT) if n in LOG else RANGE[n][0]
               for n in self.free]
-        hi = [np.inf if n in LOG else RANGE[n][1] for n in self.free]
+        hi = [LOG_LIMIT if n in LOG else RANGE[n][1] for n in self.free]
         return np.array(lo), np.array(hi)
 
     def to_theta(self, values: dict[str, float]) -> np.ndarray:

@@ -82,7 +82,7 @@ class Objective:
         """Unweighted log residuals, group after group."""
         try:
             pred = self.predict(theta)
-        except (ModelFailure, ValueError):
+        except (ModelFailure, ValueError, OverflowError):
             return np.full(self.m, _FAILED)
         parts = []
         for g in self.groups:
@@ -196,13 +196,13 @@ def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: i
                 if half[j] > math.log(WIDE_FACTOR):
                     not_id[name] = (f"its 95 % interval [{math.exp(t - half[j]):.3g}, {math.exp(t + half[j]):.3g}] "
                                     f"spans more than a factor {WIDE_FACTOR:g} either way")
-                intervals[name] = (math.exp(t - half[j]), math.exp(t + half[j]))
+                intervals[name] = (max(RANGE[name][0], math.exp(t - half[j])), math.exp(t + half[j]))
             else:
                 a, b = RANGE[name]
                 if half[j] > WIDE_LINEAR * (b - a):
                     not_id[name] = (f"its 95 % interval {t:.3g} +- {half[j]:.3g} covers most of the admissible "
                                     f"range [{a:g}, {b:g}]")
-                intervals[name] = (max(a, t - half[j]), min(b, t + half[j]))
+                intervals[name] = (max(a, float(t - half[j])), min(b, float(t + half[j])))
         sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
         corr = cov / np.outer(sd, sd)
     for name in not_id:
