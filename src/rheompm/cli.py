@@ -10,7 +10,7 @@ import warnings
 from . import __version__
 from .errors import RheompmError
 
-COMMANDS = ("run", "resume", "rheometer", "bench", "study", "fit")
+COMMANDS = ("run", "resume", "rheometer", "bench", "study", "fit", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
