@@ -18,7 +18,7 @@ def register(sub):
         "fit", help="fit the viscosity model's parameters to measured rheology CSV files",
         description="Fit mu, fv, lambda_b, lambda_0s, alpha, q of the unified model (weighted least squares on "
                     "log quantities, several starts) to rheometer data, one test type per CSV recognised from "
-                    f"its header row (SI units): {types}. Writes DIR/fit.json (parameters, 95 %% intervals, "
+                    f"its header row (SI units): {types}. Writes DIR/fit.json (parameters, 95 % intervals, "
                     "correlations, identifiability), DIR/material.toml (a [[materials]] block for a scene) and "
                     "one residual plot per file. See docs/rheometer.md.",
     )

@@ -76,8 +76,7 @@ class ParameterSpace:
 
     def viscosity(self, theta) -> materials.Viscosity:
         v = self.values(theta)
-        uses = {"newtonian": ("mu", "fv"), "ucm": ("mu", "fv", "lambda_b"), "oldroyd-b": ("mu", "fv", "lambda_b"),
-                "xpp": PARAMETERS}[self.model]
+        uses = set(FREE[self.model]) | {"mu", "fv"}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return materials.Viscosity(model=self.model, **{n: v[n] for n in uses})
