@@ -2,6 +2,7 @@
 interval coverage, identifiability statements, material.toml in a scene, and bad-data errors."""
 import json
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -220,3 +221,14 @@ def test_header_types_and_ignored_columns(tmp_path):
         path = tmp_path / "h.csv"
         path.write_text(header + "\n" + ",".join(["1"] * len(header.split(","))) + "\n")
         assert read_dataset(path).type.name == kind
+
+
+def test_shipped_examples_read_and_the_example_scene_loads():
+    root = Path(__file__).resolve().parents[1] / "examples" / "rheology"
+    kinds = {p.name: read_dataset(p).type.name for p in sorted(root.glob("*.csv"))}
+    assert kinds == {"saos.csv": "saos", "startup_extension.csv": "startup-extension",
+                     "startup_shear.csv": "startup-shear", "steady_extension.csv": "steady-extension",
+                     "steady_shear.csv": "steady-shear"}
+    truth = json.loads((root / "truth.json").read_text())
+    mat = load_scene(root / "drop.toml").materials[0]
+    assert mat.model == truth["model"] and abs(mat.mu / truth["mu"] - 1) < 0.01

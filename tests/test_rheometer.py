@@ -143,6 +143,9 @@ def test_cli_steady(tmp_path, flow, header):
         (["--dt", "-1"], "dt"),
         (["--rho-inf", "0.5", "--rho-inf-s", "0.9"], "rho_inf_s"),
         (["--steady", "--rates", "1:10"], "--rates"),
+        (["--flow", "saos", "--omegas", "1:10"], "--omegas"),
+        (["--flow", "saos", "--gamma0", "0"], "gamma0"),
+        (["--flow", "saos", "--steps-per-cycle", "4"], "steps_per_cycle"),
     ],
 )
 def test_cli_bad_parameters(tmp_path, capsys, args, word):

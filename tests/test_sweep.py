@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import rheompm
 from rheompm.checkpoint import list_checkpoints
 from rheompm.cli import main
 from rheompm.errors import InputError
@@ -47,7 +48,8 @@ preview_resolution = [96, 72]
 checkpoint_every = 1
 """
 VARY = ["--vary", "materials.0.mu=1,4", "--vary", "bodies.0.velocity=[0,-1,0],[0,-2,0]"]
-SRC = str(Path(__file__).resolve().parents[1] / "src")
+# The variants' subprocesses import the rheompm these tests import (the source tree or an installed copy).
+PACKAGE_PARENT = str(Path(rheompm.__file__).resolve().parents[1])
 
 
 @pytest.fixture
@@ -112,7 +114,7 @@ def assert_same_checkpoints(a, b):
 
 @pytest.fixture(autouse=True)
 def child_finds_the_package(monkeypatch):
-    monkeypatch.setenv("PYTHONPATH", SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.setenv("PYTHONPATH", PACKAGE_PARENT + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
 def test_task_runs_a_variant_once(scene, tmp_path):

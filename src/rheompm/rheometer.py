@@ -178,7 +178,8 @@ def saos(
     for i, omega in enumerate(w):
         _check_positive("omega", float(omega))
         try:
-            gp, gpp, n, change, ok = _core.oscillatory(cp, params, gamma0, float(omega), steps_per_cycle, tol, max_cycles)
+            gp, gpp, n, change, ok = _core.oscillatory(cp, params, gamma0, float(omega), steps_per_cycle, tol,
+                                                       max_cycles)
         except _core.RheometerError as err:
             note[i] = str(err)
             continue

@@ -106,7 +106,7 @@ def _plot(path: Path, ds, res: FitResult) -> None:
             ok = np.isfinite(y) & (y > 0)
             text = _LABELS[c] + (f", {label}" if label else "")
             top.plot(x[rows][ok], y[ok], "o", ms=3, color=colour, label=f"{text} data")
-            top.plot(x[rows][m > 0], m[m > 0], "-", lw=1.2, color=colour)  # log axis: the start-up's N1(0) = 0 is left out
+            top.plot(x[rows][m > 0], m[m > 0], "-", lw=1.2, color=colour)  # log axis: no N1(0) = 0
             bottom.plot(x[rows][ok], np.log10(m[ok] / y[ok]), "o-", ms=3, lw=0.6, color=colour)
     if kind != "startup-shear" and kind != "startup-extension":
         top.set_xscale("log")

@@ -55,7 +55,8 @@ def write_summary(path: Path, variants: list[Variant], out_dir: Path, origin_y: 
         outcome = outcomes.get(v.name, {})
         status = outcome.get("status") or ("complete" if state.get("complete") else "incomplete")
         row = {"variant": v.name, **{p: toml_value(v.varied[p]) for p in paths}, "status": status,
-               **variant_metrics(out_dir / v.name, origin_y[v.name]), "error": outcome.get("error", state.get("error", ""))}
+               **variant_metrics(out_dir / v.name, origin_y[v.name]),
+               "error": outcome.get("error", state.get("error", ""))}
         rows.append(row)
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=["variant", *paths, "status", *METRICS, "error"], lineterminator="\n")

@@ -1,6 +1,6 @@
 """One variant on a Dask worker: `rheompm run` (or `resume` where checkpoints exist) in a subprocess
 (`python -m rheompm.sweep.child`, the rheompm command line), so a crash or a kill ends only that
-subprocess; a variant killed by a signal is resumed from its last checkpoint (the resume is bit-identical, docs/outputs.md).
+subprocess; a variant killed by a signal is resumed from its last checkpoint (bit-identically, docs/outputs.md).
 
 DIR/NAME/variant.json records the variant's overrides, its frame target and whether it is complete;
 DIR/NAME/sweep.log collects the subprocesses' output. An exclusive lock on DIR/NAME/.sweep.lock, held by
