@@ -17,10 +17,11 @@ _MATERIAL_OPTIONS = ("mu", "fv", "lambda_b", "lambda_0s", "alpha", "q", "g0")
 def register(sub):
     p = sub.add_parser(
         "rheometer",
-        help="virtual rheometer: start-up or steady shear/extension of the viscosity model",
+        help="virtual rheometer: start-up, steady or oscillatory (SAOS) flow of the viscosity model",
         description=(
             "Integrate the homogeneous viscosity model (one material point, constant velocity gradient, "
-            "stress zero at t = 0) with implicit GS4-I and write the total viscous stress to a CSV. "
+            "stress zero at t = 0) with implicit GS4-I and write the total viscous stress to a CSV; --steady "
+            "writes steady flow curves, --flow saos the moduli G', G'' of a frequency sweep. "
             "Material parameters default to the preset of --model (or --preset); explicit options override them."
         ),
         epilog="Presets: " + ", ".join(materials.PRESETS) + ". See docs/rheometer.md.",
