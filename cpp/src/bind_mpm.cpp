@@ -231,6 +231,7 @@ void bind_mpm(nb::module_& root) {
            "Resize the particle arrays (invalidates views obtained before).")
       .def_prop_ro("num_particles", [](const Solver& s) { return s.particles.size(); })
       .def_prop_ro("nodes", [](const Solver& s) { return std::array<int, 3>{s.nodes()[0], s.nodes()[1], s.nodes()[2]}; })
+      .def_rw("speed_limit", &Solver::speed_limit, "a step whose fastest particle exceeds this speed fails")
       .def("step",
            [](Solver& s, Real dt) {
              StepReport r;

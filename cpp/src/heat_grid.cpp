@@ -27,11 +27,22 @@ struct Idx {
   }
 };
 
+// Sums in chunks of a fixed size, then the chunks' sums in order: the same bits for any thread count
+// (an OpenMP reduction adds per-thread partial sums, so a resume with another --threads would diverge).
+constexpr long kDotChunk = 4096;
 Real dot(const std::vector<Real>& a, const std::vector<Real>& b) {
+  const long n = long(a.size()), chunks = (n + kDotChunk - 1) / kDotChunk;
+  Real partial[64];  // most grids; larger ones take the heap
+  std::vector<Real> heap(chunks > 64 ? chunks : 0);
+  Real* sums = chunks > 64 ? heap.data() : partial;
+#pragma omp parallel for schedule(static)
+  for (long c = 0; c < chunks; ++c) {
+    Real s = 0;
+    for (long i = c * kDotChunk, end = std::min(n, (c + 1) * kDotChunk); i < end; ++i) s += a[i] * b[i];
+    sums[c] = s;
+  }
   Real s = 0;
-  const long n = long(a.size());
-#pragma omp parallel for reduction(+ : s) schedule(static)
-  for (long i = 0; i < n; ++i) s += a[i] * b[i];
+  for (long c = 0; c < chunks; ++c) s += sums[c];
   return s;
 }
 

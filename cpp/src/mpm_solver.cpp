@@ -866,7 +866,7 @@ void Solver::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
           if (h.fixed[idx]) {
             w_fixed += w;
             H_fixed += w * enthalpy(tm, h.T[idx]);
-          } else {
+          } else if (h.active[idx]) {  // an empty node (weight 0 at the stencil's edge) has no mass
             power += w * h.rho_c[idx] * vol * h.T_rate[idx] / node_m_[idx];
             H_pic += w * node_H_[idx];
             dH += w * node_dH_[idx];
@@ -1029,7 +1029,7 @@ StepReport Solver::initialize_rates() {
             const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
             if (!latent_)
               rate += w * heat_->T_rate[idx];
-            else if (!heat_->fixed[idx])
+            else if (!heat_->fixed[idx] && heat_->active[idx])
               rate += w * heat_->rho_c[idx] * heat_->T_rate[idx] / node_m_[idx];
           }
       const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
@@ -1051,10 +1051,63 @@ StepReport Solver::initialize_rates() {
   return report;
 }
 
+namespace {
+// to = from for every array of Particles but permute()'s scratch buffers, which are not state: a
+// new array added to Particles is covered without being listed. Copy-assignment of equal-sized
+// vectors keeps their buffers, so numpy views stay valid.
+void copy_state(Particles& to, Particles& from) {
+  const auto swap_scratch = [](Particles& p, Particles& keep) {
+    p.scratch_reals_.swap(keep.scratch_reals_);
+    p.scratch_ints_.swap(keep.scratch_ints_);
+    p.scratch_ids_.swap(keep.scratch_ids_);
+  };
+  Particles keep_to, keep_from;
+  swap_scratch(to, keep_to);
+  swap_scratch(from, keep_from);
+  to = from;
+  swap_scratch(to, keep_to);
+  swap_scratch(from, keep_from);
+}
+}  // namespace
+
+// A step commits only if it succeeds. The phases write the particle arrays in place (sigma_NL and the
+// density in the stress phase, before the heat solve or G2P can fail), so the arrays are copied first
+// and copied back on failure (docs/derivations.md, "Transactional steps").
 StepReport Solver::step(Real dt) {
-  StepReport report;
   if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("time step must be positive and finite");
-  if (particles.size() == 0) return report;
+  if (particles.size() == 0) return StepReport{};
+  {
+    PhaseTimer timer(phase_seconds_, kPredict);
+    copy_state(backup_, particles);
+  }
+  const int64_t steps_before = steps;
+  StepReport report = advance(dt);
+  if (report.ok && report.max_speed > speed_limit) {
+    report.ok = false;
+    Real fastest = -1;
+    for (size_t p = 0; p < particles.size(); ++p) {
+      const Real* v = &particles.v[3 * p];
+      const Real s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+      if (s2 > fastest) fastest = s2, report.particle = int64_t(p);
+    }
+    report.quantity = "speed " + std::to_string(report.max_speed) + " m/s (above the runaway limit " +
+                      std::to_string(speed_limit) + " m/s)";
+  }
+  if (!report.ok) {
+    // The arrays may have been reordered by the step: report the failing particle's restored index.
+    const int64_t failed_id =
+        report.particle >= 0 && size_t(report.particle) < particles.size() ? particles.id[size_t(report.particle)] : -1;
+    copy_state(particles, backup_);
+    steps = steps_before;
+    report.particle = -1;
+    for (size_t p = 0; failed_id >= 0 && p < particles.size(); ++p)
+      if (particles.id[p] == failed_id) report.particle = int64_t(p);
+  }
+  return report;
+}
+
+StepReport Solver::advance(Real dt) {
+  StepReport report;
   predict(dt);
   sort_by_block();
   if (steps % kReorderInterval == 0) {

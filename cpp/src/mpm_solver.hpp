@@ -4,6 +4,7 @@
 #pragma once
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -134,7 +135,11 @@ class Solver {
   void set_collider_pose(size_t index, const Real R[9], const Real t[3], const Real v[3], const Real omega[3]);
   const std::vector<Collider>& colliders() const { return colliders_; }
 
+  // One step, committed only when it succeeds: on failure (report.ok == false) every particle array
+  // and the step count are as before the call, so the caller can retry with a smaller dt.
   StepReport step(Real dt);
+  // A step whose fastest particle exceeds this speed fails (a run that blew up); inf: no limit.
+  Real speed_limit = std::numeric_limits<Real>::infinity();
   // Sets a, sigma_NL' and rho' consistent with the current positions, velocities and stresses.
   StepReport initialize_rates();
   // Steps taken so far; the particle arrays are reordered by block every kReorderInterval steps.
@@ -225,6 +230,9 @@ class Solver {
   std::vector<uint32_t> block_start_;  // offsets into order_, one past the end for the last block
   std::vector<double> phase_seconds_;
   bool initializing_ = false;
+
+  Particles backup_;                   // the particles before the step in progress (restored on failure)
+  StepReport advance(Real dt);         // the phases of step(), which makes them a transaction
 
   std::unique_ptr<HeatGrid> heat_;     // on the MPM nodes; only in thermal scenes
   std::vector<Real> heat_T0_;          // nodal T before the solve (for the FLIP increments)

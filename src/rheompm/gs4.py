@@ -46,6 +46,22 @@ def second_order(rho_inf: float = 0.5, rho_inf_s: float | None = None, design: s
     raise ValueError(f"design must be one of {SECOND_ORDER_DESIGNS}, got {design!r}")
 
 
+def first_order_paired(rho_inf: float = 0.5, rho_inf_s: float | None = None,
+                       design: str = "designed") -> FirstOrderParams:
+    """The GS4-I parameters that go with ``second_order(rho_inf, rho_inf_s, design)`` in one coupled step:
+    the same algorithmic time W1 (stress, density and heat are evaluated with the motion at t_{n+W1}),
+    second order, high-frequency roots {-rho_inf, -rho_inf_s} (docs/derivations.md, "Pairing GS4-I with
+    GS4-II"). The designed GS4-II has W1 = 1/(1 + rho_inf_s): that is eq. (46) with the roots' roles
+    exchanged (value root -rho_inf_s, rate root -rho_inf); the "paper" design shares eq. (46)'s W1."""
+    rho_inf_s = rho_inf if rho_inf_s is None else rho_inf_s
+    _check_rho(rho_inf, rho_inf_s)
+    if design == "designed":
+        return _gs4._first_order(rho_inf_s, rho_inf)
+    if design == "paper":
+        return _gs4._first_order(rho_inf, rho_inf_s)
+    raise ValueError(f"design must be one of {SECOND_ORDER_DESIGNS}, got {design!r}")
+
+
 def backward_euler_first() -> FirstOrderParams:
     """Backward Euler for first-order systems, in GS4-I variables."""
     return _gs4._backward_euler_first()

@@ -89,7 +89,9 @@ class Model:
     def integrators(self) -> tuple[gs4.SecondOrderParams, gs4.FirstOrderParams]:
         if self.scheme == "symplectic-euler":
             return gs4.symplectic_euler(), gs4.forward_euler_first()
-        return gs4.second_order(self.rho_inf, self.rho_inf_s, self.design), gs4.first_order(self.rho_inf, self.rho_inf_s)
+        # One algorithmic time t_{n+W1} for motion, stress, density and heat (docs/derivations.md).
+        return (gs4.second_order(self.rho_inf, self.rho_inf_s, self.design),
+                gs4.first_order_paired(self.rho_inf, self.rho_inf_s, self.design))
 
     def step_limits(self) -> StepLimits:
         return StepLimits.for_integrators(*self.integrators())
@@ -114,7 +116,10 @@ class Model:
         convective free surface and the solver tolerance."""
         if self.thermal is None:
             return None
-        return dict(heat=gs4.first_order(self.rho_inf, self.rho_inf_s), **self.thermal)
+        # The symplectic-Euler baseline's forward Euler is explicit; its heat solve keeps eq. (46).
+        heat = (gs4.first_order(self.rho_inf, self.rho_inf_s) if self.scheme == "symplectic-euler"
+                else self.integrators()[1])
+        return dict(heat=heat, **self.thermal)
 
 
 def box_walls(origin, size, walls: dict) -> list[dict]:

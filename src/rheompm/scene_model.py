@@ -8,7 +8,7 @@ import warnings
 from .colliders import collider_model
 from .errors import InputError
 from .materials import viscosity
-from .scene.schema import Thermal
+from .scene.schema import CrossWLF, Thermal
 from .emitter import EmitterModel, clip_volume, gcode_knots
 from .gcode import ignored_summary, read_gcode
 from .model import BodyModel, MaterialModel, Model, as_vec3, box_walls, ground_plane
@@ -41,8 +41,8 @@ VISCOSITY_LAWS = {"constant": 0, "table": 1, "cross-wlf": 2}
 
 def thermal_material(material) -> dict:
     """The core's thermal material; the law's viscosity is capped at the material's mu."""
-    wlf = material.cross_wlf.model_dump() if material.cross_wlf is not None else dict(
-        D1=0.0, A1=0.0, A2=0.0, T_star=0.0, tau_star=1.0, one_minus_n=0.0)
+    # Without a cross_wlf table the law takes the documented defaults (the paper's sec. 6.1 constants).
+    wlf = (material.cross_wlf if material.cross_wlf is not None else CrossWLF()).model_dump()
     table = material.viscosity_table or []
     solid = material.melting_point is not None
     return dict(

@@ -21,35 +21,52 @@ FULL = {"steps": (8, 16, 32, 64, 128), "reference_steps": 2048}
 QUICK = {"steps": (8, 16, 32), "reference_steps": 512}
 
 
-def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity") -> dict:
+NEWTONIAN = {"name": "blob", "model": "newtonian", "mu": 2.0, "density": 1000.0, "sound_speed": 2.0}
+
+
+def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity", solver: dict | None = None,
+               material: dict | None = None, thermal: bool = False) -> dict:
     """flip = 1 (pure FLIP): any PIC fraction replaces part of v_p by the grid interpolant every step, a
     filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
     O(1) and no step size converges to a dt -> 0 limit at order 2. cfl = 1 and max_dt = dt make every
-    step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame."""
-    return {
+    step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame.
+    ``solver`` adds solver settings (rho_inf, rho_inf_s), ``material`` replaces the Newtonian material's
+    fields; ``thermal`` adds heat conduction with a temperature-dependent viscosity (a table law), a linear
+    temperature profile across the blob and viscous heating, so that motion and heat are coupled both ways."""
+    mat = {**NEWTONIAN, **(material or {})}
+    body = {"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}
+    extra = {}
+    if thermal:
+        mat.update(conductivity=20.0, heat_capacity=1.0, viscosity_law="table",
+                   viscosity_table=[[0.0, 4.0], [1.0, 1.0]], mu=4.0)
+        body["temperature"] = 0.5
+        extra["thermal"] = {"viscous_heating": True}
+    return {**extra,
         "domain": {"size": [1.0, 1.0, 1.0], "cells": 16},
         "gravity": [0.0, 0.0, 0.0],
         "time": {"end": T, "fps": 1.0 / T},
-        "solver": {"scheme": scheme, "flip": 1.0, "cfl": 1.0, "max_dt": dt, "density": density},
-        "materials": [{"name": "blob", "model": "newtonian", "mu": 2.0, "density": 1000.0, "sound_speed": 2.0}],
-        "bodies": [{"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}],
+        "solver": {"scheme": scheme, "flip": 1.0, "cfl": 1.0, "max_dt": dt, "density": density, **(solver or {})},
+        "materials": [mat],
+        "bodies": [body],
         "boundaries": {},
         "output": {"preview": False},
     }
 
 
-def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continuity"):
-    """Positions and velocities (id order) of the blob after T / dt steps of exactly dt, and the initial
-    positions."""
+def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continuity", **options):
+    """Positions, velocities and temperatures (id order; T None unless thermal) of the blob after T / dt
+    steps of exactly dt, and the initial positions (``options``: those of blob_scene)."""
     from .common import make_simulation
 
-    sim = make_simulation(blob_scene(scheme, dt, T, density), "time-order blob")
+    sim = make_simulation(blob_scene(scheme, dt, T, density, **options), "time-order blob")
     x = sim.particles["x"]
     c = x - 0.5
     # Smooth, divergent and rotational: compresses the blob (pressure waves) and shears it (viscosity).
     sim.particles["v"][:] = 0.2 * np.stack([np.sin(2 * c[:, 1]) + c[:, 0],
                                             np.cos(3 * c[:, 2]) - 1.0 - c[:, 1],
                                             np.sin(2.5 * c[:, 0]) + 0.5 * c[:, 2]], axis=1)
+    if sim.thermal:  # a linear profile, hot at x = 0.72: heat flows while the blob moves
+        sim.particles["T"][:] = 0.5 + 2.0 * c[:, 0]
     sim.initialize_rates()  # the acceleration consistent with the new velocity field
     x0 = sim.by_id("x")
     # Step by hand, so that every step is exactly dt. The adaptive step must not be below dt
@@ -58,25 +75,29 @@ def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continu
         raise SimulationError(f"blob: stable dt {sim.stable_dt():.3g} s is below the requested {dt:.3g} s")
     for _ in range(int(round(T / dt))):
         sim.step(dt)
-    return sim.by_id("x"), sim.by_id("v"), x0
+    return sim.by_id("x"), sim.by_id("v"), x0, (sim.by_id("T") if sim.thermal else None)
 
 
 def convergence(scheme: str, steps=QUICK["steps"], reference_steps: int = QUICK["reference_steps"],
-                T: float = T_END, density: str = "continuity") -> dict:
+                T: float = T_END, density: str = "continuity", **options) -> dict:
     """Errors against the reference run and least-squares slopes of log(error) vs log(dt). The
     displacement error equals the position error (same initial positions); it is reported relative to
-    the reference displacement, the velocity error relative to the reference RMS speed."""
-    xr, vr, x0 = blob_state(scheme, T / reference_steps, T, density)
+    the reference displacement, the velocity error relative to the reference RMS speed. ``options``:
+    those of blob_scene (solver settings, material, thermal)."""
+    xr, vr, x0, Tr = blob_state(scheme, T / reference_steps, T, density, **options)
     disp_scale = np.sqrt(np.mean(np.sum((xr - x0) ** 2, axis=1)))
     speed_scale = np.sqrt(np.mean(np.sum(vr ** 2, axis=1)))
-    dts, ex, ev = [], [], []
+    dts, ex, ev, eT = [], [], [], []
     for n in steps:
-        x, v, _ = blob_state(scheme, T / n, T, density)
+        x, v, _, temp = blob_state(scheme, T / n, T, density, **options)
         dts.append(T / n)
         ex.append(float(np.sqrt(np.mean(np.sum((x - xr) ** 2, axis=1)))))
         ev.append(float(np.sqrt(np.mean(np.sum((v - vr) ** 2, axis=1)))))
+        if Tr is not None:
+            eT.append(float(np.sqrt(np.mean((temp - Tr) ** 2))))
     logdt = np.log(dts)
-    return {"dt": dts, "error_x": ex, "error_v": ev,
+    thermal = {"error_T": eT, "slope_T": float(np.polyfit(logdt, np.log(eT), 1)[0])} if eT else {}
+    return {"dt": dts, "error_x": ex, "error_v": ev, **thermal,
             "slope_x": float(np.polyfit(logdt, np.log(ex), 1)[0]),
             "slope_v": float(np.polyfit(logdt, np.log(ev), 1)[0]),
             "reference_dt": T / reference_steps,
