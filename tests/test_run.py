@@ -82,7 +82,11 @@ def test_resume_is_bit_identical(tmp_path):
     assert a.keys() == b.keys()
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    drop_wall = lambda text: [line.rsplit(",", 2)[0] for line in text.splitlines()]  # noqa: E731
+    def drop_wall(text):  # every column but the wall time
+        rows = [line.split(",") for line in text.splitlines()]
+        wall = rows[0].index("wall_s")
+        return [r[:wall] + r[wall + 1:] for r in rows]
+
     assert drop_wall((straight / "diagnostics.csv").read_text()) == drop_wall((split / "diagnostics.csv").read_text())
 
 

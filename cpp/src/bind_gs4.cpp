@@ -142,6 +142,8 @@ void bind_gs4(nb::module_& root) {
   m.def("_second_order", &gs4_second, nb::arg("rho_inf"), nb::arg("rho_inf_s"));
   m.def("_second_order_paper", &gs4_second_paper, nb::arg("rho_inf"), nb::arg("rho_inf_s"));
   m.def("_backward_euler_second", &backward_euler_second);
+  m.def("_with_l3", [](Gs4Second p, Real l3) { p.l3 = l3; return p; }, nb::arg("params"), nb::arg("l3"),
+        "A copy of params with lambda3 replaced (tests: the printed eq. 46 typo lambda3 = 1/lambda5).");
   m.def("_symplectic_euler_second", &symplectic_euler_second);
 
   m.def("integrate_first_order", &integrate_first, nb::arg("params"), nb::arg("problem"), nb::arg("lam"),

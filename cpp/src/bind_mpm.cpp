@@ -8,6 +8,7 @@
 
 #include <array>
 #include <cmath>
+#include <memory>
 #include <stdexcept>
 
 #include <omp.h>
@@ -19,10 +20,41 @@ using namespace rheompm;
 
 namespace {
 
+// Particle arrays are handed out as numpy views. A view must not outlive its buffer: the arrays
+// reallocate when they grow (emitters) and die with the solver. So every view owns a capsule with a
+// reference to the solver and a share of the solver's current "generation"; growing the arrays while a
+// view of the current generation is alive moves the whole Particles (all its buffers) into that
+// generation, which the views keep alive, and continues with a copy. An old view then still reads the
+// values from before the growth, safely; sim.particles gives fresh views on every access.
+struct ViewGeneration {
+  std::vector<std::unique_ptr<Particles>> retired;
+};
+struct ViewOwner {
+  std::shared_ptr<ViewGeneration> generation;
+  nb::object solver;
+};
+std::shared_ptr<ViewGeneration> generation_of(Solver& s) {
+  if (!s.view_generation) s.view_generation = std::make_shared<ViewGeneration>();
+  return std::static_pointer_cast<ViewGeneration>(s.view_generation);
+}
+
 template <class T>
-nb::ndarray<nb::numpy, T> view(std::vector<T>& data, size_t n, size_t cols) {
-  if (cols == 1) return nb::ndarray<nb::numpy, T>(data.data(), {n}, nb::handle());
-  return nb::ndarray<nb::numpy, T>(data.data(), {n, cols}, nb::handle());
+nb::ndarray<nb::numpy, T> view(Solver& s, std::vector<T>& data, size_t n, size_t cols) {
+  auto* owner = new ViewOwner{generation_of(s), nb::borrow(nb::find(&s))};
+  nb::capsule keep(owner, [](void* p) noexcept { delete static_cast<ViewOwner*>(p); });
+  if (cols == 1) return nb::ndarray<nb::numpy, T>(data.data(), {n}, keep);
+  return nb::ndarray<nb::numpy, T>(data.data(), {n, cols}, keep);
+}
+
+void resize_particles(Solver& s, size_t n) {
+  // The solver holds one reference to its generation; each live view another.
+  if (n > s.particles.size() && s.view_generation && s.view_generation.use_count() > 1) {
+    auto old = std::make_unique<Particles>(std::move(s.particles));
+    s.particles = *old;  // new buffers with the same values; the old ones stay with the views
+    generation_of(s)->retired.push_back(std::move(old));
+    s.view_generation = std::make_shared<ViewGeneration>();
+  }
+  s.particles.resize(n);
 }
 
 Real get(const nb::dict& d, const char* key) {
@@ -227,8 +259,8 @@ void bind_mpm(nb::module_& root) {
              return out;
            },
            nb::arg("index"), nb::arg("points"), "Signed distance of collider index at world points (N, 3).")
-      .def("resize", [](Solver& s, size_t n) { s.particles.resize(n); }, nb::arg("n"),
-           "Resize the particle arrays (invalidates views obtained before).")
+      .def("resize", &resize_particles, nb::arg("n"),
+           "Resize the particle arrays; views obtained before keep the old values (read the arrays again).")
       .def_prop_ro("num_particles", [](const Solver& s) { return s.particles.size(); })
       .def_prop_ro("nodes", [](const Solver& s) { return std::array<int, 3>{s.nodes()[0], s.nodes()[1], s.nodes()[2]}; })
       .def_rw("speed_limit", &Solver::speed_limit, "a step whose fastest particle exceeds this speed fails")
@@ -264,8 +296,8 @@ void bind_mpm(nb::module_& root) {
       .def("reset_timers", &Solver::reset_timers)
 #define RHEOMPM_VIEW(name, cols)                                                                     \
   .def_prop_ro(                                                                                      \
-      #name, [](Solver& s) { return view(s.particles.name, s.particles.size(), cols); },           \
-      nb::rv_policy::reference_internal)
+      #name, [](Solver& s) { return view(s, s.particles.name, s.particles.size(), cols); },        \
+      nb::rv_policy::reference)
       RHEOMPM_VIEW(x, 3) RHEOMPM_VIEW(v, 3) RHEOMPM_VIEW(a, 3) RHEOMPM_VIEW(F, 9) RHEOMPM_VIEW(sigma_nl, 6)
           RHEOMPM_VIEW(sigma_nl_rate, 6) RHEOMPM_VIEW(sigma_l, 6) RHEOMPM_VIEW(mass, 1) RHEOMPM_VIEW(volume0, 1)
               RHEOMPM_VIEW(J, 1) RHEOMPM_VIEW(pressure, 1) RHEOMPM_VIEW(density, 1)

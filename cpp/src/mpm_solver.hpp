@@ -140,6 +140,8 @@ class Solver {
   StepReport step(Real dt);
   // A step whose fastest particle exceeds this speed fails (a run that blew up); inf: no limit.
   Real speed_limit = std::numeric_limits<Real>::infinity();
+  // Keeps buffers alive for the Python bindings' numpy views across growth (bind_mpm.cpp).
+  std::shared_ptr<void> view_generation;
   // Sets a, sigma_NL' and rho' consistent with the current positions, velocities and stresses.
   StepReport initialize_rates();
   // Steps taken so far; the particle arrays are reordered by block every kReorderInterval steps.

@@ -21,7 +21,7 @@ from .scene import load_scene
 from .scene_model import model_from_scene
 from .simulation import FrameStats, Simulation, set_threads
 
-EXTRA_COLUMNS = ("clamped",)
+EXTRA_COLUMNS = ("clamped", "retries")
 #: Thermal scenes add the fluid (I_s = 0) fraction of the particles and sum m c T.
 THERMAL_COLUMNS = ("fluid_fraction", "heat")
 COLOR_LABELS = {"speed": "speed [m/s]", "height": "height [m]", "pressure": "pressure [Pa]",
@@ -39,6 +39,7 @@ class RunSummary:
     particles: int
     clamped: int
     previews: bool
+    retries: int = 0  # failed steps retried at half the step size
 
     @property
     def particle_steps_per_s(self) -> float:
@@ -147,12 +148,13 @@ class Run:
     def run_to(self, last_frame: int | None = None, progress=None) -> RunSummary:
         total = self.sim.model.num_frames if last_frame is None else int(last_frame)
         every = self.scene.output.checkpoint_every
-        wall0, substeps, clamped, first = time.perf_counter(), 0, 0, self.sim.frame
+        wall0, substeps, clamped, retries, first = time.perf_counter(), 0, 0, 0, self.sim.frame
         while self.sim.frame < total:
             t0 = time.perf_counter()
             stats = self.sim.advance_frame()
             substeps += stats.substeps
             clamped += stats.clamped
+            retries += stats.retries
             self._write_frame(stats, time.perf_counter() - t0)
             if (every and self.sim.frame % every == 0) or self.sim.frame == total:
                 save_checkpoint(self.sim, self.checkpoint_dir)
@@ -161,14 +163,14 @@ class Run:
         if self.scene.output.preview:
             self.write_video()
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
-                          self.sim.num_particles, clamped, self.scene.output.preview)
+                          self.sim.num_particles, clamped, self.scene.output.preview, retries)
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
         sim, output = self.sim, self.scene.output
         diag = sim.diagnostics()
         row = dict(frame=stats.frame, t=stats.t, substeps=stats.substeps,
                    dt_min=stats.dt_min if stats.substeps else 0.0, dt_max=stats.dt_max, wall_s=wall_s,
-                   clamped=stats.clamped, **diag)
+                   clamped=stats.clamped, retries=stats.retries, **diag)
         if sim.thermal:
             phase = sim.phase()  # empty before an emitter's first particle: count that as no fluid
             row.update(fluid_fraction=1.0 - float(phase.mean()) if len(phase) else 0.0, heat=sim.total_heat())

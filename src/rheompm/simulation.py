@@ -32,6 +32,7 @@ class FrameStats:
     dt_min: float
     dt_max: float
     clamped: int
+    retries: int = 0  # failed steps retried at half the step size (transactional steps)
 
 
 def set_threads(threads: int | None) -> int:
@@ -67,9 +68,23 @@ class Simulation:
         self.last_max_speed: float | None = None
         self.last_sound_speed: float | None = None
         self.speed_limit = math.inf
+        self.retries = 0  # failed steps retried with a smaller dt since the start (advance_frame)
         # Emitters: particles inserted so far by each, and the id the next inserted particle gets.
         self.emitted = [0] * len(model.emitters)
         self.next_id = 0
+
+    #: advance_frame halves a failed step's dt this many times before it gives up.
+    MAX_RETRIES = 4
+
+    @property
+    def speed_limit(self) -> float:
+        """A speed no liquid here can reach: a step beyond it has blown up and fails (the core checks it
+        before the step commits)."""
+        return float(self.solver.speed_limit)
+
+    @speed_limit.setter
+    def speed_limit(self, value: float) -> None:
+        self.solver.speed_limit = float(value)
 
     # ---- construction ----------------------------------------------------------------------------
     @classmethod
@@ -148,19 +163,26 @@ class Simulation:
         for i, collider in enumerate(self.model.colliders):
             self.solver.set_collider_pose(i, *collider.step_pose(t0, t1).core_args())
 
-    def step(self, dt: float) -> dict:
+    def try_step(self, dt: float) -> dict:
+        """One step of dt, committed only if it succeeds; returns the core's report. On failure
+        (``report["ok"]`` False, with ``quantity`` and ``particle``) the state is exactly as before the
+        call: particle arrays bit for bit, time, step count, rates; retry with a smaller dt."""
         self._pose_colliders(self.time, self.time + dt)
         report = self.solver.step(dt)
         if not report["ok"]:
-            self._fail(report["quantity"], int(report["particle"]))
+            return report
         self.time += dt
         self.last_max_speed = float(report["max_speed"])
         self.last_sound_speed = float(report["max_sound_speed"])
-        if self.last_max_speed > self.speed_limit:
-            speeds = np.linalg.norm(self.particles["v"], axis=1)
-            self._fail(f"speed {self.last_max_speed:.4g} m/s above the runaway limit {self.speed_limit:.4g} m/s",
-                       int(np.argmax(speeds)))
         self.emit()
+        return report
+
+    def step(self, dt: float) -> dict:
+        """One step of dt; a step that fails raises SimulationError (naming the time, particle and quantity)
+        and leaves the state unchanged (see try_step)."""
+        report = self.try_step(dt)
+        if not report["ok"]:
+            self._fail(report["quantity"], int(report["particle"]), f"step dt = {dt:.3g} s")
         return report
 
     def emit(self) -> int:
@@ -206,17 +228,18 @@ class Simulation:
         self.next_id += k
         return rows
 
-    def _fail(self, quantity: str, index: int) -> None:
+    def _fail(self, quantity: str, index: int, steps: str = "") -> None:
         where = f"particle {int(self.particles['id'][index])} has" if 0 <= index < self.num_particles else "the run has"
         raise SimulationError(
-            f"unstable at frame {self.frame + 1}, t = {self.time:.6g} s: {where} {quantity}. "
+            f"unstable at frame {self.frame + 1}, t = {self.time:.6g} s: {where} {quantity}"
+            f"{f' ({steps})' if steps else ''}. "
             "Lower solver.cfl or set solver.max_dt, or raise the resolution; the last checkpoint is kept."
         )
 
     def advance_frame(self) -> FrameStats:
         """Step until the next frame time, landing on it exactly."""
         target = (self.frame + 1) * self.model.frame_dt
-        substeps, dt_min, dt_max, clamped = 0, math.inf, 0.0, 0
+        substeps, dt_min, dt_max, clamped, retries = 0, math.inf, 0.0, 0, 0
         while target - self.time > 1e-12 * max(1.0, target):
             dt = self.stable_dt()
             remaining = target - self.time
@@ -226,13 +249,24 @@ class Simulation:
                 dt = 0.5 * remaining  # two even steps rather than a sliver at the end
             if dt < 1e-14 * self.model.frame_dt:
                 self._fail(f"a collapsing time step ({dt:.3g} s)", -1)
-            report = self.step(dt)
+            report = self.try_step(dt)
+            for _ in range(self.MAX_RETRIES):  # a failed step changed nothing: halve it and try again
+                if report["ok"]:
+                    break
+                dt *= 0.5
+                retries += 1
+                self.retries += 1
+                report = self.try_step(dt)
+            if not report["ok"]:
+                self._fail(report["quantity"], int(report["particle"]),
+                           f"the step failed at dt = {dt * 2 ** self.MAX_RETRIES:.3g} s and at each of "
+                           f"{self.MAX_RETRIES} halvings down to {dt:.3g} s")
             substeps += 1
             dt_min, dt_max = min(dt_min, dt), max(dt_max, dt)
             clamped += int(report["clamped"])
         self.time = target
         self.frame += 1
-        return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped)
+        return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped, retries)
 
     # ---- measurements ----------------------------------------------------------------------------
     @property

@@ -83,7 +83,8 @@ def main(args) -> int:
 def print_summary(summary) -> None:
     print(f"rheompm: {summary.frames} frames, t = {summary.sim_time:.4f} s simulated in {summary.wall_s:.1f} s "
           f"({summary.substeps} steps, {summary.particle_steps_per_s / 1e6:.2f} M particle-steps/s, "
-          f"{summary.clamped} particle moves clamped at the domain walls)")
+          f"{summary.clamped} particle moves clamped at the domain walls, "
+          f"{summary.retries} failed steps retried at half the step size)")
     previews = "preview/*.png, preview.mp4, " if summary.previews else ""
     print(f"rheompm: files in {summary.out_dir}/ : frames/*.ply, diagnostics.csv, {previews}"
           "checkpoints/, scene.resolved.toml, run.json")

@@ -1,0 +1,108 @@
+"""Transactional steps (a failed step changes nothing and is retried at a smaller dt) and particle views
+that stay safe when the arrays grow (issue 11, items 5 and 6)."""
+import gc
+
+import numpy as np
+import pytest
+
+from rheompm.errors import SimulationError
+from rheompm.scene import scene_from_dict
+from rheompm.simulation import PARTICLE_ARRAYS, Simulation
+
+
+def xpp_drop(**solver) -> dict:
+    """A viscoelastic ball falling onto the floor (stress, density and contact all change per step)."""
+    return dict(domain=dict(size=[0.4, 0.4, 0.4], cells=12), time=dict(end=0.2, fps=20),
+                solver=solver,
+                materials=[dict(name="goo", model="xpp", mu=2.0, fv=0.3, lambda_b=0.1, lambda_0s=0.05,
+                                alpha=0.1, q=4.0, density=100.0, sound_speed=10.0)],
+                bodies=[dict(shape="sphere", material="goo", center=[0.2, 0.12, 0.2], radius=0.08,
+                             velocity=[0.0, -1.0, 0.0])],
+                boundaries=dict(y_min=dict(type="sticky")), output=dict(preview=False))
+
+
+def snapshot(sim):
+    return {name: np.array(sim.particles[name]) for name in PARTICLE_ARRAYS}
+
+
+def test_a_failed_step_leaves_every_particle_array_bit_identical():
+    sim = Simulation.from_scene(scene_from_dict(xpp_drop()))
+    for _ in range(15):  # some steps first: stresses, rates and the memory order are not the initial ones
+        sim.step(sim.stable_dt())
+    before, t, steps = snapshot(sim), sim.time, int(sim.solver.steps)
+    report = sim.try_step(500 * sim.stable_dt())  # far beyond every stability limit
+    assert not report["ok"] and report["quantity"]
+    after = snapshot(sim)
+    for name in PARTICLE_ARRAYS:
+        np.testing.assert_array_equal(after[name], before[name], err_msg=name)
+    assert sim.time == t and int(sim.solver.steps) == steps
+    # Simulation.step raises, naming the time and the quantity, and also changes nothing.
+    with pytest.raises(SimulationError, match=r"t = .* s: .*step dt = "):
+        sim.step(500 * sim.stable_dt())
+    for name in PARTICLE_ARRAYS:
+        np.testing.assert_array_equal(sim.particles[name], before[name], err_msg=name)
+    # ... and the run continues exactly as one that never tried: the failed steps left no trace.
+    other = Simulation.from_scene(scene_from_dict(xpp_drop()))
+    for _ in range(15):
+        other.step(other.stable_dt())
+    for _ in range(3):
+        dt = sim.stable_dt()
+        assert dt == other.stable_dt()
+        sim.step(dt)
+        other.step(dt)
+    for name in PARTICLE_ARRAYS:
+        np.testing.assert_array_equal(sim.particles[name], other.particles[name], err_msg=name)
+
+
+def aggressive(sim, factor):
+    """Steps `factor` times the stable size (the scene schema caps cfl at 1, the explicit limit)."""
+    stable = sim.stable_dt
+    sim.stable_dt = lambda: factor * stable()
+    return sim
+
+
+def test_an_aggressive_step_size_completes_thanks_to_retries():
+    # Three times the explicit limits: steps fail, and advance_frame halves them.
+    sim = aggressive(Simulation.from_scene(scene_from_dict(xpp_drop(cfl=1.0))), 3.0)
+    stats = [sim.advance_frame() for _ in range(2)]
+    assert sum(s.retries for s in stats) > 0 and sim.retries == sum(s.retries for s in stats)
+    assert np.all(np.isfinite(sim.particles["x"]))
+    assert np.all(sim.particles["J"] > 0)
+
+
+def test_retries_have_a_limit_with_a_clear_error():
+    sim = aggressive(Simulation.from_scene(scene_from_dict(xpp_drop(cfl=1.0))), 1000.0)
+    sim.MAX_RETRIES = 1  # the frame (0.05 s, 30 stable steps) and its half both fail
+    with pytest.raises(SimulationError, match=r"failed at dt = 0.05 s and at each of 1 halvings.*solver.cfl"):
+        sim.advance_frame()
+
+
+def emitter_scene() -> dict:
+    return dict(domain=dict(size=[0.4, 0.4, 0.4], dx=0.025), time=dict(end=0.3, fps=20),
+                materials=[dict(name="melt", model="newtonian", mu=0.01, sound_speed=20.0, density=1000.0)],
+                emitters=[dict(material="melt", rate=3e-4, path=[dict(t=0.0, position=[0.2, 0.3, 0.2])])],
+                output=dict(preview=False))
+
+
+def test_views_stay_safe_when_an_emitter_grows_the_arrays():
+    sim = Simulation.from_scene(scene_from_dict(emitter_scene()))
+    while sim.num_particles < 20:
+        sim.step(sim.stable_dt())
+    held = sim.particles["x"]
+    ids = sim.particles["id"]
+    values, n0 = held.copy(), sim.num_particles
+    while sim.num_particles < 40 * n0:  # many reallocations of every array
+        sim.step(sim.stable_dt())
+        np.asarray(sim.particles["v"]).sum()
+    # The old view still reads valid memory: the values from before the growth (not freed, not reused).
+    junk = [np.full(10_000, 7.0) for _ in range(50)]  # would land in freed buffers
+    np.testing.assert_array_equal(held, values)
+    assert len(ids) == n0
+    # Fresh views see the grown arrays.
+    assert sim.particles["x"].shape == (sim.num_particles, 3)
+    # A view keeps its solver alive too.
+    fresh = sim.particles["id"]
+    expected = fresh.copy()
+    del sim, junk
+    gc.collect()
+    np.testing.assert_array_equal(fresh, expected)
