@@ -71,16 +71,31 @@ def test_an_aggressive_step_size_completes_thanks_to_retries():
 
 
 def test_retries_have_a_limit_with_a_clear_error():
-    sim = aggressive(Simulation.from_scene(scene_from_dict(xpp_drop(cfl=1.0))), 1000.0)
-    sim.MAX_RETRIES = 1  # the frame (0.05 s, 30 stable steps) and its half both fail
-    with pytest.raises(SimulationError, match=r"failed at dt = 0.05 s and at each of 1 halvings.*solver.cfl"):
+    sim = Simulation.from_scene(scene_from_dict(xpp_drop()))
+    tried = []
+    real_try = sim.try_step
+
+    def failing(dt):  # every step of this run fails as the core reports it: the state does not change
+        tried.append(dt)
+        report = real_try(1e6)
+        assert not report["ok"]
+        return report
+
+    sim.try_step = failing
+    before = snapshot(sim)
+    with pytest.raises(SimulationError, match=r"t = 0 s: .* \(the step failed at dt = .* and at each of 4 halvings "
+                                              r"down to .*\).*solver.cfl"):
         sim.advance_frame()
+    assert len(tried) == 1 + Simulation.MAX_RETRIES
+    assert tried == pytest.approx([tried[0] / 2 ** k for k in range(len(tried))], rel=1e-15)
+    for name in PARTICLE_ARRAYS:
+        np.testing.assert_array_equal(sim.particles[name], before[name], err_msg=name)
 
 
 def emitter_scene() -> dict:
     return dict(domain=dict(size=[0.4, 0.4, 0.4], dx=0.025), time=dict(end=0.3, fps=20),
                 materials=[dict(name="melt", model="newtonian", mu=0.01, sound_speed=20.0, density=1000.0)],
-                emitters=[dict(material="melt", rate=3e-4, path=[dict(t=0.0, position=[0.2, 0.3, 0.2])])],
+                emitters=[dict(material="melt", rate=2e-3, path=[dict(t=0.0, position=[0.2, 0.3, 0.2])])],
                 output=dict(preview=False))
 
 
@@ -90,11 +105,15 @@ def test_views_stay_safe_when_an_emitter_grows_the_arrays():
         sim.step(sim.stable_dt())
     held = sim.particles["x"]
     ids = sim.particles["id"]
-    values, n0 = held.copy(), sim.num_particles
-    while sim.num_particles < 40 * n0:  # many reallocations of every array
+    n0 = sim.num_particles
+    while sim.num_particles == n0:  # the view follows the solver's arrays until they grow ...
+        sim.step(sim.stable_dt())
+    np.testing.assert_array_equal(held, sim.particles["x"][:n0])
+    values = held.copy()
+    while sim.num_particles < 8 * n0:  # reallocations of every array (capacity doubles)
         sim.step(sim.stable_dt())
         np.asarray(sim.particles["v"]).sum()
-    # The old view still reads valid memory: the values from before the growth (not freed, not reused).
+    # ... then keeps reading valid memory: the values at the growth (not freed, not reused).
     junk = [np.full(10_000, 7.0) for _ in range(50)]  # would land in freed buffers
     np.testing.assert_array_equal(held, values)
     assert len(ids) == n0
