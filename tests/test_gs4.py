@@ -170,10 +170,31 @@ def test_paper_eq46_on_second_order_keeps_a_root_at_one(rho, rho_s):
     np.testing.assert_allclose(moduli[:2], sorted([rho, rho_s]), atol=1e-4)
 
 
-def test_paper_eq46_typo_lambda3():
-    """lambda3 = 1/lambda5 (as printed) breaks second order; lambda3 = lambda5/2 is what we use."""
-    p = gs4.second_order(0.5, 0.5, "paper")
+@pytest.mark.parametrize("rho,rho_s", [(0.5, 0.5), (0.8, 0.3)])
+def test_paper_eq46_typo_lambda3(rho, rho_s):
+    """lambda3 = 1/lambda5 (as printed) against lambda3 = lambda5/2 (what we use). lambda3 is Newmark's beta,
+    which does not enter the order conditions (gamma does): the printed value is still second order on a
+    smooth problem at small steps, with a much larger error. What it breaks is stability: as omega dt -> oo
+    one root grows far beyond 1 (the implicit form is no longer unconditionally stable) and the explicit
+    stability limit halves. (docs/derivations.md, "Typo in eq. (46)", corrected from "first order".)"""
+    p = gs4.second_order(rho, rho_s, "paper")
     assert p.l3 == pytest.approx(p.l5 / 2)
+    printed = gs4._gs4._with_l3(p, 1.0 / p.l5)
+    T, omega, zeta = 3.0, 2.0, 0.1
+    orders, finest = {}, {}
+    for name, q in (("printed", printed), ("used", p)):
+        dts, errs = [], []
+        for n in (100, 200, 400, 800):
+            dts.append(T / n)
+            errs.append(abs(second_order_final(q, "oscillator", zeta, n, True)[1] - oscillator_exact(T, omega, zeta, 1.0, 0.0)))
+        orders[name], finest[name] = measured_order(errs, dts), errs[-1]
+    assert orders["used"] >= 1.95 and orders["printed"] >= 1.95, orders
+    assert finest["printed"] > 5 * finest["used"], finest
+    stiff = lambda q: gs4.spectral_radius(gs4.amplification_second_order(q, 1e6))  # noqa: E731
+    assert stiff(p) <= 1 + 1e-6 and stiff(printed) > 2.0
+    limit = lambda q: gs4._first_unstable(  # noqa: E731
+        lambda h: gs4.spectral_radius(gs4.amplification_second_order(q, h, implicit=False)))
+    assert limit(printed) < 0.6 * limit(p)
 
 
 # ---- d. explicit stability limit ----------------------------------------------------------------

@@ -197,7 +197,8 @@ def test_gs4_converges_at_second_order_in_dt():
 def test_symplectic_euler_converges_at_first_order_in_dt():
     px, pv, table = convergence_order("symplectic-euler")
     print("symplectic-euler", px, pv, table)
-    assert px < 1.3 and pv < 1.3, (px, pv, table)
+    # Bounded from both sides: a broken scheme (order 0, no convergence) must fail too. Measured 1.01 / 1.06.
+    assert 0.8 < px < 1.3 and 0.8 < pv < 1.3, (px, pv, table)
 
 
 def test_density_from_J_is_first_order_in_time():

@@ -28,7 +28,7 @@ def test_time_order_gs4_is_second_order_and_baseline_first(tmp_path):
     r = quick("time-order", tmp_path)["results"]
     gs4, euler = r["explicit-gs4"], r["symplectic-euler"]
     assert gs4["slope_x"] > 1.8 and gs4["slope_v"] > 1.8, gs4
-    assert euler["slope_x"] < 1.3 and euler["slope_v"] < 1.3, euler
+    assert 0.8 < euler["slope_x"] < 1.3 and 0.8 < euler["slope_v"] < 1.3, euler
     # At the same dt the second-order scheme is also the more accurate one.
     assert all(g < e for g, e in zip(gs4["error_x"], euler["error_x"]))
 
@@ -66,8 +66,20 @@ def test_efficiency_times_every_scene(tmp_path):
         # A scene without bodies (3d_printing: an emitter fills it later) starts with no particles.
         starts_empty = not load_scene(scenes_dir() / r["scene"]).bodies
         assert r["seconds_per_step"] > 0 and (r["particles"] > 0 or starts_empty)
-        # Occupied nodes: at least the cells the particles sit in, at most the whole grid.
-        assert (0 < r["occupied_nodes_mean"] or starts_empty) and r["occupied_nodes_mean"] <= r["grid_nodes"]
+        # Occupied nodes: at least the cells the particles sit in (at most 27 particles per cell), at
+        # most the whole grid and the particles' 27-node stencils.
+        assert (r["particles"] / 27 <= r["occupied_nodes_mean"] or starts_empty) and r["occupied_nodes_mean"] <= r["grid_nodes"]
+        assert r["occupied_nodes_mean"] <= 27 * r["particles"]
+        # The rates are the measured times: per-step time x steps and particle-steps per second agree.
+        assert r["steps"] == 3
+        assert r["particle_steps_per_s"] * r["seconds_per_step"] == pytest.approx(r["particles"], rel=1e-9)
+        scene = load_scene(scenes_dir() / r["scene"])
+        assert 0 < r["mean_dt_s"] <= 1.0 / scene.time.fps
+    # Cost ordering: a scene with no particles yet (an emitter that has not started) steps far faster than
+    # every scene with thousands of particles (measured: < 0.3 ms against >= 8 ms).
+    empty = [r["seconds_per_step"] for r in rows.values() if r["particles"] == 0]
+    busy = [r["seconds_per_step"] for r in rows.values() if r["particles"] >= 3000]
+    assert empty and busy and max(empty) < 0.25 * min(busy), (empty, busy)
     assert s["machine"]["cpu_model"] is not None
 
 
