@@ -4,7 +4,6 @@ project(rheompm LANGUAGES CXX)
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 option(RHEOMPM_NATIVE "Optimise for the building machine's CPU (-march=native)" ON)
-option(RHEOMPM_FLOAT "Use float instead of double as the core scalar type" OFF)
 
 find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)
 execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
@@ -19,9 +18,6 @@ if(OpenMP_CXX_FOUND)
   target_link_libraries(_core PRIVATE OpenMP::OpenMP_CXX)
 else()
   message(WARNING "OpenMP not found: the core will run on one thread")
-endif()
-if(RHEOMPM_FLOAT)
-  target_compile_definitions(_core PRIVATE RHEOMPM_SCALAR_FLOAT=1)
 endif()
 if(NOT MSVC)
   # errno from sqrt/exp is never read; without it the compiler can inline and vectorise them.

@@ -11,11 +11,7 @@ void bind_geometry(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "rheompm C++ core";
-#if defined(RHEOMPM_SCALAR_FLOAT)
-  m.attr("scalar") = "float32";
-#else
-  m.attr("scalar") = "float64";
-#endif
+  m.attr("scalar") = "float64";  // the core's Real (rheompm/real.hpp); checkpoints record it
   bind_gs4(m);
   bind_viscosity(m);
   bind_mpm(m);

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import __version__, _core
 from .errors import InputError
 from .io import atomic_open
 from .simulation import PARTICLE_ARRAYS, Simulation
@@ -17,7 +18,9 @@ from .simulation import PARTICLE_ARRAYS, Simulation
 # q_nl_rate: format 2 files load with q_NL = 0, which is their state (format 2 scenes could not have
 # F_T < 1 with tau > 0, so q_NL was zero or algebraic and had no history). 4 added the emitters' state
 # (particles inserted by each, next particle id): older files had no emitters, and next id = max id + 1.
-FORMAT = 4
+# 5 records the core's scalar type and the code version, and a file that does not match is refused
+# (older files were written by double cores: the single-precision option never passed the tests).
+FORMAT = 5
 ADDED_IN = {"T": 2, "T_rate": 2, "q_nl": 3, "q_nl_rate": 3}
 _NAME = re.compile(r"checkpoint_(\d{5,})\.npz$")
 
@@ -33,6 +36,7 @@ def save_checkpoint(sim: Simulation, directory: Path, keep: int = 2) -> Path:
         format=FORMAT, frame=sim.frame, time=sim.time, steps=int(sim.solver.steps),
         last_max_speed=sim.last_max_speed, last_sound_speed=sim.last_sound_speed, speed_limit=sim.speed_limit,
         emitted=list(sim.emitted), next_id=sim.next_id,
+        scalar=scalar_type(sim), code_version=__version__,
     )
     arrays = {name: np.array(view) for name, view in sim.particles.items()}
     path = checkpoint_path(directory, sim.frame)
@@ -41,6 +45,24 @@ def save_checkpoint(sim: Simulation, directory: Path, keep: int = 2) -> Path:
     for old in list_checkpoints(directory)[:-keep]:
         old.unlink()
     return path
+
+
+def scalar_type(sim: Simulation) -> str:
+    """The core's floating-point type, as numpy names it (float64)."""
+    return str(_core.scalar)
+
+
+def check_build(path: Path, meta: dict, sim: Simulation) -> None:
+    """A checkpoint continues a run bit-identically only with the scalar type and code that wrote it."""
+    scalar = meta.get("scalar", "float64")
+    if scalar != scalar_type(sim):
+        raise InputError(f"{path}: the checkpoint holds {scalar} particle arrays and this rheompm core computes in "
+                         f"{scalar_type(sim)}; resume it with the build that wrote it, or start the run again")
+    version = meta.get("code_version")
+    if version is not None and version != __version__:
+        raise InputError(f"{path}: the checkpoint was written by rheompm {version} and this is rheompm {__version__}; "
+                         f"a resume is bit-identical only with the same code: install rheompm {version} to "
+                         "resume, or start the run again")
 
 
 def list_checkpoints(directory: Path) -> list[Path]:
@@ -55,6 +77,7 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
             meta = json.loads(str(data["meta"]))
             if meta.get("format") not in range(1, FORMAT + 1):
                 raise InputError(f"{path}: checkpoint format {meta.get('format')} is not 1 to {FORMAT}")
+            check_build(path, meta, sim)
             if meta["format"] == 1 and sim.thermal:
                 raise InputError(f"{path}: a format-1 checkpoint holds no temperatures, and this scene is thermal")
             n = len(data["mass"])

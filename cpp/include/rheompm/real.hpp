@@ -8,9 +8,7 @@
 #endif
 
 namespace rheompm {
-#if defined(RHEOMPM_SCALAR_FLOAT)
-using Real = float;
-#else
+// Double only: a single-precision build was removed (docs/derivations.md, "Single precision"). The
+// alias stays so that the physics headers keep one scalar type name.
 using Real = double;
-#endif
 }  // namespace rheompm
