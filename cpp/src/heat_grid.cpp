@@ -390,7 +390,9 @@ void HeatGrid::build_hierarchy() {
     const Idx id(L.n);
     const size_t n = L.size();
     std::vector<uint8_t> band(n, 0);
-    for (size_t i = 0; i < n; ++i) {
+    const long ln = long(n);
+#pragma omp parallel for schedule(static)
+    for (long i = 0; i < ln; ++i) {
       if (!L.free[i]) continue;
       int c[3];
       id.coords(i, c);
@@ -400,7 +402,8 @@ void HeatGrid::build_hierarchy() {
       }
     }
     std::vector<uint8_t> grown = band;
-    for (size_t i = 0; i < n; ++i) {
+#pragma omp parallel for schedule(static)
+    for (long i = 0; i < ln; ++i) {
       if (!L.free[i] || band[i]) continue;
       int c[3];
       id.coords(i, c);
@@ -522,7 +525,9 @@ HeatSolveInfo HeatGrid::solve(const std::vector<Real>& b, std::vector<Real>& x) 
   if (b.size() != n) throw std::invalid_argument("b must have one value per node");
   const HeatLevel& L = levels_[0];
   std::vector<Real> r(n);
-  for (size_t i = 0; i < n; ++i) r[i] = L.free[i] ? b[i] : 0;
+  const long ln = long(n);
+#pragma omp parallel for schedule(static)
+  for (long i = 0; i < ln; ++i) r[i] = L.free[i] ? b[i] : 0;
   x.assign(n, 0);
   z_.resize(n);
   p_.resize(n);
@@ -538,7 +543,6 @@ HeatSolveInfo HeatGrid::solve(const std::vector<Real>& b, std::vector<Real>& x) 
   for (int it = 1; it <= max_iter; ++it) {
     apply_level(L, p_, Ap_);
     const Real alpha = rz / dot(p_, Ap_);
-    const long ln = long(n);
 #pragma omp parallel for schedule(static)
     for (long i = 0; i < ln; ++i) {
       x[i] += alpha * p_[i];
@@ -559,7 +563,8 @@ HeatSolveInfo HeatGrid::solve(const std::vector<Real>& b, std::vector<Real>& x) 
     for (long i = 0; i < ln; ++i) p_[i] = z_[i] + beta * p_[i];
   }
   apply_level(L, x, Ap_);
-  for (size_t i = 0; i < n; ++i) r[i] = L.free[i] ? b[i] - Ap_[i] : 0;
+#pragma omp parallel for schedule(static)
+  for (long i = 0; i < ln; ++i) r[i] = L.free[i] ? b[i] - Ap_[i] : 0;
   info.residual = std::sqrt(dot(r, r)) / bnorm;
   return info;
 }

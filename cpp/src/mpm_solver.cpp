@@ -291,13 +291,21 @@ void Solver::p2g() {
 // node would otherwise conduct as if full: docs/derivations.md, "surface-node conduction").
 void Solver::p2g_heat() {
   HeatGrid& h = *heat_;
-  for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.fill, &h.q, &h.q_rate})
-    std::fill(a->begin(), a->end(), Real(0));
-  if (carries_q_) face_mc_.assign(h.q.size(), 0);
+  const int64_t nn = int64_t(h.size());
+  if (carries_q_) face_mc_.resize(h.q.size());
   if (latent_) {
-    node_m_.assign(h.size(), 0);
-    node_H_.assign(h.size(), 0);
-    node_r_.assign(h.size(), 0);
+    node_m_.resize(h.size());
+    node_H_.resize(h.size());
+    node_r_.resize(h.size());
+  }
+  // Zeroed in parallel: these passes over the dense grid were serial (issue 11 item 4d).
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < nn; ++i) {
+    h.rho_c[i] = h.T[i] = h.T_rate[i] = h.k[i] = h.ft[i] = h.tau[i] = h.fill[i] = 0;
+    for (int d = 0; d < 3; ++d) h.q[3 * i + d] = h.q_rate[3 * i + d] = 0;
+    if (carries_q_)
+      for (int d = 0; d < 3; ++d) face_mc_[3 * i + d] = 0;
+    if (latent_) node_m_[i] = node_H_[i] = node_r_[i] = 0;
   }
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
@@ -344,7 +352,9 @@ void Solver::p2g_heat() {
 // Face d of node i sits at x_i + (h/2) e_d, so its B-spline weight at X is the node weight at X - e_d/2.
 void Solver::p2g_heat_source() {
   HeatGrid& h = *heat_;
-  std::fill(h.source.begin(), h.source.end(), Real(0));
+  const int64_t nn = int64_t(h.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < nn; ++i) h.source[i] = 0;
   if (!params.viscous_heating) return;
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
   for_each_block_colored([&](uint32_t p) {
@@ -444,8 +454,17 @@ void Solver::solve_heat(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kHeat);
   p2g_heat_source();
   heat_grid_from_particles();
-  heat_T0_ = heat_->T;
-  if (carries_q_) heat_q0_ = heat_->q;
+  {
+    const int64_t nn = int64_t(heat_->size());
+    heat_T0_.resize(nn);
+    if (carries_q_) heat_q0_.resize(3 * nn);
+#pragma omp parallel for schedule(static)
+    for (int64_t i = 0; i < nn; ++i) {
+      heat_T0_[i] = heat_->T[i];
+      if (carries_q_)
+        for (int d = 0; d < 3; ++d) heat_q0_[3 * i + d] = heat_->q[3 * i + d];
+    }
+  }
   const HeatSolveInfo info = heat_->step(dt);
   if (latent_) {
     // Heat gained per unit mass, Q_i / M_i with Q_i = rho_c_i h^3 dT_i (what the grid conserves),
