@@ -31,7 +31,8 @@ def mpm_order(rho, rho_s, **options):
     return r["slope_x"], r["slope_v"], r
 
 
-@pytest.mark.parametrize("rho,rho_s", PAIRS)
+# (0.5, 0.5), the default, is also tests/test_mpm_physics.py's case: long here, to keep the suite short.
+@pytest.mark.parametrize("rho,rho_s", [pytest.param(0.5, 0.5, marks=pytest.mark.long)] + PAIRS[1:])
 @pytest.mark.parametrize("material", [None, XPP], ids=["newtonian", "xpp"])
 def test_mpm_is_second_order_in_time_for_every_rho_pair(rho, rho_s, material):
     px, pv, r = mpm_order(rho, rho_s, material=material)

@@ -127,7 +127,9 @@ class Simulation:
     # ---- state -----------------------------------------------------------------------------------
     @property
     def particles(self) -> dict[str, np.ndarray]:
-        """Numpy views of the particle arrays (valid until the particle count changes)."""
+        """Numpy views of the particle arrays, fresh on every access. A view keeps the solver alive; once
+        particles are added (emitters) it no longer follows the simulation but still reads, safely, the
+        values at the growth: read ``sim.particles`` again (docs/mpm.md, "Particle views")."""
         return {name: getattr(self.solver, name) for name in PARTICLE_ARRAYS}
 
     def by_id(self, name: str) -> np.ndarray:
