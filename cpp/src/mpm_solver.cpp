@@ -291,13 +291,21 @@ void Solver::p2g() {
 // node would otherwise conduct as if full: docs/derivations.md, "surface-node conduction").
 void Solver::p2g_heat() {
   HeatGrid& h = *heat_;
-  for (std::vector<Real>* a : {&h.rho_c, &h.T, &h.T_rate, &h.k, &h.ft, &h.tau, &h.fill, &h.q, &h.q_rate})
-    std::fill(a->begin(), a->end(), Real(0));
-  if (carries_q_) face_mc_.assign(h.q.size(), 0);
+  const int64_t nn = int64_t(h.size());
+  if (carries_q_) face_mc_.resize(h.q.size());
   if (latent_) {
-    node_m_.assign(h.size(), 0);
-    node_H_.assign(h.size(), 0);
-    node_r_.assign(h.size(), 0);
+    node_m_.resize(h.size());
+    node_H_.resize(h.size());
+    node_r_.resize(h.size());
+  }
+  // Zeroed in parallel: these passes over the dense grid were serial (issue 11 item 4d).
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < nn; ++i) {
+    h.rho_c[i] = h.T[i] = h.T_rate[i] = h.k[i] = h.ft[i] = h.tau[i] = h.fill[i] = 0;
+    for (int d = 0; d < 3; ++d) h.q[3 * i + d] = h.q_rate[3 * i + d] = 0;
+    if (carries_q_)
+      for (int d = 0; d < 3; ++d) face_mc_[3 * i + d] = 0;
+    if (latent_) node_m_[i] = node_H_[i] = node_r_[i] = 0;
   }
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
@@ -344,7 +352,9 @@ void Solver::p2g_heat() {
 // Face d of node i sits at x_i + (h/2) e_d, so its B-spline weight at X is the node weight at X - e_d/2.
 void Solver::p2g_heat_source() {
   HeatGrid& h = *heat_;
-  std::fill(h.source.begin(), h.source.end(), Real(0));
+  const int64_t nn = int64_t(h.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < nn; ++i) h.source[i] = 0;
   if (!params.viscous_heating) return;
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
   for_each_block_colored([&](uint32_t p) {
@@ -444,8 +454,17 @@ void Solver::solve_heat(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kHeat);
   p2g_heat_source();
   heat_grid_from_particles();
-  heat_T0_ = heat_->T;
-  if (carries_q_) heat_q0_ = heat_->q;
+  {
+    const int64_t nn = int64_t(heat_->size());
+    heat_T0_.resize(nn);
+    if (carries_q_) heat_q0_.resize(3 * nn);
+#pragma omp parallel for schedule(static)
+    for (int64_t i = 0; i < nn; ++i) {
+      heat_T0_[i] = heat_->T[i];
+      if (carries_q_)
+        for (int d = 0; d < 3; ++d) heat_q0_[3 * i + d] = heat_->q[3 * i + d];
+    }
+  }
   const HeatSolveInfo info = heat_->step(dt);
   if (latent_) {
     // Heat gained per unit mass, Q_i / M_i with Q_i = rho_c_i h^3 dT_i (what the grid conserves),
@@ -866,7 +885,7 @@ void Solver::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
           if (h.fixed[idx]) {
             w_fixed += w;
             H_fixed += w * enthalpy(tm, h.T[idx]);
-          } else {
+          } else if (h.active[idx]) {  // an empty node (weight 0 at the stencil's edge) has no mass
             power += w * h.rho_c[idx] * vol * h.T_rate[idx] / node_m_[idx];
             H_pic += w * node_H_[idx];
             dH += w * node_dH_[idx];
@@ -1029,7 +1048,7 @@ StepReport Solver::initialize_rates() {
             const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
             if (!latent_)
               rate += w * heat_->T_rate[idx];
-            else if (!heat_->fixed[idx])
+            else if (!heat_->fixed[idx] && heat_->active[idx])
               rate += w * heat_->rho_c[idx] * heat_->T_rate[idx] / node_m_[idx];
           }
       const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
@@ -1051,10 +1070,63 @@ StepReport Solver::initialize_rates() {
   return report;
 }
 
+namespace {
+// to = from for every array of Particles but permute()'s scratch buffers, which are not state: a
+// new array added to Particles is covered without being listed. Copy-assignment of equal-sized
+// vectors keeps their buffers, so numpy views stay valid.
+void copy_state(Particles& to, Particles& from) {
+  const auto swap_scratch = [](Particles& p, Particles& keep) {
+    p.scratch_reals_.swap(keep.scratch_reals_);
+    p.scratch_ints_.swap(keep.scratch_ints_);
+    p.scratch_ids_.swap(keep.scratch_ids_);
+  };
+  Particles keep_to, keep_from;
+  swap_scratch(to, keep_to);
+  swap_scratch(from, keep_from);
+  to = from;
+  swap_scratch(to, keep_to);
+  swap_scratch(from, keep_from);
+}
+}  // namespace
+
+// A step commits only if it succeeds. The phases write the particle arrays in place (sigma_NL and the
+// density in the stress phase, before the heat solve or G2P can fail), so the arrays are copied first
+// and copied back on failure (docs/derivations.md, "Transactional steps").
 StepReport Solver::step(Real dt) {
-  StepReport report;
   if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("time step must be positive and finite");
-  if (particles.size() == 0) return report;
+  if (particles.size() == 0) return StepReport{};
+  {
+    PhaseTimer timer(phase_seconds_, kPredict);
+    copy_state(backup_, particles);
+  }
+  const int64_t steps_before = steps;
+  StepReport report = advance(dt);
+  if (report.ok && report.max_speed > speed_limit) {
+    report.ok = false;
+    Real fastest = -1;
+    for (size_t p = 0; p < particles.size(); ++p) {
+      const Real* v = &particles.v[3 * p];
+      const Real s2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+      if (s2 > fastest) fastest = s2, report.particle = int64_t(p);
+    }
+    report.quantity = "speed " + std::to_string(report.max_speed) + " m/s (above the runaway limit " +
+                      std::to_string(speed_limit) + " m/s)";
+  }
+  if (!report.ok) {
+    // The arrays may have been reordered by the step: report the failing particle's restored index.
+    const int64_t failed_id =
+        report.particle >= 0 && size_t(report.particle) < particles.size() ? particles.id[size_t(report.particle)] : -1;
+    copy_state(particles, backup_);
+    steps = steps_before;
+    report.particle = -1;
+    for (size_t p = 0; failed_id >= 0 && p < particles.size(); ++p)
+      if (particles.id[p] == failed_id) report.particle = int64_t(p);
+  }
+  return report;
+}
+
+StepReport Solver::advance(Real dt) {
+  StepReport report;
   predict(dt);
   sort_by_block();
   if (steps % kReorderInterval == 0) {
