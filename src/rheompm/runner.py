@@ -16,7 +16,9 @@ import numpy as np
 from .checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
 from .colliders import preview_solids, surfaces_ply
 from .errors import InputError
+from .export import plan_for_scene
 from .io import DiagnosticsCSV, atomic_write, write_particles_ply, write_run_json
+from .io.frame import SYM6_COMPONENTS, frame_from_simulation
 from .scene import load_scene
 from .scene_model import model_from_scene
 from .simulation import FrameStats, Simulation, set_threads
@@ -65,6 +67,9 @@ def frame_attributes(sim: Simulation, names) -> dict[str, np.ndarray]:
         elif name == "stress_norm":
             s = p["sigma_l"] + p["sigma_nl"]
             out[name] = np.sqrt(np.sum(s[:, :3] ** 2, axis=1) + 2.0 * np.sum(s[:, 3:] ** 2, axis=1))
+        elif name in ("sigma_l", "sigma_nl", "stress"):  # six columns, name_xx ... name_yz
+            s = p["sigma_l"] + p["sigma_nl"] if name == "stress" else p[name]
+            out.update({f"{name}_{c}": s[:, k] for k, c in enumerate(SYM6_COMPONENTS)})
         else:
             raise InputError(f"output.attributes: unknown attribute {name!r}")
     out["id"] = p["id"]
@@ -83,6 +88,11 @@ class Run:
         self.preview_dir = self.out / "preview"
         self.checkpoint_dir = self.out / "checkpoints"
         self.diagnostics: DiagnosticsCSV | None = None
+        output = scene.output
+        extra_formats = [f for f in output.formats if f != "ply"]
+        # Formats beyond PLY and surfaces go through export.py, like `rheompm export`.
+        self.export = plan_for_scene(scene, self.out, extra_formats, output.surface, output.surface_smoothing) \
+            if extra_formats or output.surface else None
         self.extra_columns = EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
         # Fixed colour scale for speed previews: the fastest initial body or a fall across the domain.
         g = float(np.linalg.norm(sim.model.gravity))
@@ -111,6 +121,8 @@ class Run:
                 d.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise InputError(f"cannot create the output directory {out}: {err.strerror}; choose another --out") from None
+        if run.export:
+            run.export.prepare()
         atomic_write(out / "scene.resolved.toml", run.scene_toml)
         write_run_json(out / "run.json", command or sys.argv, used,
                        extra=dict(particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx))
@@ -140,6 +152,8 @@ class Run:
                     raise
                 print(f"rheompm: warning: {err}; trying the previous checkpoint", file=sys.stderr)
         run = cls(scene, out, sim, scene_file.read_text())
+        if run.export:
+            run.export.prepare()
         run.diagnostics = DiagnosticsCSV.resume(out / "diagnostics.csv", sim.frame, run.extra_columns)
         return run
 
@@ -160,6 +174,8 @@ class Run:
                 progress(self, stats, first, total, time.perf_counter() - wall0)
         if self.scene.output.preview:
             self.write_video()
+        if self.export:
+            self.export.finish(self._written_times(), stitch_usd=True)
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
                           self.sim.num_particles, clamped, self.scene.output.preview)
 
@@ -176,14 +192,23 @@ class Run:
         if stats.frame % output.frame_stride != 0:
             return
         p = sim.particles
-        scalars = frame_attributes(sim, output.attributes)
-        write_particles_ply(self.frames_dir / f"frame_{stats.frame:05d}.ply", p["x"],
-                            p["v"] if "v" in output.attributes else None, scalars)
+        if "ply" in output.formats:
+            scalars = frame_attributes(sim, output.attributes)
+            write_particles_ply(self.frames_dir / f"frame_{stats.frame:05d}.ply", p["x"],
+                                p["v"] if "v" in output.attributes else None, scalars)
         colliders = sim.model.colliders
         if colliders and (stats.frame == 0 or any(c.motion.moves for c in colliders)):
             atomic_write(self.frames_dir / f"colliders_{stats.frame:05d}.ply", surfaces_ply(colliders, sim.time))
+        if self.export:
+            meshes = [(c.world_surface(sim.time), c.surface_faces) for c in colliders]
+            self.export.write_frame(frame_from_simulation(sim), meshes)
+            self.export.finish(self._written_times(), stitch_usd=False)  # the .pvd lists every frame so far
         if output.preview:
             self.write_preview(stats.frame)
+
+    def _written_times(self) -> dict[int, float]:
+        """Frame -> time of the frames this run has written (diagnostics rows kept after a resume)."""
+        return {int(row["frame"]): float(row["t"]) for row in self.diagnostics.rows}
 
     def write_preview(self, frame: int) -> Path:
         from .render import render_particles

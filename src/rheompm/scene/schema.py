@@ -21,11 +21,14 @@ PositiveVec3 = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=3
 
 #: Particle attributes a frame file can hold. Writers and the integrator may add names here; scene
 #: validation accepts exactly this list.
-PARTICLE_ATTRIBUTES = ("x", "v", "pressure", "stress_norm", "J", "material", "temperature", "phase")
+PARTICLE_ATTRIBUTES = ("x", "v", "pressure", "stress_norm", "J", "material", "temperature", "phase",
+                       "sigma_l", "sigma_nl", "stress")
 #: Attributes that exist only in thermal scenes.
 THERMAL_ATTRIBUTES = ("temperature", "phase")
 #: Quantities the preview can colour by: "speed" = |v|, "height" = y, or a scalar attribute.
 PREVIEW_COLORS = ("speed", "height", "pressure", "stress_norm", "J", "material", "temperature", "phase")
+#: Files a run writes per frame besides its checkpoints (docs/outputs.md); "obj" = surfaces as OBJ.
+OUTPUT_FORMATS = ("ply", "vtk", "usd", "obj")
 VISCOSITY_FIELDS = ("model", "mu", "fv", "lambda_b", "lambda_0s", "alpha", "q", "g0")
 WALL_NAMES = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
 
@@ -403,12 +406,29 @@ class Output(Section):
     preview: bool = True
     preview_color: Literal[PREVIEW_COLORS] = "speed"
     preview_resolution: Annotated[list[Annotated[int, Field(ge=16, le=8192)]], Field(min_length=2, max_length=2)] = [800, 600]
+    formats: list[Literal[OUTPUT_FORMATS]] = ["ply"]
+    surface: bool = False
+    surface_smoothing: Annotated[int, Field(ge=0, le=200)] = 0
+
+    @field_validator("formats", mode="before")
+    @classmethod
+    def _no_bgeo(cls, formats):
+        from ..export import BGEO_REFUSAL
+
+        if isinstance(formats, list) and "bgeo" in formats:
+            raise ValueError(BGEO_REFUSAL)
+        return formats
 
     @model_validator(mode="after")
     def _no_repeated_attributes(self) -> Output:
         repeated = sorted({a for a in self.attributes if self.attributes.count(a) > 1})
         if repeated:
             raise ValueError(f"attributes listed more than once: {', '.join(repeated)}")
+        repeated = sorted({f for f in self.formats if self.formats.count(f) > 1})
+        if repeated:
+            raise ValueError(f"formats listed more than once: {', '.join(repeated)}")
+        if "obj" in self.formats and not self.surface:
+            raise ValueError('format "obj" writes the reconstructed surfaces: set surface = true as well')
         return self
 
 
