@@ -10,7 +10,7 @@ import warnings
 from . import __version__
 from .errors import RheompmError
 
-COMMANDS = ("run", "resume", "rheometer", "bench", "study")
+COMMANDS = ("run", "resume", "export", "rheometer", "bench", "study")
 
 
 def build_parser() -> argparse.ArgumentParser:

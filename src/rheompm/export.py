@@ -8,6 +8,7 @@ Layout inside a run directory (docs/outputs.md):
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import os
 import re
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ import numpy as np
 
 from .errors import InputError
 from .io.frame import ParticleFrame, frame_from_ply
+from .io.ply import read_particles_ply
 from .io.vtk import write_particles_vtu, write_pvd
 from .surface import SurfaceSettings, reconstruct_surface, write_surface
 
@@ -97,7 +99,8 @@ def check_formats(formats, where: str) -> tuple[str, ...]:
         if name == "bgeo":
             raise InputError(f"{where}: {BGEO_REFUSAL}")
         if name not in FORMATS:
-            raise InputError(f"{where}: unknown format {name!r}; choose from {', '.join(FORMATS)}")
+            choices = FORMATS[1:] if where == "--format" else FORMATS
+            raise InputError(f"{where}: unknown format {name!r}; choose from {', '.join(choices)}")
     return formats
 
 
@@ -137,15 +140,15 @@ def collider_meshes(run_dir: Path, frame: int) -> list[tuple[np.ndarray, np.ndar
     earlier = [p for f, p in files if f <= frame]
     if not earlier:
         return []
-    loaded = trimesh.load(earlier[-1], file_type="ply", process=False)
-    index = np.asarray(loaded.metadata.get("_ply_raw", {}).get("vertex", {}).get("data", {})["collider"]).reshape(-1) \
-        if "_ply_raw" in loaded.metadata else np.zeros(len(loaded.vertices), dtype=int)
+    columns = read_particles_ply(earlier[-1])  # the vertex element, with its collider index
+    vertices = np.stack([columns[axis] for axis in "xyz"], axis=1)
+    index = columns["collider"]
+    faces = np.asarray(trimesh.load(earlier[-1], file_type="ply", process=False).faces)
     meshes = []
     for k in np.unique(index):
         keep = index == k
         renumber = np.cumsum(keep) - 1
-        faces = loaded.faces[keep[loaded.faces].all(axis=1)]
-        meshes.append((np.asarray(loaded.vertices)[keep], renumber[faces]))
+        meshes.append((vertices[keep], renumber[faces[keep[faces].all(axis=1)]]))
     return meshes
 
 
@@ -199,6 +202,8 @@ def export_run(run_dir, formats, surface: bool = False, frames: str | None = Non
     if not scene_file.is_file():
         raise InputError(f"{run_dir} has no scene.resolved.toml: not a rheompm run directory")
     formats = check_formats(formats, "--format")
+    if "ply" in formats:
+        raise InputError("--format ply: the run's particle frames are PLY already; surfaces as PLY: --surface")
     surface = surface or "obj" in formats
     scene = load_scene(scene_file)
     plan = plan_for_scene(scene, run_dir, formats, surface, smoothing_iterations, decimate)
@@ -213,7 +218,9 @@ def export_run(run_dir, formats, surface: bool = False, frames: str | None = Non
             if progress:
                 progress(done, len(chosen), frame)
     else:
-        with ProcessPoolExecutor(jobs, initializer=_single_threaded_worker) as pool:
+        # spawn: forking a process whose splashsurf or OpenMP threads are running can deadlock the child.
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(jobs, mp_context=context, initializer=_single_threaded_worker) as pool:
             futures = [pool.submit(_export_one, plan, run_dir, f, times[f]) for f in chosen]
             for done, future in enumerate(as_completed(futures), 1):
                 frame = future.result()
