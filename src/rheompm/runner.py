@@ -41,6 +41,8 @@ class RunSummary:
     particles: int
     clamped: int
     previews: bool
+    formats: tuple[str, ...] = ("ply",)
+    surfaces: bool = False
 
     @property
     def particle_steps_per_s(self) -> float:
@@ -177,7 +179,8 @@ class Run:
         if self.export:
             self.export.finish(self._written_times(), stitch_usd=True)
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
-                          self.sim.num_particles, clamped, self.scene.output.preview)
+                          self.sim.num_particles, clamped, self.scene.output.preview,
+                          tuple(self.scene.output.formats), self.scene.output.surface)
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
         sim, output = self.sim, self.scene.output

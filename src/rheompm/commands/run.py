@@ -84,6 +84,9 @@ def print_summary(summary) -> None:
     print(f"rheompm: {summary.frames} frames, t = {summary.sim_time:.4f} s simulated in {summary.wall_s:.1f} s "
           f"({summary.substeps} steps, {summary.particle_steps_per_s / 1e6:.2f} M particle-steps/s, "
           f"{summary.clamped} particle moves clamped at the domain walls)")
-    previews = "preview/*.png, preview.mp4, " if summary.previews else ""
-    print(f"rheompm: files in {summary.out_dir}/ : frames/*.ply, diagnostics.csv, {previews}"
-          "checkpoints/, scene.resolved.toml, run.json")
+    files = (["frames/*.ply"] if "ply" in summary.formats else []) + \
+        (["frames/*.vtu", "particles.pvd"] if "vtk" in summary.formats else []) + \
+        (["run.usdc", "usd/"] if "usd" in summary.formats else []) + (["surfaces/"] if summary.surfaces else []) + \
+        ["diagnostics.csv"] + (["preview/*.png", "preview.mp4"] if summary.previews else []) + \
+        ["checkpoints/", "scene.resolved.toml", "run.json"]
+    print(f"rheompm: files in {summary.out_dir}/ : {', '.join(files)}")
