@@ -202,24 +202,26 @@ class Run:
         colliders = sim.model.colliders
         if colliders and (stats.frame == 0 or any(c.motion.moves for c in colliders)):
             atomic_write(self.frames_dir / f"colliders_{stats.frame:05d}.ply", surfaces_ply(colliders, sim.time))
+        surface = None
         if self.export:
             meshes = [(c.world_surface(sim.time), c.surface_faces) for c in colliders]
-            self.export.write_frame(frame_from_simulation(sim), meshes)
+            surface = self.export.write_frame(frame_from_simulation(sim), meshes)
             self.export.finish(self._written_times(), stitch_usd=False)  # the .pvd lists every frame so far
         if output.preview:
-            self.write_preview(stats.frame)
+            self.write_preview(stats.frame, surface)
 
     def _written_times(self) -> dict[int, float]:
         """Frame -> time of the frames this run has written (diagnostics rows kept after a resume)."""
         return {int(row["frame"]): float(row["t"]) for row in self.diagnostics.rows}
 
-    def write_preview(self, frame: int) -> Path:
+    def write_preview(self, frame: int, surface=None) -> Path:
+        """The frame's picture: the reconstructed surface when there is one, else the particles as splats."""
         from .render import render_particles
 
         sim, output = self.sim, self.scene.output
         p = sim.particles
         color = output.preview_color
-        vmin = vmax = None
+        vmin = vmax = categories = None
         if color == "speed":
             values, vmin, vmax = np.linalg.norm(p["v"], axis=1), 0.0, self._speed_scale
         elif color == "height":
@@ -228,8 +230,10 @@ class Run:
             values = frame_attributes(sim, [color])[color]
             if color == "material":
                 vmin, vmax = 0.0, max(1.0, len(sim.model.materials) - 1.0)
+                categories = {k: m.name for k, m in enumerate(sim.model.materials)}
             elif color == "phase":
                 vmin, vmax = 0.0, 1.0
+                categories = {0: "fluid", 1: "solid"}
             elif color == "temperature":  # fixed scale: the scene's initial and wall temperatures
                 vmin, vmax = self._temperature_scale
         lo = np.asarray(sim.model.origin)
@@ -237,7 +241,9 @@ class Run:
         solids = preview_solids(sim.model.colliders, sim.time, 0.5 * sim.model.dx) if sim.model.colliders else None
         render_particles(path, p["x"], values, lo, lo + np.asarray(sim.model.size), vmin=vmin, vmax=vmax,
                          size=tuple(output.preview_resolution), title=f"t = {sim.time:.3f} s   frame {frame}",
-                         label=COLOR_LABELS.get(color, color), solids=solids)
+                         label=COLOR_LABELS.get(color, color), solids=solids,
+                         surface=None if surface is None else (surface.vertices, surface.triangles),
+                         categories=categories)
         return path
 
     def write_video(self) -> Path | None:

@@ -81,8 +81,10 @@ def _box_blur(image: np.ndarray, radius: int, axis: int) -> np.ndarray:
 
 def _splat(camera: Camera, positions, radius_world, width, height):
     """Z-buffered discs: the index of the nearest particle per pixel (-1 for none), and the pixel's
-    offset from that particle's centre in units of its on-screen radius (for sphere normals)."""
+    offset from that particle's centre in units of its on-screen radius (for sphere normals).
+    ``radius_world``: one radius, or one per point."""
     u, v, depth = camera.project(positions)
+    radius_world = np.broadcast_to(np.asarray(radius_world, dtype=float), (len(positions),))
     radius_px = np.clip(camera.focal * radius_world / np.maximum(depth, 1e-12), 0.5, _MAX_SPLAT_RADIUS_PX)
     visible = np.flatnonzero((depth > 0) & (u > -radius_px) & (u < width + radius_px)
                              & (v > -radius_px) & (v < height + radius_px))
@@ -90,12 +92,12 @@ def _splat(camera: Camera, positions, radius_world, width, height):
     # np.minimum.at resolves visibility and remembers who won.
     index_bits = max(1, int(len(positions)).bit_length())
     depth_levels = (1 << (62 - index_bits)) - 1
-    near, far = (depth[visible].min(), depth[visible].max() + radius_world) if len(visible) else (0.0, 1.0)
+    near, far = (depth[visible].min(), depth[visible].max() + radius_world.max()) if len(visible) else (0.0, 1.0)
     zbuffer = np.full(width * height, np.iinfo(np.int64).max, dtype=np.int64)
     reach = np.ceil(radius_px[visible]).astype(int)
     for extent in np.unique(reach):
         group = visible[reach == extent]
-        gu, gv, g_radius, g_depth = u[group], v[group], radius_px[group], depth[group]
+        gu, gv, g_radius, g_depth, g_world = u[group], v[group], radius_px[group], depth[group], radius_world[group]
         cu, cv = np.floor(gu).astype(np.int64), np.floor(gv).astype(np.int64)
         for oy in range(-extent, extent + 1):
             for ox in range(-extent, extent + 1):
@@ -106,7 +108,7 @@ def _splat(camera: Camera, positions, radius_world, width, height):
                 if ox or oy:
                     keep &= q <= 1
                 q = q[keep]
-                surface = g_depth[keep] - radius_world * np.sqrt(np.clip(1 - q, 0, 1))
+                surface = g_depth[keep] - g_world[keep] * np.sqrt(np.clip(1 - q, 0, 1))
                 level = ((surface - near) * (depth_levels / (far - near + 1e-30))).astype(np.int64)
                 np.minimum.at(zbuffer, py[keep] * width + px[keep], (level << index_bits) | group[keep])
     covered = zbuffer != np.iinfo(np.int64).max
@@ -115,15 +117,19 @@ def _splat(camera: Camera, positions, radius_world, width, height):
     pixel_v = np.arange(width * height) // width + 0.5
     w = np.maximum(winner, 0)
     offset = np.stack([(pixel_u - u[w]) / radius_px[w], (pixel_v - v[w]) / radius_px[w]], axis=-1)
-    surface_depth = np.where(covered, depth[w] - radius_world, np.inf)
+    surface_depth = np.where(covered, depth[w] - radius_world[w], np.inf)
     return winner.reshape(height, width), offset.reshape(height, width, 2), surface_depth.reshape(height, width)
 
 
-def _shade(camera: Camera, base: np.ndarray, offset: np.ndarray) -> np.ndarray:
-    """Blinn-Phong on the sphere each disc stands for."""
+def _sphere_normals(camera: Camera, offset: np.ndarray) -> np.ndarray:
+    """The normal of the sphere each disc stands for, at each pixel's offset from the disc's centre."""
     nx, ny = offset[..., 0], -offset[..., 1]
     nz = np.sqrt(np.clip(1 - nx * nx - ny * ny, 0, 1))
-    normal = nx[..., None] * camera.right + ny[..., None] * camera.up - nz[..., None] * camera.forward
+    return nx[..., None] * camera.right + ny[..., None] * camera.up - nz[..., None] * camera.forward
+
+
+def _shade(camera: Camera, base: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Blinn-Phong with one light and unit normals."""
     diffuse = np.clip(normal @ _LIGHT, 0, 1)
     halfway = _LIGHT - camera.forward
     specular = np.clip(normal @ (halfway / np.linalg.norm(halfway)), 0, 1) ** 40
@@ -159,12 +165,31 @@ def _visible_solid_points(camera: Camera, solids) -> np.ndarray:
     return np.concatenate(kept)
 
 
+def _surface_points(surface, positions, values):
+    """Vertices of a reconstructed surface as splats: their radius (0.8 x the mean edge, so neighbours
+    overlap and the surface reads closed), area-weighted vertex normals, and the value of the nearest
+    particle (so categorical fields stay categories)."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    vertices, triangles = surface
+    mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(triangles), process=False)
+    if len(mesh.faces) == 0:
+        return np.zeros((0, 3)), 0.0, np.zeros((0, 3)), np.zeros(0)
+    radius = 0.8 * float(mesh.edges_unique_length.mean())
+    nearest = cKDTree(positions).query(mesh.vertices)[1] if len(positions) else np.zeros(len(mesh.vertices), int)
+    vertex_values = values[nearest] if len(values) else np.zeros(len(mesh.vertices))
+    return np.asarray(mesh.vertices), radius, np.asarray(mesh.vertex_normals), vertex_values
+
+
 def render_image(positions, values, domain_lo, domain_hi, colormap="viridis", vmin=None, vmax=None,
-                 size=(800, 600), particle_radius=None, solids=None) -> np.ndarray:
+                 size=(800, 600), particle_radius=None, solids=None, surface=None) -> np.ndarray:
     """The shaded picture as an (height, width, 3) float array in [0, 1], without colour bar.
 
     ``solids``: (points, cut_centre) per collider, surface points drawn in grey; cut_centre (or None)
-    removes the points nearer the camera than it (a cut-away of containers)."""
+    removes the points nearer the camera than it (a cut-away of containers). ``surface``: (vertices,
+    triangles) of the liquid's reconstructed surface, drawn lit with its own normals instead of the
+    particles, coloured by the nearest particle's value."""
     import matplotlib
 
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
@@ -179,18 +204,30 @@ def render_image(positions, values, domain_lo, domain_hi, colormap="viridis", vm
     radius = particle_radius if particle_radius is not None else _auto_particle_radius(positions, lo, hi)
 
     image = _background(width, height)
-    floor_colour, coverage, floor_depth = _floor(camera, lo, hi, width, height, positions)
+    shadow_casters = positions if surface is None or len(positions) else np.asarray(surface[0], float)
+    floor_colour, coverage, floor_depth = _floor(camera, lo, hi, width, height, shadow_casters)
     image = image * (1 - coverage[..., None]) + floor_colour * coverage[..., None]
 
     particle_depth = np.full((height, width), np.inf)
     solid_points = _visible_solid_points(camera, solids)
-    if len(positions) or len(solid_points):
-        everything = np.concatenate([positions, solid_points])
-        winner, offset, particle_depth = _splat(camera, everything, radius, width, height)
-        low, high = _value_range(values, vmin, vmax) if len(values) else (0.0, 1.0)
-        colours = matplotlib.colormaps[colormap](np.clip((values - low) / (high - low), 0, 1))[:, :3]
+    low, high = _value_range(values, vmin, vmax) if len(values) else (0.0, 1.0)
+    if surface is not None and len(surface[1]) == 0:  # nothing reconstructed (too few particles): splats
+        surface = None
+    if surface is not None:
+        points, point_radius, normals, point_values = _surface_points(surface, positions, values)
+    else:
+        points, point_radius, normals, point_values = positions, radius, None, values
+    if len(points) or len(solid_points):
+        everything = np.concatenate([points, solid_points])
+        radii = np.concatenate([np.full(len(points), point_radius), np.full(len(solid_points), radius)])
+        winner, offset, particle_depth = _splat(camera, everything, radii, width, height)
+        colours = matplotlib.colormaps[colormap](np.clip((point_values - low) / (high - low), 0, 1))[:, :3]
         colours = np.concatenate([colours.reshape(-1, 3), np.broadcast_to(_SOLID_COLOR, solid_points.shape)])
-        shaded = _shade(camera, colours[np.maximum(winner, 0)], offset)
+        normal = _sphere_normals(camera, offset)
+        if normals is not None:  # surface vertices carry their own normals; solids stay spheres
+            on_surface = (winner >= 0) & (winner < len(points))
+            normal[on_surface] = normals[winner[on_surface]]
+        shaded = _shade(camera, colours[np.maximum(winner, 0)], normal)
         front = (winner >= 0) & (particle_depth < floor_depth)
         image[front] = shaded[front]
     edge_depth = _edges(camera, lo, hi, width, height)
@@ -208,17 +245,21 @@ def _value_range(values, vmin, vmax) -> tuple[float, float]:
 
 
 def render_particles(path_png, positions, values, domain_lo, domain_hi, colormap="viridis", vmin=None,
-                     vmax=None, size=(800, 600), title=None, label=None, particle_radius=None, solids=None) -> None:
+                     vmax=None, size=(800, 600), title=None, label=None, particle_radius=None, solids=None,
+                     surface=None, categories=None) -> None:
     """Render particles coloured by ``values`` to a PNG of exactly ``size`` = (width, height) pixels,
     with a colour bar (captioned ``label``) and an optional ``title``; written atomically.
 
-    ``particle_radius`` [m] defaults to 0.7 x the mean particle spacing; ``solids`` as in render_image."""
+    ``particle_radius`` [m] defaults to 0.7 x the mean particle spacing; ``solids`` and ``surface`` as in
+    render_image. ``categories`` ({value: name}) marks ``values`` as labels (material, phase): a legend
+    with one swatch per category replaces the colour bar."""
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
 
     width, height = size
-    image = render_image(positions, values, domain_lo, domain_hi, colormap, vmin, vmax, size, particle_radius, solids)
+    image = render_image(positions, values, domain_lo, domain_hi, colormap, vmin, vmax, size, particle_radius,
+                         solids, surface)
     values = np.asarray(values, dtype=float).reshape(-1)
     low, high = _value_range(values, vmin, vmax) if len(values) else (0.0, 1.0)
 
@@ -227,17 +268,33 @@ def render_particles(path_png, positions, values, domain_lo, domain_hi, colormap
     axes = figure.add_axes((0, 0, 1, 1))
     axes.imshow(image, interpolation="nearest", aspect="auto")
     axes.set_axis_off()
-    bar_axes = figure.add_axes((1 - 60 / width, 0.25, 14 / width, 0.5))
-    bar = figure.colorbar(ScalarMappable(norm=Normalize(low, high), cmap=colormap), cax=bar_axes)
-    bar.outline.set_edgecolor((1, 1, 1, 0.4))
-    bar_axes.tick_params(colors="white", labelsize=8, length=3)
-    bar_axes.yaxis.set_ticks_position("left")
-    if label:
-        bar.set_label(label, color="white", fontsize=9)
-        bar_axes.yaxis.set_label_position("left")
+    if categories:
+        _legend(figure, axes, categories, colormap, low, high, label)
+    else:
+        bar_axes = figure.add_axes((1 - 60 / width, 0.25, 14 / width, 0.5))
+        bar = figure.colorbar(ScalarMappable(norm=Normalize(low, high), cmap=colormap), cax=bar_axes)
+        bar.outline.set_edgecolor((1, 1, 1, 0.4))
+        bar_axes.tick_params(colors="white", labelsize=8, length=3)
+        bar_axes.yaxis.set_ticks_position("left")
+        if label:
+            bar.set_label(label, color="white", fontsize=9)
+            bar_axes.yaxis.set_label_position("left")
     if title:
         figure.text(12 / width, 1 - 12 / height, title, color="white", fontsize=11, va="top", ha="left")
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=dpi)
     atomic_write(path_png, buffer.getvalue())
 
+
+
+def _legend(figure, axes, categories, colormap, low, high, label) -> None:
+    """One swatch per category, in the colour render_image gives that value."""
+    import matplotlib
+    from matplotlib.patches import Patch
+
+    cmap = matplotlib.colormaps[colormap]
+    handles = [Patch(facecolor=cmap(float(np.clip((value - low) / (high - low), 0, 1))), edgecolor="white",
+                     label=str(name)) for value, name in sorted(categories.items())]
+    legend = axes.legend(handles=handles, loc="upper right", title=label, fontsize=9, title_fontsize=9,
+                         frameon=True, facecolor=(0, 0, 0, 0.4), edgecolor=(1, 1, 1, 0.4), labelcolor="white")
+    legend.get_title().set_color("white")
