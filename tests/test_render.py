@@ -106,3 +106,57 @@ def test_mp4_errors_are_clear(tmp_path):
         write_mp4([small, large], tmp_path / "x.mp4", fps=10)
     assert not (tmp_path / "x.mp4").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_reconstructed_surface_is_drawn_closed_and_lit_from_above():
+    """A sphere's surface mesh: its silhouette has no holes (every pixel inside the projected disc is
+    drawn), and its upper half, facing the light, is brighter than its lower half."""
+    import trimesh
+
+    from rheompm.render.camera import Camera
+
+    centre, r = np.array([0.5, 0.5, 0.5]), 0.2
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=r)
+    sphere.apply_translation(centre)
+    particles = np.random.default_rng(0).uniform(-r / 4, r / 4, (500, 3)) + centre  # well inside
+    size = (200, 150)
+    image = render_image(particles, np.zeros(500), LO, HI, colormap="gray", vmin=-1, vmax=0, size=size,
+                         surface=(sphere.vertices, sphere.faces))
+    camera = Camera.framing(LO, HI, *size)
+    u, v, depth = camera.project(centre[None])
+    radius_px = camera.focal * r / depth[0]
+    rows, cols = np.mgrid[0:size[1], 0:size[0]]
+    inside = (cols + 0.5 - u[0]) ** 2 + (rows + 0.5 - v[0]) ** 2 < (0.8 * radius_px) ** 2
+    white = np.all(image > 0.25, axis=-1) & (np.ptp(image, axis=-1) < 1e-6)  # the sphere is grey-white
+    assert white[inside].all()
+    brightness = image.mean(axis=-1)
+    upper, lower = inside & (rows < v[0]), inside & (rows > v[0])
+    assert brightness[upper].mean() > brightness[lower].mean() + 0.1
+    splats = render_image(particles, np.zeros(500), LO, HI, colormap="gray", vmin=-1, vmax=0, size=size)
+    drawn_splats = np.all(splats > 0.25, axis=-1) & (np.ptp(splats, axis=-1) < 1e-6)
+    assert drawn_splats[inside].mean() < 0.7  # the surface, not the particles, was drawn
+
+
+def test_categorical_fields_get_a_legend_not_a_colour_bar(tmp_path):
+    positions = np.concatenate([cluster([0.3, 0.3, 0.5]), cluster([0.7, 0.3, 0.5], seed=1)])
+    values = np.r_[np.zeros(2000), np.ones(2000)]
+    size = (400, 300)
+    bar, legend = tmp_path / "bar.png", tmp_path / "legend.png"
+    render_particles(bar, positions, values, LO, HI, size=size, label="material")
+    render_particles(legend, positions, values, LO, HI, size=size, label="material",
+                     categories={0: "water", 1: "honey"})
+
+    def pixels(path):
+        with Image.open(path) as image:
+            return np.asarray(image.convert("RGB")).astype(float) / 255
+
+    def has_colour(region, rgb):
+        return np.any(np.all(np.abs(region - np.asarray(rgb)) < 0.02, axis=-1))
+
+    strip = (slice(int(0.3 * size[1]), int(0.7 * size[1])), slice(size[0] - 58, size[0] - 48))
+    mid = matplotlib.colormaps["viridis"](0.5)[:3]  # only a colour bar shows the middle of the scale
+    assert has_colour(pixels(bar)[strip], mid)
+    assert not has_colour(pixels(legend)[strip], mid)
+    corner = pixels(legend)[: size[1] // 3, size[0] // 2:]
+    for value in (0.0, 1.0):
+        assert has_colour(corner, matplotlib.colormaps["viridis"](value)[:3])
