@@ -1,4 +1,4 @@
-"""Liquid surfaces reconstructed from particles with splashsurf (pysplashsurf, the ``export`` extra):
+"""Liquid surfaces reconstructed from particles with splashsurf (pysplashsurf, a dependency):
 an SPH colour field of the particles, contoured by marching cubes into a closed triangle mesh.
 
 Parameters follow from the particle spacing s = dx / (particles per cell)^(1/3): a particle radius of s/2
@@ -43,8 +43,8 @@ def require_pysplashsurf():
     try:
         import pysplashsurf
     except ImportError:
-        raise InputError('surfaces need pysplashsurf, which is in the export extra: pip install "rheompm[export]" '
-                         '(or, in a source checkout, pip install ".[export]")') from None
+        raise InputError("surfaces need pysplashsurf, a dependency of rheompm that is missing here: "
+                         "pip install pysplashsurf (or reinstall rheompm)") from None
     return pysplashsurf
 
 
