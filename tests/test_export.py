@@ -279,3 +279,14 @@ def test_scene_output_formats_are_validated(tmp_path, output, message):
     (tmp_path / "scene.toml").write_text(text)
     with pytest.raises(InputError, match=message):
         load_scene(tmp_path / "scene.toml")
+
+
+def test_a_run_asking_for_usd_without_usd_core_stops_before_writing(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pxr", None)
+    (tmp_path / "scene.toml").write_text(textwrap.dedent(SCENE))
+    assert main(["run", str(tmp_path / "scene.toml"), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert 'pip install "rheompm[export]"' in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()

@@ -53,14 +53,18 @@ class ExportPlan:
     def surface_path(self, frame: int, kind: str) -> Path:
         return self.out / "surfaces" / f"surface_{frame:05d}.{kind}"
 
-    def prepare(self) -> None:
-        """Check that the libraries are installed (before any work) and create the folders."""
+    def check_libraries(self) -> None:
+        """InputError naming what to install, before anything is written."""
         if "usd" in self.formats:
             from .io.usd import require_pxr
             require_pxr()
         if self.surfaces:
             from .surface import require_pysplashsurf
             require_pysplashsurf()
+
+    def prepare(self) -> None:
+        """Check the libraries and create the folders."""
+        self.check_libraries()
         folders = [self.out / "frames"] + ([self.out / "usd"] if "usd" in self.formats else []) + \
             ([self.out / "surfaces"] if self.surfaces else [])
         for folder in folders:

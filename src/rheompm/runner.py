@@ -118,6 +118,8 @@ class Run:
         used = set_threads(threads)
         sim = Simulation.from_model(model_from_scene(scene))
         run = cls(scene, out, sim, scene.resolved_toml())
+        if run.export:
+            run.export.check_libraries()
         try:
             for d in (run.frames_dir, run.checkpoint_dir) + ((run.preview_dir,) if scene.output.preview else ()):
                 d.mkdir(parents=True, exist_ok=True)

@@ -18,24 +18,23 @@ from .finite import require_finite
 from .frame import ParticleFrame
 
 
-def _stored(name: str, values: np.ndarray) -> np.ndarray:
+def _stored(values: np.ndarray) -> np.ndarray:
     values = np.asarray(values)
     if values.dtype.kind in "biu":
         return values.astype(np.int32, copy=False)
     with np.errstate(over="ignore"):  # overflow becomes inf, which require_finite reports
-        stored = values.astype(np.float32, copy=False)
-    return stored
+        return values.astype(np.float32, copy=False)
 
 
 def write_particles_vtu(path: str | os.PathLike, frame: ParticleFrame) -> None:
     """Write one frame atomically; SimulationError names the first non-finite value instead."""
     import meshio
 
-    positions = _stored("position", frame.positions)
+    positions = _stored(frame.positions)
     require_finite("position", positions, where=f"refusing to write {path}")
     point_data = {}
     for name, values in frame.arrays.items():
-        stored = _stored(name, values)
+        stored = _stored(values)
         require_finite(name, stored, where=f"refusing to write {path}")
         point_data[name] = stored
     count = len(positions)
