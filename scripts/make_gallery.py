@@ -1,5 +1,5 @@
 """Renders docs/gallery.md: one preview of every shipped scene at its default resolution, at a moment
-that shows what the scene is about. Each scene is run from t = 0 up to that frame (the time is listed
+that shows what the scene is about, drawn as the reconstructed liquid surface. Each scene is run from t = 0 up to that frame (the time is listed
 with the picture), so the pictures are what `rheompm run NAME` produces.
 
     python3 scripts/make_gallery.py [--only NAME ...] [--threads N]
@@ -18,6 +18,7 @@ from rheompm.errors import RheompmError
 from rheompm.runner import Run
 from rheompm.scene import load_scene
 from rheompm.scene_library import resolve_scene, shipped_scenes
+from rheompm.surface import SurfaceSettings, reconstruct_surface
 
 ROOT = Path(__file__).resolve().parents[1]
 PICTURES = ROOT / "docs" / "gallery"
@@ -45,7 +46,9 @@ def picture(name: str, work: Path, threads: int | None) -> tuple[float, float, s
     run.run_to(frame)
     run.preview_dir.mkdir(parents=True, exist_ok=True)
     PICTURES.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run.write_preview(frame), PICTURES / f"{name}.png")
+    # The liquid's reconstructed surface, as `[output] surface = true` would draw it (docs/outputs.md).
+    surface = reconstruct_surface(run.sim.particles["x"], SurfaceSettings.for_scene(scene))
+    shutil.copyfile(run.write_preview(frame, surface), PICTURES / f"{name}.png")
     return frame / scene.time.fps, time.perf_counter() - t0, first_paragraph(scene_path)
 
 

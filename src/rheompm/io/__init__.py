@@ -1,4 +1,4 @@
-"""Output writers: particle frames (ply.py), diagnostics CSV, run.json; all writes are atomic (atomic.py)."""
+"""Output writers: particle frames (ply.py; frame.py the arrays every format shares, vtk.py, usd.py), diagnostics CSV, run.json; all writes are atomic (atomic.py)."""
 from .atomic import atomic_open, atomic_path, atomic_write
 from .diagnostics import COLUMNS as DIAGNOSTICS_COLUMNS
 from .diagnostics import DiagnosticsCSV
