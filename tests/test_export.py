@@ -290,3 +290,19 @@ def test_a_run_asking_for_usd_without_usd_core_stops_before_writing(tmp_path, mo
     err = capsys.readouterr().err
     assert 'pip install "rheompm[export]"' in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_resumed_run_lists_every_frame_in_the_series_and_the_stage(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    text = textwrap.dedent(SCENE).replace("surface = true\n", "")
+    (tmp_path / "scene.toml").write_text(text)
+    out = tmp_path / "out"
+    assert main(["run", str(tmp_path / "scene.toml"), "--out", str(out), "--frames", "1", "--quiet"]) == 0
+    assert (out / "particles.pvd").read_text().count("<DataSet") == 2
+    assert main(["resume", str(out), "--quiet"]) == 0
+    assert (out / "particles.pvd").read_text().count("<DataSet") == 3
+    stage = Usd.Stage.Open(str(out / "run.usdc"))
+    points = UsdGeom.Points(stage.GetPrimAtPath("/World/particles"))
+    assert points.GetPointsAttr().GetTimeSamples() == [0.0, 1.0, 2.0]
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0.0, 2.0)

@@ -1,7 +1,8 @@
 """Running a scene into an output directory: frames, diagnostics, previews, checkpoints, resume.
 
 Layout of DIR (docs/outputs.md): frames/frame_NNNNN.ply, diagnostics.csv, scene.resolved.toml,
-run.json, preview/frame_NNNNN.png, preview.mp4, checkpoints/checkpoint_NNNNN.npz.
+run.json, preview/frame_NNNNN.png, preview.mp4, checkpoints/checkpoint_NNNNN.npz; with output.formats
+and output.surface also the files of export.py (VTK, USD, surfaces).
 """
 from __future__ import annotations
 
