@@ -12,7 +12,7 @@ from rheompm.sampling import sample_body
 from rheompm.scene import load_scene, scene_from_dict
 from rheompm.simulation import Simulation
 
-BUNNY = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "bunny.obj"
+BUNNY = Path(__file__).resolve().parents[1] / "scenes" / "meshes" / "stanford_bunny.obj"
 
 
 def scene_data(body: dict, size=(1.0, 1.0, 1.0), cells=20) -> dict:
@@ -49,7 +49,6 @@ def test_winding_number_is_one_inside_zero_outside_and_fast_matches_exact():
     assert np.allclose(flipped, -1.0, atol=1e-9)
 
 
-@pytest.mark.skipif(not BUNNY.is_file(), reason="the Stanford bunny (../shared/data/bunny.obj) is absent")
 def test_bunny_sampled_volume_matches_mesh_volume():
     scale = 4.0  # 0.155 m -> 0.62 m
     body = scene_from_dict(scene_data({"path": str(BUNNY), "scale": scale})).bodies[0]
