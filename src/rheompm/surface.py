@@ -3,8 +3,10 @@ an SPH colour field of the particles, contoured by marching cubes into a closed 
 
 Parameters follow from the particle spacing s = dx / (particles per cell)^(1/3): a particle radius of s/2
 (so (2r)^3 is a particle's volume), a smoothing length of 2 r and marching cubes of 0.75 r, with
-splashsurf's iso-value 0.6. On a resting block this keeps the enclosed volume within 1 % of the
-particles' volume (tests/test_surface.py); smoothing shrinks it a little (about 2.5 % for 25 iterations)."""
+splashsurf's iso-value 0.6. The enclosed volume of a resting lattice block comes out 1.5 % below the
+particles' volume at 960 particles and 0.2-0.6 % below from 8 000 to 216 000 (tests/test_export.py,
+benchmarks/output_formats.py); smoothing shrinks it further (10 passes with decimation: 4.4 % below at
+960 particles), so it is off by default."""
 from __future__ import annotations
 
 from dataclasses import dataclass
