@@ -1,7 +1,8 @@
 """Running a scene into an output directory: frames, diagnostics, previews, checkpoints, resume.
 
 Layout of DIR (docs/outputs.md): frames/frame_NNNNN.ply, diagnostics.csv, scene.resolved.toml,
-run.json, preview/frame_NNNNN.png, preview.mp4, checkpoints/checkpoint_NNNNN.npz.
+run.json, preview/frame_NNNNN.png, preview.mp4, checkpoints/checkpoint_NNNNN.npz; with output.formats
+and output.surface also the files of export.py (VTK, USD, surfaces).
 """
 from __future__ import annotations
 
@@ -16,7 +17,9 @@ import numpy as np
 from .checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
 from .colliders import preview_solids, surfaces_ply
 from .errors import InputError
+from .export import plan_for_scene
 from .io import DiagnosticsCSV, atomic_write, write_particles_ply, write_run_json
+from .io.frame import SYM6_COMPONENTS, frame_from_simulation
 from .scene import load_scene
 from .scene_model import model_from_scene
 from .simulation import FrameStats, Simulation, set_threads
@@ -40,6 +43,8 @@ class RunSummary:
     clamped: int
     previews: bool
     retries: int = 0  # failed steps retried at half the step size
+    formats: tuple[str, ...] = ("ply",)
+    surfaces: bool = False
 
     @property
     def particle_steps_per_s(self) -> float:
@@ -66,6 +71,9 @@ def frame_attributes(sim: Simulation, names) -> dict[str, np.ndarray]:
         elif name == "stress_norm":
             s = p["sigma_l"] + p["sigma_nl"]
             out[name] = np.sqrt(np.sum(s[:, :3] ** 2, axis=1) + 2.0 * np.sum(s[:, 3:] ** 2, axis=1))
+        elif name in ("sigma_l", "sigma_nl", "stress"):  # six columns, name_xx ... name_yz
+            s = p["sigma_l"] + p["sigma_nl"] if name == "stress" else p[name]
+            out.update({f"{name}_{c}": s[:, k] for k, c in enumerate(SYM6_COMPONENTS)})
         else:
             raise InputError(f"output.attributes: unknown attribute {name!r}")
     out["id"] = p["id"]
@@ -84,6 +92,11 @@ class Run:
         self.preview_dir = self.out / "preview"
         self.checkpoint_dir = self.out / "checkpoints"
         self.diagnostics: DiagnosticsCSV | None = None
+        output = scene.output
+        extra_formats = [f for f in output.formats if f != "ply"]
+        # Formats beyond PLY and surfaces go through export.py, like `rheompm export`.
+        self.export = plan_for_scene(scene, self.out, extra_formats, output.surface, output.surface_smoothing) \
+            if extra_formats or output.surface else None
         self.extra_columns = EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
         # Fixed colour scale for speed previews: the fastest initial body or a fall across the domain.
         g = float(np.linalg.norm(sim.model.gravity))
@@ -107,11 +120,15 @@ class Run:
         used = set_threads(threads)
         sim = Simulation.from_model(model_from_scene(scene))
         run = cls(scene, out, sim, scene.resolved_toml())
+        if run.export:
+            run.export.check_libraries()
         try:
             for d in (run.frames_dir, run.checkpoint_dir) + ((run.preview_dir,) if scene.output.preview else ()):
                 d.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise InputError(f"cannot create the output directory {out}: {err.strerror}; choose another --out") from None
+        if run.export:
+            run.export.prepare()
         atomic_write(out / "scene.resolved.toml", run.scene_toml)
         write_run_json(out / "run.json", command or sys.argv, used,
                        extra=dict(particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx))
@@ -141,6 +158,8 @@ class Run:
                     raise
                 print(f"rheompm: warning: {err}; trying the previous checkpoint", file=sys.stderr)
         run = cls(scene, out, sim, scene_file.read_text())
+        if run.export:
+            run.export.prepare()
         run.diagnostics = DiagnosticsCSV.resume(out / "diagnostics.csv", sim.frame, run.extra_columns)
         return run
 
@@ -162,8 +181,11 @@ class Run:
                 progress(self, stats, first, total, time.perf_counter() - wall0)
         if self.scene.output.preview:
             self.write_video()
+        if self.export:
+            self.export.finish(self._written_times(), stitch_usd=True)
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
-                          self.sim.num_particles, clamped, self.scene.output.preview, retries)
+                          self.sim.num_particles, clamped, self.scene.output.preview, retries,
+                          tuple(self.scene.output.formats), self.scene.output.surface)
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
         sim, output = self.sim, self.scene.output
@@ -178,22 +200,33 @@ class Run:
         if stats.frame % output.frame_stride != 0:
             return
         p = sim.particles
-        scalars = frame_attributes(sim, output.attributes)
-        write_particles_ply(self.frames_dir / f"frame_{stats.frame:05d}.ply", p["x"],
-                            p["v"] if "v" in output.attributes else None, scalars)
+        if "ply" in output.formats:
+            scalars = frame_attributes(sim, output.attributes)
+            write_particles_ply(self.frames_dir / f"frame_{stats.frame:05d}.ply", p["x"],
+                                p["v"] if "v" in output.attributes else None, scalars)
         colliders = sim.model.colliders
         if colliders and (stats.frame == 0 or any(c.motion.moves for c in colliders)):
             atomic_write(self.frames_dir / f"colliders_{stats.frame:05d}.ply", surfaces_ply(colliders, sim.time))
+        surface = None
+        if self.export:
+            meshes = [(c.world_surface(sim.time), c.surface_faces) for c in colliders]
+            surface = self.export.write_frame(frame_from_simulation(sim), meshes)
+            self.export.finish(self._written_times(), stitch_usd=False)  # the .pvd lists every frame so far
         if output.preview:
-            self.write_preview(stats.frame)
+            self.write_preview(stats.frame, surface)
 
-    def write_preview(self, frame: int) -> Path:
+    def _written_times(self) -> dict[int, float]:
+        """Frame -> time of the frames this run has written (diagnostics rows kept after a resume)."""
+        return {int(row["frame"]): float(row["t"]) for row in self.diagnostics.rows}
+
+    def write_preview(self, frame: int, surface=None) -> Path:
+        """The frame's picture: the reconstructed surface when there is one, else the particles as splats."""
         from .render import render_particles
 
         sim, output = self.sim, self.scene.output
         p = sim.particles
         color = output.preview_color
-        vmin = vmax = None
+        vmin = vmax = categories = None
         if color == "speed":
             values, vmin, vmax = np.linalg.norm(p["v"], axis=1), 0.0, self._speed_scale
         elif color == "height":
@@ -202,8 +235,10 @@ class Run:
             values = frame_attributes(sim, [color])[color]
             if color == "material":
                 vmin, vmax = 0.0, max(1.0, len(sim.model.materials) - 1.0)
+                categories = {k: m.name for k, m in enumerate(sim.model.materials)}
             elif color == "phase":
                 vmin, vmax = 0.0, 1.0
+                categories = {0: "fluid", 1: "solid"}
             elif color == "temperature":  # fixed scale: the scene's initial and wall temperatures
                 vmin, vmax = self._temperature_scale
         lo = np.asarray(sim.model.origin)
@@ -211,7 +246,9 @@ class Run:
         solids = preview_solids(sim.model.colliders, sim.time, 0.5 * sim.model.dx) if sim.model.colliders else None
         render_particles(path, p["x"], values, lo, lo + np.asarray(sim.model.size), vmin=vmin, vmax=vmax,
                          size=tuple(output.preview_resolution), title=f"t = {sim.time:.3f} s   frame {frame}",
-                         label=COLOR_LABELS.get(color, color), solids=solids)
+                         label=COLOR_LABELS.get(color, color), solids=solids,
+                         surface=None if surface is None else (surface.vertices, surface.triangles),
+                         categories=categories)
         return path
 
     def write_video(self) -> Path | None:
