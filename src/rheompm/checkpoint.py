@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -62,8 +63,8 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
             views = sim.particles
             for name in PARTICLE_ARRAYS:
                 views[name][...] = 0 if meta["format"] < ADDED_IN.get(name, 1) else data[name]
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        raise InputError(f"cannot read checkpoint {path}: {err}") from None
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        raise InputError(f"cannot read checkpoint {path}: damaged or truncated ({err})") from None
     sim.frame = int(meta["frame"])
     sim.time = float(meta["time"])
     sim.solver.steps = int(meta["steps"])

@@ -1,14 +1,18 @@
 """The ``rheompm`` console command. Each subcommand lives in rheompm/commands/<name>.py and provides
-``register(subparsers)``, which adds its parser and sets ``func`` to a callable returning an exit code."""
+``register(subparsers)``, which adds its parser and sets ``func`` to a callable returning an exit code.
+
+Exit codes (rheompm.errors, docs/outputs.md): 0 done, 2 bad input, 3 numerical failure, 4 I/O error,
+130 interrupted by SIGINT or SIGTERM; 1 only for an unexpected error (a bug, printed with its traceback)."""
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 import warnings
 
 from . import __version__
-from .errors import RheompmError
+from .errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_IO, Interrupted, RheompmError
 
 COMMANDS = ("run", "resume", "rheometer", "bench", "study")
 
@@ -29,6 +33,22 @@ def _format_warning(message, category, filename, lineno, line=None) -> str:
     return f"rheompm: warning: {message}\n"
 
 
+def _on_signal(signum, frame) -> None:
+    # Later signals are ignored: the first one's clean stop (lock release, message) must finish.
+    for name in ("SIGINT", "SIGTERM"):
+        signal.signal(getattr(signal, name), signal.SIG_IGN)
+    raise Interrupted(signal.Signals(signum).name)
+
+
+def install_signal_handlers() -> None:
+    """SIGINT and SIGTERM raise Interrupted in the main thread (between two steps of the core); a
+    file-size limit makes writes fail with EFBIG (an OSError naming the file) instead of killing us."""
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
 def main(argv: list[str] | None = None) -> int:
     warnings.formatwarning = _format_warning
     parser = build_parser()
@@ -36,14 +56,26 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    prefix = f"rheompm {args.command}"
+    install_signal_handlers()
     try:
         return int(args.func(args) or 0)
     except RheompmError as err:
-        print(f"rheompm {args.command}: error: {err}", file=sys.stderr)
+        print(f"{prefix}: error: {err}", file=sys.stderr)
         return err.exit_code
-    except KeyboardInterrupt:
-        print("rheompm: interrupted", file=sys.stderr)
-        return 130
+    except MemoryError:
+        print(f"{prefix}: error: out of memory. Use a coarser grid (--grid N), fewer particles or a larger "
+              "machine; `rheompm run` prints its memory estimate before it starts", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as err:  # writers raise OutputError; this catches what reaches us otherwise
+        where = f" {err.filename}" if err.filename else ""
+        print(f"{prefix}: error: I/O error{where}: {err.strerror or err}", file=sys.stderr)
+        return EXIT_IO
+    except KeyboardInterrupt as err:
+        what = str(err) if isinstance(err, Interrupted) else "interrupted"
+        hint = getattr(err, "resume_hint", None)
+        print(f"{prefix}: {what}" + (f"; {hint}" if hint else ""), file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

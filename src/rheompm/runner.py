@@ -5,9 +5,12 @@ run.json, preview/frame_NNNNN.png, preview.mp4, checkpoints/checkpoint_NNNNN.npz
 """
 from __future__ import annotations
 
+import json
 import math
+import shlex
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,8 +18,10 @@ import numpy as np
 
 from .checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
 from .colliders import preview_solids, surfaces_ply
-from .errors import InputError
+from .errors import InputError, OutputError
 from .io import DiagnosticsCSV, atomic_write, write_particles_ply, write_run_json
+from .io.run_lock import RunLock, remove_stale_temporaries
+from .memory import check_fits, estimate_scene
 from .scene import load_scene
 from .scene_model import model_from_scene
 from .simulation import FrameStats, Simulation, set_threads
@@ -71,6 +76,37 @@ def frame_attributes(sim: Simulation, names) -> dict[str, np.ndarray]:
     return out
 
 
+def _refuse_existing_run(out: Path) -> None:
+    if list_checkpoints(out / "checkpoints") or (out / "diagnostics.csv").exists():
+        raise InputError(f"{out} already holds a run; use `rheompm resume {out}` or choose another --out")
+
+
+def check_frames(frames: int | None, scene_frames: int, frame_dt: float, start_frame: int = 0) -> None:
+    """--frames counts frames in all: at least 1 and past the frame the run is at. Beyond the scene's
+    end the run goes on past time.end (emitters stay off after their end): a warning says so."""
+    if frames is None:
+        return
+    if frames < 1:
+        raise InputError(f"--frames {frames}: must be >= 1 (frames in all, not counting frame 0)")
+    if frames <= start_frame:
+        raise InputError(f"--frames {frames}: the run is already at frame {start_frame}; give more frames")
+    if frames > scene_frames:
+        warnings.warn(f"--frames {frames} simulates to t = {frames * frame_dt:.4g} s, past the scene's end "
+                      f"(time.end = {scene_frames * frame_dt:.4g} s, {scene_frames} frames); emitters stop at "
+                      "their end as usual", stacklevel=3)
+
+
+def recorded_threads(out: Path) -> int | None:
+    """The thread count run.json recorded, capped at the CPUs usable now; None if unknown."""
+    from .cpus import usable_cpus
+
+    try:
+        threads = json.loads((out / "run.json").read_text())["threads"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return min(int(threads), usable_cpus()) if isinstance(threads, int) and threads >= 1 else None
+
+
 class Run:
     """One output directory and the simulation writing into it."""
 
@@ -83,6 +119,8 @@ class Run:
         self.preview_dir = self.out / "preview"
         self.checkpoint_dir = self.out / "checkpoints"
         self.diagnostics: DiagnosticsCSV | None = None
+        self._lock = None
+        self.memory = None  # (MemoryEstimate, available bytes or None), set by start and resume
         self.extra_columns = EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
         # Fixed colour scale for speed previews: the fastest initial body or a fall across the domain.
         g = float(np.linalg.norm(sim.model.gravity))
@@ -98,29 +136,45 @@ class Run:
 
     # ---- creation ----------------------------------------------------------------------------------
     @classmethod
-    def start(cls, scene_path, out_dir, overrides=None, command=None, threads=None) -> "Run":
+    def start(cls, scene_path, out_dir, overrides=None, command=None, threads=None,
+              allow_large_memory: bool = False, frames: int | None = None) -> "Run":
+        """Validate everything (``frames``: the --frames the run will go to), then lock DIR and write frame 0 and the first checkpoint. Nothing is
+        written to DIR before the scene, the memory estimate and the particles are known to be good."""
         scene = load_scene(scene_path, overrides)
         out = Path(out_dir)
-        if list_checkpoints(out / "checkpoints") or (out / "diagnostics.csv").exists():
-            raise InputError(f"{out} already holds a run; use `rheompm resume {out}` or choose another --out")
+        _refuse_existing_run(out)
+        check_frames(frames, max(1, math.ceil(scene.time.end * scene.time.fps - 1e-9)), 1.0 / scene.time.fps)
+        estimate = estimate_scene(scene)
+        available = check_fits(estimate, allow_large_memory)
         used = set_threads(threads)
         sim = Simulation.from_model(model_from_scene(scene))
         run = cls(scene, out, sim, scene.resolved_toml())
+        run.memory = (estimate, available)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OutputError(f"cannot create the output directory {out}: {err.strerror}; choose another --out") from None
+        run._lock = RunLock.acquire(out)
+        _refuse_existing_run(out)  # again under the lock: another run may have started meanwhile
+        remove_stale_temporaries(out)
         try:
             for d in (run.frames_dir, run.checkpoint_dir) + ((run.preview_dir,) if scene.output.preview else ()):
                 d.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise InputError(f"cannot create the output directory {out}: {err.strerror}; choose another --out") from None
+            raise OutputError(f"cannot create the output directory {out}: {err.strerror}; choose another --out") from None
         atomic_write(out / "scene.resolved.toml", run.scene_toml)
         write_run_json(out / "run.json", command or sys.argv, used,
-                       extra=dict(particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx))
+                       extra=dict(particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx,
+                                  memory_estimate_bytes=estimate.bytes))
         run.diagnostics = DiagnosticsCSV(out / "diagnostics.csv", run.extra_columns)
         run._write_frame(FrameStats(0, 0.0, 0, 0.0, 0.0, 0), 0.0)
         save_checkpoint(sim, run.checkpoint_dir)
         return run
 
     @classmethod
-    def resume(cls, out_dir, threads=None) -> "Run":
+    def resume(cls, out_dir, threads=None, allow_large_memory: bool = False, frames: int | None = None) -> "Run":
+        """Lock DIR, remove what killed writes left, and continue from the newest valid checkpoint.
+        ``threads`` None: the thread count the run recorded in run.json (else OpenMP's default)."""
         out = Path(out_dir)
         scene_file = out / "scene.resolved.toml"
         if not scene_file.exists():
@@ -128,20 +182,49 @@ class Run:
         checkpoints = list_checkpoints(out / "checkpoints")
         if not checkpoints:
             raise InputError(f"{out}/checkpoints holds no checkpoint to resume from")
-        set_threads(threads)
         scene = load_scene(scene_file)
+        estimate = estimate_scene(scene)
+        available = check_fits(estimate, allow_large_memory)
+        lock = RunLock.acquire(out)
+        remove_stale_temporaries(out)
+        set_threads(threads if threads is not None else recorded_threads(out))
         sim = Simulation(model_from_scene(scene))
+        checkpoints = list_checkpoints(out / "checkpoints")  # as the lock found them
+        damaged = []
         for i, path in enumerate(reversed(checkpoints)):  # a damaged newest file falls back to the one before
             try:
                 load_checkpoint(sim, path)
                 break
             except InputError as err:
                 if i == len(checkpoints) - 1:
-                    raise
+                    raise InputError(f"{err}; no older checkpoint in {out}/checkpoints is readable either, so the "
+                                     "run cannot be resumed: run it again into another --out") from None
                 print(f"rheompm: warning: {err}; trying the previous checkpoint", file=sys.stderr)
+                damaged.append(path)
+        check_frames(frames, sim.model.num_frames, sim.model.frame_dt, sim.frame)
+        for path in damaged:  # out of the way of the checkpoints this run writes, kept for inspection
+            path.rename(path.with_name(path.name + ".damaged"))
         run = cls(scene, out, sim, scene_file.read_text())
+        run._lock = lock
+        run.memory = (estimate, available)
         run.diagnostics = DiagnosticsCSV.resume(out / "diagnostics.csv", sim.frame, run.extra_columns)
         return run
+
+    def close(self) -> None:
+        """Release DIR's lock (also done when the Run is garbage-collected or the process ends)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def interrupted_hint(self, frames: int | None = None) -> str:
+        """How to go on after an interruption: the exact resume command, or why there is none."""
+        checkpoints = list_checkpoints(self.checkpoint_dir)
+        if not checkpoints:
+            return f"no checkpoint was written yet: delete {self.out} and run again"
+        newest = int(checkpoints[-1].stem.split("_")[-1])
+        frames_arg = f" --frames {frames}" if frames is not None else ""
+        return (f"the checkpoint of frame {newest} is complete; continue with: "
+                f"rheompm resume {shlex.quote(str(self.out))}{frames_arg}")
 
     # ---- the frame loop ----------------------------------------------------------------------------
     def run_to(self, last_frame: int | None = None, progress=None) -> RunSummary:

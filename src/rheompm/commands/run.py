@@ -3,7 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import InputError
+from ..cpus import choose_threads
+from ..errors import Interrupted, InputError
+from ..memory import OVERRIDE_ENV, format_bytes
 from ..progress import FrameProgress
 from ..runner import Run
 from ..scene import grid_override
@@ -24,14 +26,18 @@ def register(sub):
     p.add_argument("scene", nargs="?",
                    help="scene file, or the name of a shipped scene such as cube_impact_1 (omit for the demo)")
     p.add_argument("--out", help=f"output directory (default: the scene's name, or ./{DEMO_OUT} for the demo)")
-    p.add_argument("--frames", type=int, help="stop after this many frames in all (default: the scene's end time)")
+    p.add_argument("--frames", type=int, help="stop after this many frames in all, >= 1 (default: the scene's end "
+                                              "time; more frames than time.end holds simulate past it, with a warning)")
     p.add_argument("--grid", type=int, metavar="N", help="cells along the longest axis (overrides domain.cells)")
-    p.add_argument("--threads", type=int, help="OpenMP threads (default: all cores)")
+    p.add_argument("--threads", type=int, help="OpenMP threads (default: the CPUs this process may use that other "
+                                               "processes leave idle; capped at the CPUs it may use)")
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (always at the first and the last frame; 0: only those)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
                    help="override a scene value, e.g. --set solver.cfl=0.3 --set bodies.0.path='\"bunny.obj\"' "
                         "(VALUE is TOML; a bare word is taken as a string); repeatable")
+    p.add_argument("--allow-large-memory", action="store_true",
+                   help=f"run even when the memory estimate exceeds the available memory (or {OVERRIDE_ENV}=1)")
     p.add_argument("--list", action="store_true", help="list the shipped scenes and exit")
     p.set_defaults(func=main)
 
@@ -53,8 +59,44 @@ def parse_settings(settings: list[str]) -> dict:
 
 def list_scenes() -> None:
     for name in shipped_scenes():
-        first = shipped_scene(name).read_text().splitlines()[0].lstrip("# ").strip()
-        print(f"{name:22s} {first}")
+        print(f"{name:22s} {scene_description(shipped_scene(name).read_text())}")
+
+
+def scene_description(text: str) -> str:
+    """A scene file's description: its first comment paragraph's first sentence, whole."""
+    lines = []
+    for line in text.splitlines():
+        if not line.startswith("#") or not line.lstrip("# ").strip():
+            break
+        lines.append(line.lstrip("# ").strip())
+    paragraph = " ".join(lines)
+    end = paragraph.find(". ")
+    return paragraph if end < 0 else paragraph[:end + 1]
+
+
+def print_header(run, frames: int, out) -> None:
+    estimate, available = run.memory
+    free = f" of {format_bytes(available)} available" if available is not None else ""
+    print(f"rheompm: {run.sim.num_particles} particles, grid {tuple(run.sim.solver.nodes)} nodes, "
+          f"dx = {run.sim.model.dx:.4g} m, {frames} frames, {threads_in_use()} threads, memory "
+          f"{format_bytes(estimate.bytes)} (estimate{free}) -> {out}/")
+
+
+def threads_in_use() -> int:
+    from ..simulation import set_threads
+
+    return set_threads(None)
+
+
+def run_frames(run, frames: int | None, quiet: bool):
+    """The frame loop; an interruption gets the resume command, and DIR's lock is released."""
+    try:
+        return run.run_to(frames, FrameProgress(quiet))
+    except Interrupted as err:
+        err.resume_hint = run.interrupted_hint(frames)
+        raise
+    finally:
+        run.close()
 
 
 def main(args) -> int:
@@ -72,10 +114,13 @@ def main(args) -> int:
     else:
         scene_path = resolve_scene(args.scene)
         out = Path(args.out or scene_path.stem)
-    run = Run.start(scene_path, out, overrides, threads=args.threads)
-    print(f"rheompm: {run.sim.num_particles} particles, grid {tuple(run.sim.solver.nodes)} nodes, "
-          f"dx = {run.sim.model.dx:.4g} m, {run.sim.model.num_frames} frames -> {out}/")
-    summary = run.run_to(args.frames, FrameProgress(args.quiet))
+    if args.frames is not None and args.frames < 1:
+        raise InputError(f"--frames {args.frames}: must be >= 1 (frames in all, not counting frame 0)")
+    threads = choose_threads(args.threads)
+    run = Run.start(scene_path, out, overrides, threads=threads, allow_large_memory=args.allow_large_memory,
+                    frames=args.frames)
+    print_header(run, args.frames or run.sim.model.num_frames, out)
+    summary = run_frames(run, args.frames, args.quiet)
     print_summary(summary)
     return 0
 

@@ -1,14 +1,19 @@
 """Atomic file replacement: readers see the old file or the complete new one, never a partial write.
 
 Data goes to a temporary file in the destination's directory (os.replace is only atomic within one file
-system), which replaces the destination once complete and is removed if anything fails before that."""
+system), which replaces the destination once complete and is removed if anything fails before that.
+An OSError on the way (full disk, file-size limit, permissions) becomes an OutputError naming the
+destination, so the CLI reports it with the I/O exit code instead of a traceback."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from pathlib import Path
 from typing import IO, Iterator
+
+from ..errors import OutputError
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -20,7 +25,10 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
 
     ``suffix`` lets tools that choose a format by extension (ffmpeg) see the right one."""
     target = Path(path)
-    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
+    try:
+        fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
+    except OSError as err:
+        raise write_error(target, err) from None
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -28,8 +36,21 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]
         # mkstemp creates 0600 files; give the result the permissions a plain open() would.
         os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, target)
+    except OSError as err:
+        raise write_error(target, err) from None
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_error(target: Path, err: OSError) -> OutputError:
+    """An OutputError naming the file, the system's reason and what to do about it."""
+    hint = {errno.ENOSPC: "free some space or choose another --out",
+            errno.EDQUOT: "free some space (disk quota) or choose another --out",
+            errno.EFBIG: "the file-size limit (ulimit -f) is too small for it; raise it",
+            errno.EACCES: "check the permissions, or choose another --out",
+            errno.EROFS: "the file system is read-only; choose another --out"}.get(err.errno, "check the output directory")
+    reason = err.strerror or str(err)
+    return OutputError(f"cannot write {target}: {reason} (errno {err.errno}); {hint}")
 
 
 @contextlib.contextmanager

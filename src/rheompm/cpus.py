@@ -1,0 +1,90 @@
+"""How many CPUs this process may really use, and OpenMP settings for shared machines.
+
+Imported by rheompm/__init__.py before the C++ core: the OpenMP runtime reads its environment once,
+when the core is loaded. A thread that shares its core with another busy process is descheduled for
+whole time slices; the other threads then wait at every barrier of the step. Spinning there (OpenMP's
+default for a while at each barrier) only takes CPU time from the thread that is late, so unless the
+user chose a wait policy, threads wait passively (docs/performance.md, "Shared CPUs")."""
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+
+#: Set before the OpenMP runtime starts, unless the user set any of them.
+_WAIT_VARIABLES = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "KMP_BLOCKTIME")
+
+
+def set_wait_policy() -> None:
+    if not any(name in os.environ for name in _WAIT_VARIABLES):
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on: its affinity mask, capped by a cgroup CPU quota (containers)."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        quota, period = open("/sys/fs/cgroup/cpu.max").read().split()
+        if quota != "max":
+            n = min(n, max(1, math.floor(int(quota) / int(period))))
+    except (OSError, ValueError):
+        pass
+    return max(1, n)
+
+
+def _cpu_times() -> dict[int, tuple[int, int]]:
+    """(busy, total) jiffies per CPU from /proc/stat."""
+    out = {}
+    with open("/proc/stat") as f:
+        for line in f:
+            if line.startswith("cpu") and line[3].isdigit():
+                name, *fields = line.split()
+                values = [int(v) for v in fields[:8]]
+                idle = values[3] + values[4]  # idle + iowait
+                out[int(name[3:])] = (sum(values) - idle, sum(values))
+    return out
+
+
+def busy_elsewhere(interval: float = 0.1) -> float:
+    """CPUs' worth of work other processes did on our CPUs over ``interval`` seconds (this process
+    sleeps meanwhile); 0 where /proc/stat is not available."""
+    try:
+        mine = os.sched_getaffinity(0)
+        before = _cpu_times()
+        time.sleep(interval)
+        after = _cpu_times()
+    except (OSError, AttributeError, ValueError, IndexError):
+        return 0.0
+    busy = 0.0
+    for cpu in mine:
+        if cpu in before and cpu in after:
+            total = after[cpu][1] - before[cpu][1]
+            if total > 0:
+                busy += (after[cpu][0] - before[cpu][0]) / total
+    return busy
+
+
+def default_threads() -> int:
+    """The usable CPUs that other processes leave idle right now (at least 1)."""
+    usable = usable_cpus()
+    if usable == 1:
+        return 1
+    return max(1, min(usable, math.floor(usable - busy_elsewhere() + 0.5)))
+
+
+def choose_threads(requested: int | None) -> int:
+    """The thread count for a run: ``requested`` capped at the usable CPUs (with a warning), or the
+    default above when None."""
+    if requested is None:
+        return default_threads()
+    if requested < 1:
+        from .errors import InputError
+
+        raise InputError(f"--threads must be >= 1, got {requested}")
+    usable = usable_cpus()
+    if requested > usable:
+        warnings.warn(f"--threads {requested}: this process may use {usable} CPU(s); using {usable} threads",
+                      stacklevel=2)
+        return usable
+    return requested
