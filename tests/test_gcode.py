@@ -117,10 +117,12 @@ def test_modal_motion_repeats_the_last_move():
 
 
 def test_unknown_commands_are_counted_not_errors(tmp_path):
-    text = "G28\nM104 S200\nM104 S210\nM117 Printing now!\nT0\nG1 F600 X1 E1\nG2 X2 Y0 I1 J0\n"
+    text = ("G28\nM104 S200\nM109 S210\nM140 S60\nM190 S60\nM106 S255\nM107\nM117 Printing now!\nT0\n"
+            "G1 F600 X1 E1\nG2 X2 Y0 I1 J0\n")
     path = parse_gcode(text, "p.gcode")
-    assert dict(path.ignored) == {"G28": 1, "M104": 2, "M117": 1, "T0": 1, "G2": 1}
-    assert "ignored 6 command(s)" in ignored_summary(path) and "M104 (2)" in ignored_summary(path)
+    # the temperature and fan commands are documented no-ops, neither ignored nor counted
+    assert dict(path.ignored) == {"G28": 1, "M117": 1, "T0": 1, "G2": 1}
+    assert "ignored 4 command(s)" in ignored_summary(path) and "G28 (1)" in ignored_summary(path)
     assert ignored_summary(parse_gcode(ABSOLUTE)) is None
 
 

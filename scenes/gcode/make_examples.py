@@ -24,7 +24,7 @@ RETRACT = 1.0  # mm of filament
 class Writer:
     def __init__(self, title: str, layer_height: float, bead_width: float):
         self.lines = [f"; {title}", "; written by scenes/gcode/make_examples.py", "G21 ; millimetres",
-                      "G90 ; absolute positioning", "M82 ; absolute extrusion", "M104 S210 ; (ignored by rheompm)"]
+                      "G90 ; absolute positioning", "M82 ; absolute extrusion", "M104 S210 ; (accepted, no effect in rheompm: the emitter sets the temperature)"]
         self.e_per_mm = layer_height * bead_width / FILAMENT_AREA
         self.layer_height = layer_height
         self.x = self.y = 0.0

@@ -3,7 +3,7 @@
 G21 ; millimetres
 G90 ; absolute positioning
 M82 ; absolute extrusion
-M104 S210 ; (ignored by rheompm)
+M104 S210 ; (accepted, no effect in rheompm: the emitter sets the temperature)
 ; layer 1
 G0 F6000 Z1.250
 G92 E0

@@ -5,7 +5,10 @@ Understood: G0/G1 with X Y Z E F (G0 is a move like G1), G90/G91 absolute/relati
 also sets absolute extrusion, as in Marlin), M82/M83 absolute/relative extrusion, G92 (set the position
 of the named axes, E included; no axis: all zero), G20/G21 inches/millimetres, comments after ``;`` and
 in ``( )``, ``N`` line numbers and ``*`` checksums. A line with axis words and no command repeats the
-last G0/G1 (modal motion). Every other command (G28, M104, G2/G3 arcs, T0, ...) is ignored and counted.
+last G0/G1 (modal motion). The temperature and fan commands slicers put in every file (M104/M109 nozzle,
+M140/M190 bed temperature, M106/M107 fan) are accepted and do nothing: the nozzle's temperature is the
+emitter's `temperature` field, in the scene's own temperature units. Every other command (G28, G2/G3
+arcs, T0, ...) is ignored and counted.
 
 Feed rate F is in units per minute. Extrusion: E is filament length; what leaves the nozzle is the
 filament pushed past the furthest point reached so far, so a retraction (E decreasing) emits nothing
@@ -28,6 +31,8 @@ _MM = 1e-3
 _INCH = 25.4e-3
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)")
 _AXES = "XYZ"
+#: Accepted without effect (see the module docstring).
+NO_OPS = frozenset({"M104", "M109", "M140", "M190", "M106", "M107"})
 _COMMANDS = "GMT"  # letters that name a command; the others are its parameters
 _MESSAGE = re.compile(r"(?:N\d+\s*)?(M11[78])\b", re.IGNORECASE)
 
@@ -200,6 +205,8 @@ def parse_gcode(text: str, source: str = "<gcode>") -> Toolpath:
                     e_pos = params.get("E", 0.0) * unit
             elif command in ("G20", "G21"):
                 unit = _INCH if command == "G20" else _MM
+            elif command in NO_OPS:
+                pass
             else:
                 ignored[command] = ignored.get(command, 0) + 1
     return Toolpath(source, np.array(times), np.array(positions), np.array(filament), np.array(lines, dtype=np.int64),

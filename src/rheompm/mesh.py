@@ -49,17 +49,46 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     return _read(*file_version(path))
 
 
+def _invalid_stl(path: str, size: int) -> str | None:
+    """Why a file is no STL at all, or None: binary STL is 84 + 50 n bytes for the n triangles its
+    header counts; ASCII STL is text starting with 'solid'. (trimesh would guess at an encoding and may
+    fail on a missing optional module instead of saying the file is bad.)"""
+    with open(path, "rb") as f:
+        head = f.read(84)
+    if len(head) == 84 and 84 + 50 * int.from_bytes(head[80:84], "little") == size:
+        return None
+    if head.lstrip()[:5].lower() == b"solid":
+        return None
+    return ("not a valid STL file: neither binary STL (84 + 50 bytes per triangle) nor ASCII STL text "
+            "starting with 'solid'")
+
+
 @functools.lru_cache(maxsize=16)
 def _read(path: str, size: int, mtime_ns: int) -> Mesh:
     import trimesh
 
+    kind = os.path.splitext(path)[1].lstrip(".").upper() or "mesh"
+    if kind == "STL":
+        why = _invalid_stl(path, size)
+        if why:
+            raise InputError(f"{path}: {why}")
     try:
-        loaded = trimesh.load(path, force="mesh")
+        # process=False: trimesh's processing drops non-finite vertices, which must be reported instead
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except ImportError:  # a reader's optional dependency: the file was not in a form trimesh reads directly
+        raise InputError(f"{path}: not a valid {kind} file (it could not be parsed as a triangle mesh)") from None
     except Exception as err:  # trimesh raises many types for unknown formats and corrupt files
         raise InputError(f"{path}: cannot read a triangle mesh (OBJ, STL, PLY): {err}") from None
     faces = getattr(loaded, "faces", None)
+    vertices = getattr(loaded, "vertices", None)
+    if vertices is not None and len(vertices) and not np.all(np.isfinite(vertices)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(np.asarray(vertices, dtype=float)), axis=1))[0])
+        raise InputError(f"{path}: non-finite vertex coordinates (NaN or inf), first at vertex {bad + 1} "
+                         "(counting from 1 in file order); fix or re-export the mesh")
     if not isinstance(loaded, trimesh.Trimesh) or faces is None or len(faces) == 0:
-        raise InputError(f"{path}: holds no triangles (an OBJ, STL or PLY triangle mesh expected)")
+        raise InputError(f"{path}: not a valid {kind} triangle mesh: no triangles could be read from it "
+                         "(an OBJ, STL or PLY triangle mesh expected)")
+    loaded.process()  # what trimesh.load does by default: merge duplicate vertices
     vertices = np.array(loaded.vertices, dtype=np.float64)
     faces = np.array(loaded.faces, dtype=np.int64)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)

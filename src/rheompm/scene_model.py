@@ -69,6 +69,8 @@ def model_from_scene(scene) -> Model:
         bodies.append(BodyModel(b.shape, params, index[b.material], b.particles_per_cell, as_vec3(b.velocity),
                                 float(b.temperature) if thermal else 0.0))
     ambient = (scene.thermal or Thermal()).ambient_temperature
+    if thermal:
+        warn_unreached_melting_points(scene)
 
     def wall_thermal(w) -> dict:
         out = {} if w.temperature is None else {"temperature": float(w.temperature)}
@@ -93,6 +95,38 @@ def model_from_scene(scene) -> Model:
                         for i, c in enumerate(scene.colliders)),
         emitters=emitter_models(scene),
     )
+
+
+def scene_temperatures(scene) -> list[float]:
+    """Every temperature a thermal scene sets: bodies, emitters, walls, colliders, the ambient air."""
+    temps = [b.temperature for b in scene.bodies] + [e.temperature for e in scene.emitters]
+    walls = [getattr(scene.boundaries, n) for n in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")]
+    if scene.boundaries.ground is not None:
+        walls.append(scene.boundaries.ground)
+    t = scene.thermal or Thermal()
+    for w in walls:
+        temps.append(w.temperature)
+        if w.h is not None:
+            temps.append(t.ambient_temperature if w.T_ambient is None else w.T_ambient)
+    temps += [getattr(c, "temperature", None) for c in scene.colliders]
+    if t.surface_h > 0:
+        temps.append(t.ambient_temperature)
+    return [float(x) for x in temps if x is not None]
+
+
+def warn_unreached_melting_points(scene) -> None:
+    """A melting point below or above every temperature in the scene: that material never changes phase."""
+    temps = scene_temperatures(scene)
+    if not temps:
+        return
+    lo, hi = min(temps), max(temps)
+    for i, m in enumerate(scene.materials):
+        if m.melting_point is None or lo <= m.melting_point <= hi:
+            continue
+        stays = "fluid (it never solidifies)" if m.melting_point < lo else "solid (it never melts)"
+        warnings.warn(f"materials[{i}] ({m.name!r}).melting_point = {m.melting_point:g} lies outside every "
+                      f"temperature in the scene ({lo:g} to {hi:g}: bodies, emitters, walls, colliders, ambient): "
+                      f"the material stays {stays}", stacklevel=3)
 
 
 def thermal_settings(t) -> dict:

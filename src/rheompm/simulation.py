@@ -8,6 +8,7 @@ and the stepper (``step``, ``advance_frame``). Usable from a notebook::
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,26 @@ def set_threads(threads: int | None) -> int:
             raise InputError(f"--threads must be >= 1, got {threads}")
         _mpm.set_num_threads(int(threads))
     return int(_mpm.max_threads())
+
+
+def warn_overlaps(model: Model, sampled: list[np.ndarray]) -> None:
+    """Warn about bodies that overlap: each fills the shared volume, which then holds twice the mass.
+    Overlap is measured on the coarsest sub-lattice of the bodies (cells of dx / its points per axis)."""
+    if len(sampled) < 2:
+        return
+    h = model.dx / min(round(b.particles_per_cell ** (1 / 3)) for b in model.bodies)
+    cells = [np.unique(np.floor((pts - np.asarray(model.origin)) / h).astype(np.int64) @ np.array([1 << 42, 1 << 21, 1]))
+             for pts in sampled]
+    for i in range(len(cells)):
+        for j in range(i + 1, len(cells)):
+            shared = len(np.intersect1d(cells[i], cells[j], assume_unique=True))
+            if shared:
+                a, b = model.bodies[i], model.bodies[j]
+                smaller = min(len(cells[i]), len(cells[j]))
+                warnings.warn(
+                    f"bodies[{i}] ({a.shape}) and bodies[{j}] ({b.shape}) overlap in about {shared * h**3:.3g} m^3 "
+                    f"({100 * shared / smaller:.0f}% of the smaller one): both fill it, so it holds twice the "
+                    "mass; move or shrink one of them", stacklevel=4)
 
 
 class Simulation:
@@ -86,9 +107,12 @@ class Simulation:
 
     def seed_bodies(self) -> None:
         """Fill the particle arrays from the model's bodies (at rest in F, stress-free)."""
+        sampled = []
         for body in self.model.bodies:
             pts, vol = sample_body(body.shape, body.params, self.model.dx, body.particles_per_cell, self.model.origin)
             self._append_particles(pts, body.velocity, vol, body.material, body.temperature)
+            sampled.append(pts)
+        warn_overlaps(self.model, sampled)
         self._set_speed_limit()
         self.initialize_rates()
 

@@ -29,8 +29,9 @@ def register(sub):
     p.add_argument("--model", choices=materials.MODELS, help="viscosity model (default: the preset's, else xpp)")
     p.add_argument("--mu", type=float, help="total zero-shear viscosity [Pa s] (xpp preset: 1)")
     p.add_argument("--fv", type=float, help="local fraction Fv in [0, 1] (xpp preset: 0.01)")
-    p.add_argument("--lambda-b", type=float, help="orientation relaxation time [s] (xpp preset: 1)")
-    p.add_argument("--lambda-0s", type=float, help="stretch relaxation time [s] (xpp preset: 0.3)")
+    p.add_argument("--lambda-b", type=float, help="backbone orientation relaxation time lambda_b [s] (xpp preset: 1)")
+    p.add_argument("--lambda-0s", type=float, help="backbone stretch relaxation time at equilibrium lambda_0s "
+                                                   "[s], paper eq. 11 (xpp preset: 0.3)")
     p.add_argument("--alpha", type=float, help="anisotropy, usually 0..1 (xpp preset: 0.1)")
     p.add_argument("--q", type=float, help="number of arms, >= 1 (xpp preset: 8)")
     p.add_argument("--g0", type=float, help="plateau modulus [Pa] (default: (1 - fv) mu / lambda_b)")

@@ -1,6 +1,7 @@
 """`rheompm run [SCENE] --out DIR`: simulate a scene file (or the built-in demo) into DIR."""
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 from ..cpus import choose_threads
@@ -59,19 +60,26 @@ def parse_settings(settings: list[str]) -> dict:
 
 def list_scenes() -> None:
     for name in shipped_scenes():
-        print(f"{name:22s} {scene_description(shipped_scene(name).read_text())}")
+        text = scene_description(shipped_scene(name).read_text())
+        print(textwrap.fill(text, width=110, initial_indent=f"{name:22s} ", subsequent_indent=" " * 23,
+                            break_on_hyphens=False))
 
 
 def scene_description(text: str) -> str:
-    """A scene file's description: its first comment paragraph's first sentence, whole."""
+    """A scene file's description: the first sentence of its header comment, whole (a full stop inside
+    parentheses, as in "(paper Fig. 3)", does not end it)."""
     lines = []
     for line in text.splitlines():
         if not line.startswith("#") or not line.lstrip("# ").strip():
             break
         lines.append(line.lstrip("# ").strip())
     paragraph = " ".join(lines)
-    end = paragraph.find(". ")
-    return paragraph if end < 0 else paragraph[:end + 1]
+    depth = 0
+    for i, char in enumerate(paragraph):
+        depth += (char == "(") - (char == ")")
+        if char == "." and depth == 0 and (i + 1 == len(paragraph) or paragraph[i + 1] == " "):
+            return paragraph[:i + 1]
+    return paragraph
 
 
 def print_header(run, frames: int, out) -> None:
