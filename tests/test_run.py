@@ -139,7 +139,7 @@ def test_blow_up_names_frame_and_particle_and_keeps_good_files(tmp_path, capsys)
 def test_bench_json(capsys):
     assert main(["bench", "--particles", "4000", "--steps", "3", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    for key in ("particles", "steps", "seconds", "particle_steps_per_s", "phases", "bytes_per_particle"):
+    for key in ("particles", "steps", "seconds", "particle_steps_per_s", "phases", "peak_rss_bytes_per_particle"):
         assert key in result
     assert result["steps"] == 3 and result["particles"] >= 3000
     assert math.isclose(result["particle_steps_per_s"], result["particles"] * 3 / result["seconds"])
@@ -170,8 +170,13 @@ def test_run_list_names_every_shipped_scene(capsys):
     from rheompm.scene_library import shipped_scenes
 
     assert main(["run", "--list"]) == 0
-    listed = [line.split()[0] for line in capsys.readouterr().out.strip().splitlines()]
+    out = capsys.readouterr().out
+    listed = [line.split()[0] for line in out.strip().splitlines() if not line.startswith(" ")]
     assert listed == shipped_scenes()
+    # whole first sentences (wrapped lines are indented), no internal labels
+    entries = out.replace("\n" + " " * 23, " ").strip().splitlines()
+    assert all(entry.endswith(".") or entry.endswith(").") for entry in entries), entries
+    assert "issue #" not in out
 
 
 def test_diagnostics_are_plain_numbers(tmp_path):

@@ -2,6 +2,9 @@
 Throughput is particle-steps per second over K steps after a warm-up, with seconds per phase."""
 from __future__ import annotations
 
+import os
+import resource
+import sys
 import time
 
 from .model import Model, box_walls
@@ -43,18 +46,25 @@ def bench_model(model_name: str, particles: int) -> Model:
     )
 
 
-def bytes_per_particle(sim: Simulation) -> int:
-    """Bytes the solver stores per particle: every particle array plus the step's scratch arrays."""
-    own = sum(v.dtype.itemsize * (v.size // max(1, sim.num_particles)) for v in sim.particles.values())
-    real = sim.particles["x"].dtype.itemsize
-    step_scratch = 3 * real + 4 + 4  # predicted position, block index, sort order
-    reorder_scratch = 9 * real + 4 + 8  # one buffer per element type, as large as the largest array (F)
-    return int(own + step_scratch + reorder_scratch)
+def resident_bytes() -> int:
+    """This process's resident memory now (Linux /proc/self/statm; else its peak so far)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return peak_resident_bytes()
+
+
+def peak_resident_bytes() -> int:
+    """Peak resident memory of this process (getrusage: kB on Linux, bytes on macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak if sys.platform == "darwin" else peak * 1024
 
 
 def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: int = 20, threads: int | None = None,
               warmup: int = 3) -> dict:
     used = set_threads(threads)
+    before = resident_bytes()
     sim = Simulation.from_model(bench_model(model_name, particles))
     dt = sim.stable_dt()
     for _ in range(warmup):
@@ -65,10 +75,13 @@ def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: in
         sim.step(dt)
     seconds = time.perf_counter() - t0
     n = sim.num_particles
+    # Measured, not counted: what building the model and stepping it added to the process's peak RSS
+    # (particles, the grid, scratch), per particle. Meaningful in a fresh process, as `rheompm bench` is.
+    grown = max(0, peak_resident_bytes() - before)
     nodes = sim.solver.nodes
     return dict(
         model=model_name, particles=n, steps=steps, seconds=seconds, threads=used,
         particle_steps_per_s=n * steps / seconds,
         phases={k: v / steps for k, v in sim.solver.phase_seconds().items()},
-        bytes_per_particle=bytes_per_particle(sim), grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), dt=dt,
+        peak_rss_bytes=grown, peak_rss_bytes_per_particle=round(grown / max(n, 1)), grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), dt=dt,
     )

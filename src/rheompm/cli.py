@@ -40,13 +40,19 @@ def _on_signal(signum, frame) -> None:
     raise Interrupted(signal.Signals(signum).name)
 
 
-def install_signal_handlers() -> None:
+_HANDLED = ("SIGINT", "SIGTERM", "SIGXFSZ")
+
+
+def install_signal_handlers() -> dict:
     """SIGINT and SIGTERM raise Interrupted in the main thread (between two steps of the core); a
-    file-size limit makes writes fail with EFBIG (an OSError naming the file) instead of killing us."""
+    file-size limit makes writes fail with EFBIG (an OSError naming the file) instead of killing us.
+    Returns the previous handlers (main restores them: the CLI can run inside another program)."""
+    previous = {name: signal.getsignal(getattr(signal, name)) for name in _HANDLED if hasattr(signal, name)}
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
     if hasattr(signal, "SIGXFSZ"):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    return previous
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     prefix = f"rheompm {args.command}"
-    install_signal_handlers()
+    previous = install_signal_handlers()
     try:
         return int(args.func(args) or 0)
     except RheompmError as err:
@@ -76,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
         hint = getattr(err, "resume_hint", None)
         print(f"{prefix}: {what}" + (f"; {hint}" if hint else ""), file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        for name, handler in previous.items():
+            signal.signal(getattr(signal, name), handler)
 
 
 if __name__ == "__main__":

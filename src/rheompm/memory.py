@@ -11,14 +11,14 @@ import os
 from dataclasses import dataclass
 
 #: Peak RSS per particle of a run: the solver's arrays and scratch (about 530 B) plus the copies that
-#: checkpoints, frame files and seeding make while they run.
-BYTES_PER_PARTICLE = 1100
+#: checkpoints, frame files and seeding make while they run (measured 910 B; 10 % margin).
+BYTES_PER_PARTICLE = 1000
 #: Per grid node: the two-cache-line node (128 B) and its boundary/collider flags.
 BYTES_PER_NODE = 135
 #: Extra per node in thermal scenes: the heat grid's fields, its multigrid levels and transfer buffers.
 BYTES_PER_HEAT_NODE = 480
 #: The interpreter, numpy, the core and the plotting libraries.
-BASE_BYTES = 200 * 2**20
+BASE_BYTES = 260 * 2**20
 #: Nodes outside the domain on each side (kPad in cpp/src/mpm_solver.cpp).
 GRID_PAD = 3
 OVERRIDE_ENV = "RHEOMPM_ALLOW_LARGE_MEMORY"

@@ -108,8 +108,12 @@ class Simulation:
     def seed_bodies(self) -> None:
         """Fill the particle arrays from the model's bodies (at rest in F, stress-free)."""
         sampled = []
-        for body in self.model.bodies:
+        for i, body in enumerate(self.model.bodies):
             pts, vol = sample_body(body.shape, body.params, self.model.dx, body.particles_per_cell, self.model.origin)
+            if len(pts) == 0:
+                what = f"{body.shape} {body.params['path']}" if body.shape == "mesh" else body.shape
+                raise InputError(f"bodies[{i}] ({what}) holds no particle at dx = {self.model.dx:g} m: it is thinner "
+                                 "than the particle spacing or encloses no volume; use a finer grid or a larger body")
             self._append_particles(pts, body.velocity, vol, body.material, body.temperature)
             sampled.append(pts)
         warn_overlaps(self.model, sampled)

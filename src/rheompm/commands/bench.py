@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 
 from ..bench import BENCH_MATERIALS, run_bench
+from ..cpus import choose_threads
 from ..errors import InputError
 from ..io.run_info import cpu_model
 
@@ -15,7 +16,8 @@ def register(sub):
     p.add_argument("--model", choices=sorted(BENCH_MATERIALS), default="newtonian")
     p.add_argument("--particles", type=int, default=500_000, help="approximate particle count (default 500000)")
     p.add_argument("--steps", type=int, default=20, help="timed steps (default 20)")
-    p.add_argument("--threads", type=int, help="OpenMP threads (default: all cores)")
+    p.add_argument("--threads", type=int, help="OpenMP threads (default: the usable CPUs other processes leave "
+                                               "idle; capped at the usable CPUs)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.set_defaults(func=main)
 
@@ -23,14 +25,15 @@ def register(sub):
 def main(args) -> int:
     if args.particles < 8 or args.steps < 1:
         raise InputError("--particles must be >= 8 and --steps >= 1")
-    result = run_bench(args.model, args.particles, args.steps, args.threads)
+    result = run_bench(args.model, args.particles, args.steps, choose_threads(args.threads))
     result["cpu"] = cpu_model()
     if not args.json:
         print(f"rheompm bench: {result['model']}, {result['particles']} particles, {result['steps']} steps, "
               f"{result['threads']} threads on {result['cpu']}")
         print(f"  {result['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
               f"({result['seconds'] / result['steps'] * 1e3:.1f} ms per step), "
-              f"{result['bytes_per_particle']} bytes per particle, {result['grid_nodes']} grid nodes")
+              f"peak RSS {result['peak_rss_bytes_per_particle']} bytes per particle (measured; grid included), "
+              f"{result['grid_nodes']} grid nodes")
         for name, sec in result["phases"].items():
             print(f"  {name:12s} {sec * 1e3:8.2f} ms")
     else:

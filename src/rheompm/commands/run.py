@@ -6,6 +6,7 @@ from pathlib import Path
 
 from ..cpus import choose_threads
 from ..errors import Interrupted, InputError
+from ..io.run_lock import remove_stale_temporaries
 from ..memory import OVERRIDE_ENV, format_bytes
 from ..progress import FrameProgress
 from ..runner import Run
@@ -101,6 +102,8 @@ def run_frames(run, frames: int | None, quiet: bool):
     try:
         return run.run_to(frames, FrameProgress(quiet))
     except Interrupted as err:
+        # A write cut short between creating its temporary file and the cleanup can leave one behind.
+        remove_stale_temporaries(run.out)
         err.resume_hint = run.interrupted_hint(frames)
         raise
     finally:
