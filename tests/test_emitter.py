@@ -157,7 +157,7 @@ G1 X10 E2
 G1 Y10 E2
 G0 Z1.0
 G1 X30 E2
-M104 S0
+G28
 """
 
 
@@ -176,7 +176,7 @@ def gcode_scene(tmp_path, text=SQUARE, **options):
 def test_a_gcode_nozzle_follows_the_mapped_toolpath(tmp_path):
     from rheompm.gcode import read_gcode
 
-    with pytest.warns(UserWarning, match=r"M104 \(1\)"):
+    with pytest.warns(UserWarning, match=r"G28 \(1\)"):
         sim = Simulation.from_scene(load_scene(gcode_scene(tmp_path)))
     toolpath = read_gcode(tmp_path / "square.gcode")
     e = sim.model.emitters[0]

@@ -124,7 +124,7 @@ def _sheet(d: Path) -> Path:  # one tilted triangle: extent on every axis, but n
 
 @pytest.mark.parametrize("make, message", [
     (lambda d: d / "missing.obj", "no such file"),
-    (_text, "holds no triangles"),
+    (_text, "not a valid OBJ triangle mesh: no triangles could be read"),
     (_unknown_format, "cannot read a triangle mesh"),
     (_flat, "flat (no extent along z)"),
     (_sheet, "encloses no volume"),

@@ -215,18 +215,18 @@ def test_resume_falls_back_when_the_newest_checkpoint_is_damaged(tmp_path, capsy
 
 
 @pytest.mark.parametrize(
-    "args, expected",
-    [(["--threads", "0"], "--threads"), (["--out", "FILE"], "cannot create the output directory")],
+    "args, expected, code",
+    [(["--threads", "0"], "--threads", 2), (["--out", "FILE"], "cannot create the output directory", 4)],
     ids=["zero-threads", "out-is-a-file"],
 )
-def test_bad_run_arguments_are_clear_errors(tmp_path, capsys, args, expected):
+def test_bad_run_arguments_are_clear_errors(tmp_path, capsys, args, expected, code):
     scene = write_scene(tmp_path)
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     args = [str(blocker / "sub") if a == "FILE" else a for a in args]
     if "--out" not in args:
         args += ["--out", str(tmp_path / "o")]
-    assert main(["run", str(scene), *args, "--quiet"]) == 2
+    assert main(["run", str(scene), *args, "--quiet"]) == code
     err = capsys.readouterr().err
     assert expected in err and "Traceback" not in err
 
