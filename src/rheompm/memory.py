@@ -16,11 +16,11 @@ BYTES_PER_PARTICLE = 1000
 #: Per grid node: the two-cache-line node (128 B) and its boundary/collider flags.
 BYTES_PER_NODE = 135
 #: Extra per node in thermal scenes: the heat grid's fields, its multigrid levels and transfer buffers.
-BYTES_PER_HEAT_NODE = 480
+BYTES_PER_HEAT_NODE = 340
 #: The interpreter, numpy, the core and the plotting libraries.
 BASE_BYTES = 260 * 2**20
 #: Nodes outside the domain on each side (kPad in cpp/src/mpm_solver.cpp).
-GRID_PAD = 3
+GRID_PAD = 2
 OVERRIDE_ENV = "RHEOMPM_ALLOW_LARGE_MEMORY"
 
 

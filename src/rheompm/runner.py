@@ -77,8 +77,11 @@ def frame_attributes(sim: Simulation, names) -> dict[str, np.ndarray]:
 
 
 def _refuse_existing_run(out: Path) -> None:
-    if list_checkpoints(out / "checkpoints") or (out / "diagnostics.csv").exists():
+    if list_checkpoints(out / "checkpoints"):
         raise InputError(f"{out} already holds a run; use `rheompm resume {out}` or choose another --out")
+    if (out / "diagnostics.csv").exists():
+        raise InputError(f"{out} holds a run that stopped before its first checkpoint (nothing to resume); "
+                         "delete it or choose another --out")
 
 
 def check_frames(frames: int | None, scene_frames: int, frame_dt: float, start_frame: int = 0) -> None:

@@ -128,8 +128,13 @@ def main(args) -> int:
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames {args.frames}: must be >= 1 (frames in all, not counting frame 0)")
     threads = choose_threads(args.threads)
-    run = Run.start(scene_path, out, overrides, threads=threads, allow_large_memory=args.allow_large_memory,
-                    frames=args.frames)
+    try:
+        run = Run.start(scene_path, out, overrides, threads=threads, allow_large_memory=args.allow_large_memory,
+                        frames=args.frames)
+    except Interrupted as err:
+        if (out / "diagnostics.csv").exists():
+            err.resume_hint = f"no checkpoint was written yet: delete {out} and run again"
+        raise
     print_header(run, args.frames or run.sim.model.num_frames, out)
     summary = run_frames(run, args.frames, args.quiet)
     print_summary(summary)
