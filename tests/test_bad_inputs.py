@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -72,7 +73,15 @@ def scene_results(tmp_path_factory):
         if argv[0] == "run" and "--out" not in argv:
             argv += ["--out", str(out)]
         cases.append(dict(argv=argv, cwd=str(CORPUS), fault="enospc" if name == "full_disk" else None))
-    return {name: (result, root / name) for (name, *_), result in zip(SCENE_CASES, run_cases(cases))}
+    # in the same batch: a warning case and the run the run-directory tests copy
+    cases.append(dict(argv=["bench", "--particles", "8", "--steps", "1", "--threads", "10000", "--json"]))
+    cases.append(dict(argv=["run", TINY, "--out", str(root / "finished"), "--frames", "2", "--checkpoint-every", "1",
+                            "--quiet"]))
+    results = run_cases(cases)
+    named = {name: (result, root / name) for (name, *_), result in zip(SCENE_CASES, results)}
+    named["threads_10000"] = (results[-2], None)
+    named["finished"] = (results[-1], root / "finished")
+    return named
 
 
 @pytest.mark.parametrize("name,expected_code,texts", [(c[0], c[2], c[3]) for c in SCENE_CASES],
@@ -125,10 +134,10 @@ def test_a_melting_point_outside_every_temperature_warns():
         model_from_scene(load_scene(shipped_scene("melting_cube")))  # T_m = 0.1 between 0 and 1
 
 
-def test_threads_beyond_the_cpus_are_capped_with_a_warning(tmp_path):
+def test_threads_beyond_the_cpus_are_capped_with_a_warning(scene_results):
     from rheompm.cpus import usable_cpus
 
-    [result] = run_cases([dict(argv=["bench", "--particles", "8", "--steps", "1", "--threads", "10000", "--json"])])
+    result, _ = scene_results["threads_10000"]
     assert result["code"] == 0, result["stderr"]
     assert f"--threads 10000: this process may use {usable_cpus()} CPU(s)" in result["stderr"]
     assert json.loads(result["stdout"].splitlines()[-1])["threads"] == usable_cpus()
@@ -136,13 +145,11 @@ def test_threads_beyond_the_cpus_are_capped_with_a_warning(tmp_path):
 
 # ---- a run directory: damaged checkpoints, leftovers, locks, signals ---------------------------------
 @pytest.fixture()
-def run_dir(tmp_path):
-    """A finished two-frame run of the tiny scene with checkpoints at frames 1 and 2."""
-    out = tmp_path / "run"
-    [result] = run_cases([dict(argv=["run", TINY, "--out", str(out), "--frames", "2", "--checkpoint-every", "1",
-                                     "--quiet"])])
+def run_dir(scene_results, tmp_path):
+    """A copy of a finished two-frame run of the tiny scene with checkpoints at frames 1 and 2."""
+    result, finished = scene_results["finished"]
     assert result["code"] == 0, result["stderr"]
-    return out
+    return Path(shutil.copytree(finished, tmp_path / "run"))
 
 
 def flip_bits(path: Path) -> None:
@@ -209,8 +216,12 @@ def test_a_signal_stops_cleanly_and_prints_the_resume_command(tmp_path, signum):
     assert f"interrupted by {signal.Signals(signum).name}" in stderr
     assert f"continue with: rheompm resume {out} --frames 100000" in stderr
     assert not list(out.rglob(".*.tmp")) and not (out / ".rheompm.lock").exists()
-    [resumed] = run_cases([dict(argv=["resume", str(out), "--frames", "3", "--quiet"])])
-    assert resumed["code"] == 0, resumed["stderr"]  # the last checkpoint is valid
+    from rheompm.runner import Run
+
+    newest = int(stderr.split("the checkpoint of frame ")[1].split()[0])
+    run = Run.resume(out)  # loads the checkpoint the message named: it is complete
+    assert run.sim.frame == newest
+    run.close()
 
 
 def test_a_file_size_limit_is_an_io_error_naming_the_file(tmp_path):
