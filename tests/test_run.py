@@ -2,6 +2,7 @@
 import json
 import math
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -260,3 +261,30 @@ def test_bad_set_is_a_clear_error(tmp_path, capsys, setting, expected):
     scene = write_scene(tmp_path)
     assert main(["run", str(scene), "--out", str(tmp_path / "o"), "--set", setting]) == 2
     assert expected in capsys.readouterr().err
+
+
+def test_the_header_counts_the_frames_asked_for_and_frames_past_the_end_warn(tmp_path, capsys):
+    tiny = Path(__file__).parent / "bad_inputs" / "tiny.toml"  # 5 frames: end 0.005 s at 1000 fps
+    assert main(["run", str(tiny), "--out", str(tmp_path / "a"), "--frames", "3", "--quiet"]) == 0
+    assert ", 3 frames, " in capsys.readouterr().out
+    with pytest.warns(UserWarning, match=r"--frames 7 simulates to t = 0\.007 s, past the scene's end "
+                                         r"\(time\.end = 0\.005 s, 5 frames\)"):
+        assert main(["run", str(tiny), "--out", str(tmp_path / "b"), "--frames", "7", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert ", 7 frames, " in out and "rheompm: 7 frames, t = 0.0070 s" in out
+
+
+def test_resume_uses_the_thread_count_the_run_recorded(tmp_path, capsys):
+    from rheompm.simulation import set_threads
+
+    tiny = Path(__file__).parent / "bad_inputs" / "tiny.toml"
+    default = set_threads(None)
+    try:
+        assert main(["run", str(tiny), "--out", str(tmp_path / "r"), "--frames", "2", "--threads", "1", "--quiet"]) == 0
+        assert json.loads((tmp_path / "r" / "run.json").read_text())["threads"] == 1
+        set_threads(2)
+        capsys.readouterr()
+        assert main(["resume", str(tmp_path / "r"), "--frames", "3", "--quiet"]) == 0
+        assert ", 1 threads, " in capsys.readouterr().out
+    finally:
+        set_threads(default)

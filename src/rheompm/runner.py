@@ -141,8 +141,9 @@ class Run:
     @classmethod
     def start(cls, scene_path, out_dir, overrides=None, command=None, threads=None,
               allow_large_memory: bool = False, frames: int | None = None) -> "Run":
-        """Validate everything (``frames``: the --frames the run will go to), then lock DIR and write frame 0 and the first checkpoint. Nothing is
-        written to DIR before the scene, the memory estimate and the particles are known to be good."""
+        """Validate everything (``frames``: the --frames the run will go to), then lock DIR and write
+        frame 0 and the first checkpoint. Nothing is written to DIR before the scene, the memory
+        estimate and the particles are known to be good."""
         scene = load_scene(scene_path, overrides)
         out = Path(out_dir)
         _refuse_existing_run(out)
