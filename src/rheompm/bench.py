@@ -83,5 +83,6 @@ def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: in
         model=model_name, particles=n, steps=steps, seconds=seconds, threads=used,
         particle_steps_per_s=n * steps / seconds,
         phases={k: v / steps for k, v in sim.solver.phase_seconds().items()},
-        peak_rss_bytes=grown, peak_rss_bytes_per_particle=round(grown / max(n, 1)), grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), dt=dt,
+        peak_rss_bytes=grown, peak_rss_bytes_per_particle=round(grown / max(n, 1)),
+        grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), dt=dt,
     )
