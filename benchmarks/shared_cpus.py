@@ -34,19 +34,25 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--no-idle", action="store_true", help="only the busy-core measurements")
+    parser.add_argument("--no-spin", action="store_true", help="leave out OpenMP's default waiting (slow)")
     args = parser.parse_args()
     n = usable_cpus()
     base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_NUM_THREADS")}
     choices = [("--threads 1", 1, base), (f"--threads {n}, OpenMP default waiting", n, dict(base, GOMP_SPINCOUNT="300000")),
                (f"--threads {n}, passive waiting", n, base), ("default (no --threads)", None, base)]
+    if args.no_spin:
+        choices = [c for c in choices if "OpenMP default" not in c[0]]
     for busy in ([True] if args.no_idle else [False, True]):
         loop = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
         try:
             time.sleep(1.0)
-            for label, threads, env in choices:
-                times = [wall(args.scene, args.frames, threads, env) for _ in range(args.repeat)]
-                print(f"{'one core busy' if busy else 'no busy loop':14s} {label:40s} median {statistics.median(times):6.2f} s "
-                      f"(runs: {', '.join(f'{t:.2f}' for t in times)})", flush=True)
+            times = {label: [] for label, _, _ in choices}
+            for _ in range(args.repeat):  # round robin, so that a change in the machine's load hits every choice
+                for label, threads, env in choices:
+                    times[label].append(wall(args.scene, args.frames, threads, env))
+            for label, runs in times.items():
+                print(f"{'one core busy' if busy else 'no busy loop':14s} {label:40s} median {statistics.median(runs):6.2f} s "
+                      f"(runs: {', '.join(f'{t:.2f}' for t in runs)})", flush=True)
         finally:
             if loop is not None:
                 loop.kill()
