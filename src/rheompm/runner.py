@@ -143,14 +143,15 @@ class Run:
               allow_large_memory: bool = False, frames: int | None = None) -> "Run":
         """Validate everything (``frames``: the --frames the run will go to), then lock DIR and write
         frame 0 and the first checkpoint. Nothing is written to DIR before the scene, the memory
-        estimate and the particles are known to be good."""
+        estimate and the particles are known to be good. ``threads`` may be a callable choosing the
+        count (rheompm.cpus.choose_threads), called once the scene is known to be valid."""
         scene = load_scene(scene_path, overrides)
         out = Path(out_dir)
         _refuse_existing_run(out)
         check_frames(frames, max(1, math.ceil(scene.time.end * scene.time.fps - 1e-9)), 1.0 / scene.time.fps)
         estimate = estimate_scene(scene)
         available = check_fits(estimate, allow_large_memory)
-        used = set_threads(threads)
+        used = set_threads(threads() if callable(threads) else threads)
         sim = Simulation.from_model(model_from_scene(scene))
         run = cls(scene, out, sim, scene.resolved_toml())
         run.memory = (estimate, available)

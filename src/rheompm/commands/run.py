@@ -127,10 +127,11 @@ def main(args) -> int:
         out = Path(args.out or scene_path.stem)
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames {args.frames}: must be >= 1 (frames in all, not counting frame 0)")
-    threads = choose_threads(args.threads)
+    if args.threads is not None and args.threads < 1:
+        choose_threads(args.threads)  # the same message as later, before the scene is read
     try:
-        run = Run.start(scene_path, out, overrides, threads=threads, allow_large_memory=args.allow_large_memory,
-                        frames=args.frames)
+        run = Run.start(scene_path, out, overrides, threads=lambda: choose_threads(args.threads),
+                        allow_large_memory=args.allow_large_memory, frames=args.frames)
     except Interrupted as err:
         if (out / "diagnostics.csv").exists():
             err.resume_hint = f"no checkpoint was written yet: delete {out} and run again"
