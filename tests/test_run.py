@@ -2,6 +2,7 @@
 import json
 import math
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,7 +144,7 @@ def test_blow_up_names_frame_and_particle_and_keeps_good_files(tmp_path, capsys)
 def test_bench_json(capsys):
     assert main(["bench", "--particles", "4000", "--steps", "3", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    for key in ("particles", "steps", "seconds", "particle_steps_per_s", "phases", "bytes_per_particle"):
+    for key in ("particles", "steps", "seconds", "particle_steps_per_s", "phases", "peak_rss_bytes_per_particle"):
         assert key in result
     assert result["steps"] == 3 and result["particles"] >= 3000
     assert math.isclose(result["particle_steps_per_s"], result["particles"] * 3 / result["seconds"])
@@ -174,8 +175,13 @@ def test_run_list_names_every_shipped_scene(capsys):
     from rheompm.scene_library import shipped_scenes
 
     assert main(["run", "--list"]) == 0
-    listed = [line.split()[0] for line in capsys.readouterr().out.strip().splitlines()]
+    out = capsys.readouterr().out
+    listed = [line.split()[0] for line in out.strip().splitlines() if not line.startswith(" ")]
     assert listed == shipped_scenes()
+    # whole first sentences (wrapped lines are indented), no internal labels
+    entries = out.replace("\n" + " " * 23, " ").strip().splitlines()
+    assert all(entry.endswith(".") or entry.endswith(").") for entry in entries), entries
+    assert "issue #" not in out
 
 
 def test_diagnostics_are_plain_numbers(tmp_path):
@@ -214,18 +220,18 @@ def test_resume_falls_back_when_the_newest_checkpoint_is_damaged(tmp_path, capsy
 
 
 @pytest.mark.parametrize(
-    "args, expected",
-    [(["--threads", "0"], "--threads"), (["--out", "FILE"], "cannot create the output directory")],
+    "args, expected, code",
+    [(["--threads", "0"], "--threads", 2), (["--out", "FILE"], "cannot create the output directory", 4)],
     ids=["zero-threads", "out-is-a-file"],
 )
-def test_bad_run_arguments_are_clear_errors(tmp_path, capsys, args, expected):
+def test_bad_run_arguments_are_clear_errors(tmp_path, capsys, args, expected, code):
     scene = write_scene(tmp_path)
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     args = [str(blocker / "sub") if a == "FILE" else a for a in args]
     if "--out" not in args:
         args += ["--out", str(tmp_path / "o")]
-    assert main(["run", str(scene), *args, "--quiet"]) == 2
+    assert main(["run", str(scene), *args, "--quiet"]) == code
     err = capsys.readouterr().err
     assert expected in err and "Traceback" not in err
 
@@ -259,3 +265,30 @@ def test_bad_set_is_a_clear_error(tmp_path, capsys, setting, expected):
     scene = write_scene(tmp_path)
     assert main(["run", str(scene), "--out", str(tmp_path / "o"), "--set", setting]) == 2
     assert expected in capsys.readouterr().err
+
+
+def test_the_header_counts_the_frames_asked_for_and_frames_past_the_end_warn(tmp_path, capsys):
+    tiny = Path(__file__).parent / "bad_inputs" / "tiny.toml"  # 5 frames: end 0.005 s at 1000 fps
+    assert main(["run", str(tiny), "--out", str(tmp_path / "a"), "--frames", "3", "--quiet"]) == 0
+    assert ", 3 frames, " in capsys.readouterr().out
+    with pytest.warns(UserWarning, match=r"--frames 7 simulates to t = 0\.007 s, past the scene's end "
+                                         r"\(time\.end = 0\.005 s, 5 frames\)"):
+        assert main(["run", str(tiny), "--out", str(tmp_path / "b"), "--frames", "7", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert ", 7 frames, " in out and "rheompm: 7 frames, t = 0.0070 s" in out
+
+
+def test_resume_uses_the_thread_count_the_run_recorded(tmp_path, capsys):
+    from rheompm.simulation import set_threads
+
+    tiny = Path(__file__).parent / "bad_inputs" / "tiny.toml"
+    default = set_threads(None)
+    try:
+        assert main(["run", str(tiny), "--out", str(tmp_path / "r"), "--frames", "2", "--threads", "1", "--quiet"]) == 0
+        assert json.loads((tmp_path / "r" / "run.json").read_text())["threads"] == 1
+        set_threads(2)
+        capsys.readouterr()
+        assert main(["resume", str(tmp_path / "r"), "--frames", "3", "--quiet"]) == 0
+        assert ", 1 threads, " in capsys.readouterr().out
+    finally:
+        set_threads(default)
