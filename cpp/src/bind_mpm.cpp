@@ -156,6 +156,8 @@ nb::dict report_dict(const StepReport& r) {
   d["clamped"] = r.clamped;
   d["heat_iterations"] = r.heat_iterations;
   d["pushed"] = r.pushed;
+  d["linear_iterations"] = r.linear_iterations;
+  d["linear_residual"] = r.linear_residual;
   return d;
 }
 
@@ -170,13 +172,15 @@ void bind_mpm(nb::module_& root) {
   m.attr("SEPARATE") = int(kContactSeparate);
   m.attr("DENSITY_FROM_J") = int(kDensityFromJ);
   m.attr("DENSITY_CONTINUITY") = int(kDensityContinuity);
+  m.attr("PRECOND_JACOBI") = int(kPrecondJacobi);
+  m.attr("PRECOND_BLOCK_JACOBI") = int(kPrecondBlockJacobi);
 
   nb::class_<Solver>(m, "Solver")
       .def(
           "__init__",
           [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,
              const Gs4First& stress, Real flip, std::array<Real, 3> gravity, int density_mode, nb::list materials,
-             nb::list boundaries, nb::object thermal) {
+             nb::list boundaries, nb::object thermal, nb::object implicit) {
             GridSpec grid;
             SolverParams params;
             for (int a = 0; a < 3; ++a) {
@@ -200,6 +204,13 @@ void bind_mpm(nb::module_& root) {
               params.heat_max_iter = nb::cast<int>(t["max_iter"]);
               params.viscous_heating = nb::cast<bool>(t["viscous_heating"]);
             }
+            if (!implicit.is_none()) {  // {tol, max_iter, preconditioner}: the semi-implicit schemes
+              const nb::dict s = nb::cast<nb::dict>(implicit);
+              params.scheme = kSchemeSemiImplicit;
+              params.linear_tol = nb::cast<Real>(s["tol"]);
+              params.linear_max_iter = nb::cast<int>(s["max_iter"]);
+              params.linear_preconditioner = nb::cast<int>(s["preconditioner"]);
+            }
             std::vector<Material> mats;
             for (nb::handle h : materials) mats.push_back(material_from_dict(nb::cast<nb::dict>(h)));
             std::vector<Boundary> walls;
@@ -208,7 +219,7 @@ void bind_mpm(nb::module_& root) {
           },
           nb::arg("origin"), nb::arg("size"), nb::arg("dx"), nb::arg("dynamics"), nb::arg("stress"),
           nb::arg("flip"), nb::arg("gravity"), nb::arg("density_mode"), nb::arg("materials"),
-          nb::arg("boundaries"), nb::arg("thermal") = nb::none())
+          nb::arg("boundaries"), nb::arg("thermal") = nb::none(), nb::arg("implicit") = nb::none())
       .def("add_collider", [](Solver& s, const nb::dict& d) { return s.add_collider(collider_from_dict(d)); },
            nb::arg("collider"), "Add a rigid collider (see collider_from_dict); returns its index.")
       .def("set_collider_pose",

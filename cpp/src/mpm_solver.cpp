@@ -1068,13 +1068,17 @@ StepReport Solver::step(Real dt) {
   p2g();
   normalize_grid(dt);
   mark_collider_nodes();
-  stress_and_force(dt, report);
+  const bool semi_implicit = params.scheme == kSchemeSemiImplicit;  // implicit_step.cpp: abar from a solve
+  if (semi_implicit)
+    implicit_stress_and_force(dt, report);
+  else
+    stress_and_force(dt, report);
   if (!report.ok) return report;
   if (heat_) {
     solve_heat(dt, report);
     if (!report.ok) return report;
   }
-  grid_update(dt);
+  if (!semi_implicit) grid_update(dt);
   apply_boundaries(dt);
   prepare_transfer_back(dt);
   g2p(dt, report);

@@ -11,6 +11,7 @@
 #include "rheompm/eos.hpp"
 #include "rheompm/gs4.hpp"
 #include "heat_grid.hpp"
+#include "implicit_step.hpp"
 #include "rheompm/bspline.hpp"
 #include "rheompm/collider.hpp"
 #include "rheompm/mat3.hpp"
@@ -103,6 +104,12 @@ struct SolverParams {
   bool viscous_heating = false;  // (sigma_L + sigma_NL) : D~ of fluid particles as the heat source
   Real heat_tol = Real(1e-10);
   int heat_max_iter = 200;
+  // Time-stepping scheme (Scheme): explicit GS4, or the semi-implicit viscous/pressure solve of
+  // implicit_step.cpp with its linear solver controls (relative residual, iteration cap).
+  int scheme = kSchemeExplicit;
+  Real linear_tol = Real(1e-4);
+  int linear_max_iter = 500;
+  int linear_preconditioner = kPrecondBlockJacobi;
 };
 
 // What one step measured; failure fields are set when ok == false.
@@ -116,6 +123,8 @@ struct StepReport {
   int64_t clamped = 0;
   int heat_iterations = 0;  // PCG iterations of the heat solve (thermal scenes)
   int64_t pushed = 0;       // particles moved out of a collider by the collide phase
+  int linear_iterations = 0;  // CG iterations of the semi-implicit velocity solve
+  Real linear_residual = 0;   // its final relative residual
 };
 
 class Solver {
@@ -183,6 +192,16 @@ class Solver {
     return quadratic_stencil(X, inv_dx_);
   }
   void p2g_heat_source();  // the particles' viscous power to the nodes' source (per unit volume)
+  // The semi-implicit schemes (implicit_step.cpp), in place of stress_and_force + grid_update:
+  // linearized stresses per particle, the nodal unknowns, one PCG solve for the algorithmic
+  // velocity, then abar on the nodes and the stress/density updates on the particles.
+  void implicit_stress_and_force(Real dt, StepReport& report);
+  bool implicit_coefficients(Real dt, StepReport& report);
+  void implicit_unknowns(Real dt);
+  void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
+  void implicit_finish(Real dt);
+  void implicit_consistency_correction();
+  ImplicitWork implicit_;
 
   template <class Body>
   void for_each_block_colored(Body&& body);

@@ -14,6 +14,8 @@ from .timestep import MaterialRates, StepLimits
 MODEL_CODES = {"newtonian": 0, "oldroyd-b": 1, "ucm": 2, "xpp": 3}
 WALL_CODES = {"sticky": _mpm.STICKY, "slip": _mpm.SLIP, "separate": _mpm.SEPARATE}
 DENSITY_CODES = {"J": _mpm.DENSITY_FROM_J, "continuity": _mpm.DENSITY_CONTINUITY}
+IMPLICIT_SCHEMES = ("semi-implicit-be", "semi-implicit-gs4")
+PRECONDITIONER_CODES = {"jacobi": _mpm.PRECOND_JACOBI, "block-jacobi": _mpm.PRECOND_BLOCK_JACOBI}
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,13 @@ class Model:
     thermal: dict | None = None  # surface_h, ambient_T, tol, max_iter; None: no heat transfer
     colliders: tuple = field(default_factory=tuple)  # rheompm.colliders.ColliderModel
     emitters: tuple = ()  # rheompm.emitter.EmitterModel
+    fixed_dt: float = 0.0  # > 0: every step this long (solver.dt), else the adaptive rule
+    linear: dict = field(default_factory=lambda: dict(tol=1e-4, max_iter=500, preconditioner="block-jacobi"))
+
+    @property
+    def implicit(self) -> bool:
+        """A semi-implicit scheme (viscous stresses and pressure in one linear solve per step)."""
+        return self.scheme in IMPLICIT_SCHEMES
 
     @property
     def num_frames(self) -> int:
@@ -89,6 +98,8 @@ class Model:
     def integrators(self) -> tuple[gs4.SecondOrderParams, gs4.FirstOrderParams]:
         if self.scheme == "symplectic-euler":
             return gs4.symplectic_euler(), gs4.forward_euler_first()
+        if self.scheme == "semi-implicit-be":
+            return gs4.backward_euler_second(), gs4.backward_euler_first()
         return gs4.second_order(self.rho_inf, self.rho_inf_s, self.design), gs4.first_order(self.rho_inf, self.rho_inf_s)
 
     def step_limits(self) -> StepLimits:
@@ -105,6 +116,13 @@ class Model:
             default=math.inf,
         )
         return MaterialRates(nu, elastic, relax)
+
+    def implicit_params(self) -> dict | None:
+        """The core's semi-implicit solve settings; None for the explicit schemes."""
+        if not self.implicit:
+            return None
+        return dict(tol=float(self.linear["tol"]), max_iter=int(self.linear["max_iter"]),
+                    preconditioner=PRECONDITIONER_CODES[self.linear["preconditioner"]])
 
     def wall_boundaries(self) -> list[dict]:
         return list(self.boundaries)

@@ -24,6 +24,8 @@ from .simulation import FrameStats, Simulation, set_threads
 EXTRA_COLUMNS = ("clamped",)
 #: Thermal scenes add the fluid (I_s = 0) fraction of the particles and sum m c T.
 THERMAL_COLUMNS = ("fluid_fraction", "heat")
+#: The semi-implicit schemes add the frame's CG iterations (summed over its steps) and the largest final residual.
+IMPLICIT_COLUMNS = ("linear_iterations", "linear_residual_max")
 COLOR_LABELS = {"speed": "speed [m/s]", "height": "height [m]", "pressure": "pressure [Pa]",
                 "stress_norm": "|viscous stress| [Pa]", "J": "J = V/V0", "material": "material",
                 "temperature": "temperature", "phase": "phase (1 solid, 0 fluid)"}
@@ -39,6 +41,8 @@ class RunSummary:
     particles: int
     clamped: int
     previews: bool
+    linear_iterations: int = 0  # semi-implicit schemes: CG iterations over the run
+    linear_residual_max: float = 0.0
 
     @property
     def particle_steps_per_s(self) -> float:
@@ -83,7 +87,8 @@ class Run:
         self.preview_dir = self.out / "preview"
         self.checkpoint_dir = self.out / "checkpoints"
         self.diagnostics: DiagnosticsCSV | None = None
-        self.extra_columns = EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
+        self.extra_columns = (EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
+                              + (IMPLICIT_COLUMNS if sim.model.implicit else ()))
         # Fixed colour scale for speed previews: the fastest initial body or a fall across the domain.
         g = float(np.linalg.norm(sim.model.gravity))
         v0 = max([float(np.linalg.norm(b.velocity)) for b in sim.model.bodies]
@@ -148,11 +153,14 @@ class Run:
         total = self.sim.model.num_frames if last_frame is None else int(last_frame)
         every = self.scene.output.checkpoint_every
         wall0, substeps, clamped, first = time.perf_counter(), 0, 0, self.sim.frame
+        iterations, residual = 0, 0.0
         while self.sim.frame < total:
             t0 = time.perf_counter()
             stats = self.sim.advance_frame()
             substeps += stats.substeps
             clamped += stats.clamped
+            iterations += stats.linear_iterations
+            residual = max(residual, stats.linear_residual_max)
             self._write_frame(stats, time.perf_counter() - t0)
             if (every and self.sim.frame % every == 0) or self.sim.frame == total:
                 save_checkpoint(self.sim, self.checkpoint_dir)
@@ -161,7 +169,7 @@ class Run:
         if self.scene.output.preview:
             self.write_video()
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
-                          self.sim.num_particles, clamped, self.scene.output.preview)
+                          self.sim.num_particles, clamped, self.scene.output.preview, iterations, residual)
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
         sim, output = self.sim, self.scene.output
@@ -169,6 +177,8 @@ class Run:
         row = dict(frame=stats.frame, t=stats.t, substeps=stats.substeps,
                    dt_min=stats.dt_min if stats.substeps else 0.0, dt_max=stats.dt_max, wall_s=wall_s,
                    clamped=stats.clamped, **diag)
+        if sim.model.implicit:
+            row.update(linear_iterations=stats.linear_iterations, linear_residual_max=stats.linear_residual_max)
         if sim.thermal:
             phase = sim.phase()  # empty before an emitter's first particle: count that as no fluid
             row.update(fluid_fraction=1.0 - float(phase.mean()) if len(phase) else 0.0, heat=sim.total_heat())

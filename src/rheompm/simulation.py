@@ -16,7 +16,7 @@ from ._core import mpm as _mpm
 from .errors import InputError, SimulationError
 from .model import DENSITY_CODES, Model
 from .sampling import sample_body
-from .timestep import stable_dt
+from .timestep import implicit_dt, stable_dt
 
 PARTICLE_ARRAYS = (
     "x", "v", "a", "F", "sigma_nl", "sigma_nl_rate", "sigma_l", "mass", "volume0", "J",
@@ -32,6 +32,8 @@ class FrameStats:
     dt_min: float
     dt_max: float
     clamped: int
+    linear_iterations: int = 0  # semi-implicit schemes: CG iterations summed over the frame's steps
+    linear_residual_max: float = 0.0  # and the largest final relative residual among them
 
 
 def set_threads(threads: int | None) -> int:
@@ -50,12 +52,12 @@ class Simulation:
         self.solver = _mpm.Solver(
             list(model.origin), list(model.size), model.dx, dynamics, stress, model.flip, list(model.gravity),
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
-            model.thermal_params(),
+            model.thermal_params(), model.implicit_params(),
         )
         for collider in model.colliders:
             self.solver.add_collider(collider.core)
         self.limits = model.step_limits()
-        if min(self.limits.oscillation, self.limits.damping) == 0.0:
+        if not model.implicit and min(self.limits.oscillation, self.limits.damping) == 0.0:
             raise InputError(
                 f"solver.rho_inf = {model.rho_inf}, solver.rho_inf_s = {model.rho_inf_s}: the explicit scheme is "
                 "unstable at every step size there (docs/derivations.md, explicit limits); use rho_inf < 1 "
@@ -126,6 +128,8 @@ class Simulation:
 
     # ---- stepping --------------------------------------------------------------------------------
     def stable_dt(self) -> float:
+        if self.model.fixed_dt > 0:
+            return self.model.fixed_dt
         if self.last_max_speed is None:
             v = self.particles["v"]
             self.last_max_speed = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
@@ -141,6 +145,10 @@ class Simulation:
             if self.time < e.end:
                 speed = max(speed, e.max_speed)
                 sound = max(sound, self.model.materials[e.material].sound_speed)
+        if self.model.implicit:
+            solid = max(math.sqrt(m.solid_shear_modulus / m.density) for m in self.model.materials)
+            return implicit_dt(self.model.dx, speed, float(np.linalg.norm(self.model.gravity)), solid,
+                               self.model.cfl, max_dt)
         return stable_dt(self.model.dx, speed, sound, self.rates, self.limits, self.model.cfl, max_dt)
 
     def _pose_colliders(self, t0: float, t1: float) -> None:
@@ -217,6 +225,7 @@ class Simulation:
         """Step until the next frame time, landing on it exactly."""
         target = (self.frame + 1) * self.model.frame_dt
         substeps, dt_min, dt_max, clamped = 0, math.inf, 0.0, 0
+        iterations, residual = 0, 0.0
         while target - self.time > 1e-12 * max(1.0, target):
             dt = self.stable_dt()
             remaining = target - self.time
@@ -230,9 +239,11 @@ class Simulation:
             substeps += 1
             dt_min, dt_max = min(dt_min, dt), max(dt_max, dt)
             clamped += int(report["clamped"])
+            iterations += int(report["linear_iterations"])
+            residual = max(residual, float(report["linear_residual"]))
         self.time = target
         self.frame += 1
-        return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped)
+        return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped, iterations, residual)
 
     # ---- measurements ----------------------------------------------------------------------------
     @property

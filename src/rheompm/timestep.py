@@ -51,3 +51,22 @@ def stable_dt(
     if math.isfinite(rates.relaxation_time):
         candidates.append(limits.relaxation * rates.relaxation_time)
     return float(min(cfl * min(candidates), max_dt))
+
+
+def implicit_dt(dx: float, max_speed: float, gravity: float, solid_wave_speed: float, cfl: float, max_dt: float) -> float:
+    """Step of the semi-implicit schemes (docs/scene-format.md, "Time step of the implicit schemes").
+
+    Viscosity, the polymer stress and the Tait pressure are implicit, so neither the viscous, the
+    acoustic nor the elastic limit applies. What remains:
+      cfl * dx / u               advection: no particle crosses more than cfl cells (the grid moves with x~)
+      cfl * sqrt(2 dx / g)       accuracy from rest: a body starting to fall moves at most cfl dx
+      cfl * dx / (c_solid + u)   the solid phase's shear waves, whose neo-Hookean stress stays explicit
+    and max_dt.
+    """
+    u = max(max_speed, 1e-12)
+    candidates = [dx / u]
+    if gravity > 0:
+        candidates.append(math.sqrt(2.0 * dx / gravity))
+    if solid_wave_speed > 0:
+        candidates.append(0.5 * dx / (solid_wave_speed + u))
+    return float(min(cfl * min(candidates), max_dt))

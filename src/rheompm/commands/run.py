@@ -84,6 +84,9 @@ def print_summary(summary) -> None:
     print(f"rheompm: {summary.frames} frames, t = {summary.sim_time:.4f} s simulated in {summary.wall_s:.1f} s "
           f"({summary.substeps} steps, {summary.particle_steps_per_s / 1e6:.2f} M particle-steps/s, "
           f"{summary.clamped} particle moves clamped at the domain walls)")
+    if summary.linear_iterations:
+        print(f"rheompm: implicit solves: {summary.linear_iterations / max(summary.substeps, 1):.1f} CG iterations "
+              f"per step, largest final relative residual {summary.linear_residual_max:.2g}")
     previews = "preview/*.png, preview.mp4, " if summary.previews else ""
     print(f"rheompm: files in {summary.out_dir}/ : frames/*.ply, diagnostics.csv, {previews}"
           "checkpoints/, scene.resolved.toml, run.json")

@@ -72,7 +72,7 @@ class Time(Section):
 
 
 class Solver(Section):
-    scheme: Literal["explicit-gs4", "symplectic-euler"] = "explicit-gs4"
+    scheme: Literal["explicit-gs4", "symplectic-euler", "semi-implicit-be", "semi-implicit-gs4"] = "explicit-gs4"
     rho_inf: Annotated[float, Field(ge=0, le=1)] = 0.5
     rho_inf_s: Annotated[float, Field(ge=0, le=1)] = 0.5
     gs4_design: Literal["designed", "paper"] = "designed"
@@ -80,6 +80,12 @@ class Solver(Section):
     cfl: Annotated[float, Field(gt=0, le=1)] = 0.5
     max_dt: Annotated[float, Field(gt=0)] | None = None
     density: Literal["J", "continuity"] = "continuity"
+    # A fixed step overriding the adaptive rule (frames are still landed on exactly).
+    dt: Annotated[float, Field(gt=0)] | None = None
+    # The semi-implicit schemes' linear solve: relative residual, iteration cap, preconditioner.
+    linear_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-4
+    linear_max_iterations: Annotated[int, Field(ge=1)] = 500
+    linear_preconditioner: Literal["block-jacobi", "jacobi"] = "block-jacobi"
 
     @model_validator(mode="after")
     def _spurious_root_not_above_principal(self) -> Solver:

@@ -1,0 +1,598 @@
+// The semi-implicit MPM schemes (paper sec. 5.1-5.2, eqs. 16-22 and 54-55; derivation in
+// docs/derivations.md, "Implicit schemes"). They replace the explicit stress and grid-update phases:
+//
+//   coefficients  per particle, the algorithmic stress as an affine function of the nodal
+//                 algorithmic velocity w: sigma~ = s0 + 2 mu D(w) + bulk tr D(w) I (viscous,
+//                 polymer stress with its upper-convected part explicit, and the linearized Tait
+//                 pressure), V = m / rho~ at the prediction
+//   unknowns      one unknown w_i per node with mass; walls and colliders prescribe w (sticky) or
+//                 its normal part (slip; separate where the prediction moves into the solid)
+//   solve         (c_m M + K) w = c_m M v~ + M (g - a) - sum_p V s0 grad w with c_m = W1L6 / (W2L5 dt),
+//                 matrix free, PCG with a 3x3 block-Jacobi preconditioner
+//   finish        abar_i = a_i + W1L6 (w_i - v~_i) / (W2L5 dt) on the nodes, the same quantity the
+//                 explicit grid update leaves, so boundaries, G2P and the positions run unchanged;
+//                 sigma_NL, the density and the outputs of each particle from D(w)
+//
+// With the GS4-II parameters of backward Euler (all ones) w = v^{n+1} and the solve is the
+// backward-Euler viscous step; with the scene's GS4 parameters it is the single-solve GS4 scheme.
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <string>
+
+#include "mpm_solver.hpp"
+#include "rheompm/bspline.hpp"
+#include "rheompm/heat.hpp"
+#include "rheompm/stress_step.hpp"
+
+namespace rheompm {
+
+namespace {
+constexpr int kBlock = 4;  // as in mpm_solver.cpp: the colour passes rely on it
+
+// The explicit solver's colour passes (mpm_solver.cpp, for_each_block_colored), over the same
+// block-sorted particle order, so that no two threads scatter into one node.
+template <class Body>
+void colored_particles(const int blocks[3], const std::vector<uint32_t>& block_start, const std::vector<uint32_t>& order,
+                       Body&& body) {
+  for (int color = 0; color < 8; ++color) {
+    const int c[3] = {color & 1, (color >> 1) & 1, (color >> 2) & 1};
+    int nb[3];
+    for (int a = 0; a < 3; ++a) nb[a] = (blocks[a] - c[a] + 1) / 2;
+    const int64_t count = int64_t(nb[0]) * nb[1] * nb[2];
+#pragma omp parallel for schedule(dynamic, 8)
+    for (int64_t t = 0; t < count; ++t) {
+      const int bz = c[2] + 2 * int(t % nb[2]);
+      const int by = c[1] + 2 * int((t / nb[2]) % nb[1]);
+      const int bx = c[0] + 2 * int(t / (int64_t(nb[2]) * nb[1]));
+      const size_t b = (size_t(bx) * blocks[1] + by) * blocks[2] + bz;
+      for (uint32_t q = block_start[b]; q < block_start[b + 1]; ++q) body(order[q]);
+    }
+  }
+}
+
+struct ScopedSeconds {
+  double& acc;
+  double t0;
+  explicit ScopedSeconds(double& a) : acc(a), t0(omp_get_wtime()) {}
+  ~ScopedSeconds() { acc += omp_get_wtime() - t0; }
+};
+
+// Projection onto the free components of an unknown.
+inline void project(uint8_t fix, const Real* n, Real* u) {
+  if (fix == 2) {
+    u[0] = u[1] = u[2] = 0;
+  } else if (fix == 1) {
+    const Real un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
+    for (int a = 0; a < 3; ++a) u[a] -= un * n[a];
+  }
+}
+
+// Inverse of a symmetric positive definite 3x3 matrix (xx, yy, zz, xy, xz, yz).
+inline void invert_sym3(const Real m[6], Real out[6]) {
+  const Real xx = m[0], yy = m[1], zz = m[2], xy = m[3], xz = m[4], yz = m[5];
+  const Real c0 = yy * zz - yz * yz, c1 = xz * yz - xy * zz, c2 = xy * yz - xz * yy;
+  const Real det = xx * c0 + xy * c1 + xz * c2;
+  const Real inv = 1 / det;
+  out[0] = c0 * inv;
+  out[1] = (xx * zz - xz * xz) * inv;
+  out[2] = (xx * yy - xy * xy) * inv;
+  out[3] = c1 * inv;
+  out[4] = c2 * inv;
+  out[5] = (xy * xz - xx * yz) * inv;
+}
+}  // namespace
+
+// ---- phase: per-particle coefficients of the linearized algorithmic stress -------------------
+// Returns false (and fills report) when a non-local stress rate cannot be evaluated.
+bool Solver::implicit_coefficients(Real dt, StepReport& report) {
+  ImplicitWork& w = implicit_;
+  const size_t np = particles.size();
+  w.vol.resize(np);
+  w.mu.resize(np);
+  w.bulk.resize(np);
+  w.p0.resize(np);
+  w.s0.resize(6 * np);
+  w.ds0.resize(6 * np);
+  w.ds_gain.resize(np);
+  w.mu_local.resize(np);
+  w.solid.resize(np);
+  const Gs4Second& g = params.dynamics;
+  const Gs4First& gs = params.stress;
+  const bool density_from_J = params.density_mode == kDensityFromJ;
+  const Real c_x1 = g.W1L1 * dt, c_x2 = g.W2L2 * dt * dt;
+  const HeatStepCoeffs heat_coeffs = heat_step_coeffs(params.heat, dt);
+  // The algorithmic value of a GS4-I quantity is u~ = u_pred + W2L5 dt du', du' = (rate - u'_n) / W1L6.
+  const Real s_gain = gs.W2L5 * dt;
+  int64_t bad = std::numeric_limits<int64_t>::max();
+  std::string bad_what;
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < int64_t(np); ++p) {
+    const Stencil s = transfer_stencil(p);
+    const Material& mat = materials_[particles.material[p]];
+    const Real T_pred = heat_ ? heat_predict(heat_coeffs, particles.T[p], particles.T_rate[p]) : Real(0);
+    const bool solid = heat_ && is_solid(mat.thermal, T_pred);
+    const bool need_dF = density_from_J || solid;
+    Mat3 Lpred = zero3(), dF = zero3();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
+                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) {
+              Lpred(r, c) += n.v_pred[r] * gw[c];
+              if (need_dF) dF(r, c) += (c_x1 * n.v[r] + c_x2 * n.a[r]) * gw[c];
+            }
+        }
+    if (carries_q_) {  // as in stress_and_force: the explicit upper-convected part of q_NL
+      Real qp[3];
+      for (int a = 0; a < 3; ++a)
+        qp[a] = heat_predict(heat_coeffs, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
+      for (int r = 0; r < 3; ++r)
+        q_convect_[3 * p + r] =
+            mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
+    }
+    // Density at the algorithmic state, linear in div w: rho~ = rho_a - beta div w, about the
+    // prediction rho_e (within O(dt^2) of rho~, so V = m / rho_e and the EOS is expanded there).
+    const Real div_pred = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);
+    Real rho_e, rho_a, beta;
+    if (!density_from_J) {
+      // Continuity, GS4-I as in the explicit step: drho' = (-rho_pred div w - rho'_n) / W1L6.
+      rho_e = gs4_predict(gs, particles.density[p], particles.density_rate[p], dt);
+      rho_a = rho_e - s_gain * particles.density_rate[p] / gs.W1L6;
+      beta = s_gain * rho_e / gs.W1L6;
+    } else {
+      // J~ grows with the displacement W3L3 dt^2 da = (W3L3 dt / W2L5)(w - v~) beyond the prediction.
+      rho_e = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
+      const Real gamma = g.W3L3 * dt / g.W2L5;
+      rho_a = rho_e * (1 + gamma * div_pred);
+      beta = rho_e * gamma;
+    }
+    const Real c = tait_sound_speed(mat.eos, rho_e);
+    const Real p0 = tait_pressure(mat.eos, rho_e) + c * c * (rho_a - rho_e);
+    const Sym3 D = sym_part(Lpred);
+    ViscosityParams visc = mat.viscosity;
+    if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
+      const Real ratio = thermal_viscosity(mat.thermal, visc.mu, T_pred, shear_rate(D)) / visc.mu;
+      visc.mu *= ratio;
+      visc.g0 *= ratio;
+    }
+    Real mu_eff = solid ? Real(0) : visc.fv * visc.mu;
+    Sym3 s0 = solid ? neo_hookean_deviatoric(matmul(identity3() + dF, [&] {
+      Mat3 F;
+      for (int e = 0; e < 9; ++e) F.m[e] = particles.F[9 * p + e];
+      return F;
+    }()), mat.thermal.shear_modulus)
+                    : zero_sym();
+    Sym3 ds0 = zero_sym();
+    Real ds_gain = 0;
+    if (!solid && has_nonlocal_stress(visc)) {
+      // sigma_NL' = E + 2 G0 D(w) - k sigma~_NL: the relaxation rate k = f(s_pred) / lambda_b is
+      // implicit (for the XPP the scalar f frozen at the prediction), the rest E (upper-convected,
+      // anisotropy and stretch terms) explicit at the prediction.
+      Sym3 sn, rn;
+      for (int q = 0; q < 6; ++q) {
+        sn.s[q] = particles.sigma_nl[6 * p + q];
+        rn.s[q] = particles.sigma_nl_rate[6 * p + q];
+      }
+      const Sym3 spred = gs4_predict(gs, sn, rn, dt);
+      Sym3 rate;
+      const int status = nonlocal_stress_rate(visc, spred, Lpred, rate);
+      if (status != kStressOk) {
+#pragma omp critical(rheompm_bad_implicit_stress)
+        if (p < bad) {
+          bad = p;
+          bad_what = status == kStretchNonPositive ? "sigma_nl (backbone stretch Lambda^2 <= 0)"
+                                                   : "sigma_nl (non-finite stress rate)";
+        }
+        continue;
+      }
+      Real f = 1;
+      if (visc.model == kXPP) {
+        // f of nonlocal_stress_rate from its isotropic term G0 (f - 1) / lambda_b: the rate of a
+        // zero velocity gradient at the same stress, traced against I, gives it back exactly.
+        Sym3 r0;
+        nonlocal_stress_rate(visc, spred, zero3(), r0);
+        const Real tr_rest = trace(r0), tr_s = trace(spred), tr_ss = trace(square(spred));
+        // tr r0 = -(f tr s + alpha/G0 tr(s.s) + 3 G0 (f - 1)) / lambda_b
+        f = (-tr_rest * visc.lambda_b - visc.alpha / visc.g0 * tr_ss + 3 * visc.g0) / (tr_s + 3 * visc.g0);
+        f = std::max(f, Real(0));
+      }
+      const Real k = f / visc.lambda_b;
+      const Sym3 E = rate - (2 * visc.g0) * D + k * spred;
+      const Real den = gs.W1L6 + k * s_gain;
+      ds0 = (1 / den) * (E - k * spred - rn);
+      ds_gain = 2 * visc.g0 / den;
+      s0 = spred + s_gain * ds0;
+      mu_eff += s_gain * visc.g0 / den;
+    }
+    w.vol[p] = particles.mass[p] / rho_e;
+    w.mu[p] = mu_eff;
+    w.mu_local[p] = solid ? Real(0) : visc.fv * visc.mu;
+    w.solid[p] = solid;
+    w.bulk[p] = c * c * beta;
+    w.p0[p] = p0;
+    w.ds_gain[p] = ds_gain;
+    for (int q = 0; q < 3; ++q) s0.s[q] -= p0;
+    for (int q = 0; q < 6; ++q) {
+      w.s0[6 * p + q] = s0.s[q];
+      w.ds0[6 * p + q] = ds0.s[q];
+    }
+  }
+  if (bad != std::numeric_limits<int64_t>::max()) {
+    report.ok = false;
+    report.particle = bad;
+    report.quantity = bad_what;
+    return false;
+  }
+  return true;
+}
+
+// ---- phase: the unknowns, their constraints and the preconditioner blocks --------------------
+void Solver::implicit_unknowns(Real dt) {
+  ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  if (w.dof_of.size() != nodes_.size()) w.dof_of.assign(nodes_.size(), -1);
+  for (const uint32_t i : w.node_of) w.dof_of[i] = -1;
+  w.node_of.clear();
+  for (const uint32_t b : active_blocks_) {  // serial: the numbering is the same for any thread count
+    const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
+    for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
+      for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
+        for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) {
+          const size_t idx = node_index(i, j, k);
+          if (nodes_[idx].m > 0) {
+            w.dof_of[idx] = int32_t(w.node_of.size());
+            w.node_of.push_back(uint32_t(idx));
+          }
+        }
+  }
+  const int64_t nd = int64_t(w.node_of.size());
+  w.fix.assign(nd, 0);
+  w.normal.assign(3 * nd, 0);
+  w.wfix.assign(3 * nd, 0);
+  w.mass.resize(nd);
+  w.rhs.assign(3 * nd, 0);
+  w.x.resize(3 * nd);
+  const Real c_m = g.W1L6 / (g.W2L5 * dt);
+  // A prescribed end velocity v1 fixes w = v~ + W2L5 dt da with da = (v1 - v - l4 dt a) / (l5 dt).
+  const Real ratio = g.W2L5 / g.l5;
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const size_t i = w.node_of[d];
+    const Node& n = nodes_[i];
+    w.mass[d] = c_m * n.m;
+    Real* x = &w.x[3 * d];
+    for (int a = 0; a < 3; ++a) x[a] = n.v_pred[a];
+    const int b = constrained_[i];
+    const int c = colliders_.empty() ? 0 : collider_of_[i];
+    if (!b && !c) continue;
+    // The collider (checked after the wall in apply_boundaries) decides where both act.
+    int type;
+    Real normal[3], vs[3] = {0, 0, 0};
+    if (c) {
+      const Collider& col = colliders_[c - 1];
+      const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
+      col.sdf(xi, Real(0.5) * grid_.dx, normal);
+      col.velocity_at(xi, vs);
+      type = col.type;
+    } else {
+      const Boundary& wall = boundaries_[b - 1];
+      for (int a = 0; a < 3; ++a) normal[a] = wall.normal[a];
+      type = wall.type;
+    }
+    const Real moving_in = (n.v_pred[0] - vs[0]) * normal[0] + (n.v_pred[1] - vs[1]) * normal[1] +
+                           (n.v_pred[2] - vs[2]) * normal[2];
+    if (type == kContactSeparate && moving_in >= 0) continue;  // leaving: free (apply_boundaries decides)
+    w.fix[d] = type == kContactSticky ? 2 : 1;
+    Real* wf = &w.wfix[3 * d];
+    for (int a = 0; a < 3; ++a) {
+      w.normal[3 * d + a] = normal[a];
+      wf[a] = n.v_pred[a] + ratio * (vs[a] - n.v[a] - g.l4 * dt * n.a[a]);
+    }
+    if (w.fix[d] == 1) {  // keep the prescribed normal part, the prediction's tangential part
+      const Real dn = (wf[0] - x[0]) * normal[0] + (wf[1] - x[1]) * normal[1] + (wf[2] - x[2]) * normal[2];
+      for (int a = 0; a < 3; ++a) x[a] += dn * normal[a];
+    } else {
+      for (int a = 0; a < 3; ++a) x[a] = wf[a];
+    }
+  }
+  // Right-hand side c_m m v~ + m (g - a) - sum_p V s0 grad w, and the preconditioner's blocks
+  // c_m m I + sum_p V (mu |grad w|^2 I + (mu + bulk) grad w grad w^T).
+  std::vector<Real>& blk = w.block;
+  blk.assign(6 * nd, 0);
+  colored_particles(blocks_, block_start_, order_, [&](uint32_t p) {
+    const Stencil s = transfer_stencil(p);
+    const Real V = w.vol[p], mu = w.mu[p], lam = w.bulk[p];
+    const Real* s0 = &w.s0[6 * p];
+    const Real S[3][3] = {{s0[0], s0[3], s0[4]}, {s0[3], s0[1], s0[5]}, {s0[4], s0[5], s0[2]}};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          if (d < 0) continue;
+          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
+                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          for (int r = 0; r < 3; ++r) w.rhs[3 * d + r] -= V * (S[r][0] * gw[0] + S[r][1] * gw[1] + S[r][2] * gw[2]);
+          const Real g2 = gw[0] * gw[0] + gw[1] * gw[1] + gw[2] * gw[2], ml = V * (mu + lam);
+          Real* B = &blk[6 * d];
+          B[0] += V * mu * g2 + ml * gw[0] * gw[0];
+          B[1] += V * mu * g2 + ml * gw[1] * gw[1];
+          B[2] += V * mu * g2 + ml * gw[2] * gw[2];
+          B[3] += ml * gw[0] * gw[1];
+          B[4] += ml * gw[0] * gw[2];
+          B[5] += ml * gw[1] * gw[2];
+        }
+  });
+  const bool block_jacobi = params.linear_preconditioner == kPrecondBlockJacobi;
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Node& n = nodes_[w.node_of[d]];
+    for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += w.mass[d] * n.v_pred[a] + n.m * (params.gravity[a] - n.a[a]);
+    Real* B = &blk[6 * d];
+    B[0] += w.mass[d];
+    B[1] += w.mass[d];
+    B[2] += w.mass[d];
+    if (!block_jacobi) B[3] = B[4] = B[5] = 0;
+    if (w.fix[d] == 2) {
+      const Real I[6] = {1, 1, 1, 0, 0, 0};
+      std::copy(I, I + 6, B);
+      continue;
+    }
+    if (w.fix[d] == 1) {  // P B P + n n^T, P = I - n n^T: the block of the constrained operator
+      const Real* nv = &w.normal[3 * d];
+      Real M[3][3] = {{B[0], B[3], B[4]}, {B[3], B[1], B[5]}, {B[4], B[5], B[2]}}, PM[3][3], Q[3][3];
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+          PM[r][c] = 0;
+          for (int k = 0; k < 3; ++k) PM[r][c] += ((r == k) - nv[r] * nv[k]) * M[k][c];
+        }
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+          Q[r][c] = nv[r] * nv[c];
+          for (int k = 0; k < 3; ++k) Q[r][c] += PM[r][k] * ((k == c) - nv[k] * nv[c]);
+        }
+      const Real sym[6] = {Q[0][0], Q[1][1], Q[2][2], Q[0][1], Q[0][2], Q[1][2]};
+      std::copy(sym, sym + 6, B);
+      if (!block_jacobi) B[3] = B[4] = B[5] = 0;
+    }
+    Real inv[6];
+    invert_sym3(B, inv);
+    std::copy(inv, inv + 6, B);
+  }
+}
+
+// y = (c_m M + K) u: for each particle D(u) at its transfer position, then V (2 mu D + bulk tr D I) grad w.
+void Solver::implicit_apply(const std::vector<Real>& u, std::vector<Real>& y) {
+  ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) y[3 * d + a] = w.mass[d] * u[3 * d + a];
+  colored_particles(blocks_, block_start_, order_, [&](uint32_t p) {
+    const Stencil s = transfer_stencil(p);
+    int32_t dofs[27];
+    Real gws[27][3];
+    Mat3 L = zero3();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int e = 9 * i + 3 * j + k;
+          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          dofs[e] = d;
+          Real* gw = gws[e];
+          gw[0] = s.dw[0][i] * s.w[1][j] * s.w[2][k];
+          gw[1] = s.w[0][i] * s.dw[1][j] * s.w[2][k];
+          gw[2] = s.w[0][i] * s.w[1][j] * s.dw[2][k];
+          if (d < 0) continue;
+          for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) L(r, c) += u[3 * d + r] * gw[c];
+        }
+    const Real V = w.vol[p], mu = w.mu[p], div = L(0, 0) + L(1, 1) + L(2, 2);
+    Real S[3][3];
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) S[r][c] = V * (mu * (L(r, c) + L(c, r)) + (r == c ? w.bulk[p] * div : Real(0)));
+    for (int e = 0; e < 27; ++e) {
+      const int32_t d = dofs[e];
+      if (d < 0) continue;
+      const Real* gw = gws[e];
+      for (int r = 0; r < 3; ++r) y[3 * d + r] += S[r][0] * gw[0] + S[r][1] * gw[1] + S[r][2] * gw[2];
+    }
+  });
+}
+
+// The lumped nodal system evaluates the force at w = v~_i + W2L5 dt (abar_i - a_i) / W1L6, but the
+// particles then move by their own increments (G2P(abar) - a_p) / W1L6, whose P2G is
+// (S abar - a_i) / W1L6 with the smoothing S = P2G G2P = M^-1 M_consistent. The difference,
+// W2L5 dt (I - S) abar / W1L6, is O(dt) and would make every scheme first order in dt
+// (docs/derivations.md, "Implicit schemes"). Adding M (S - I) abar_e with the explicit estimate
+// abar_e = a + (b - A v~) / m to the right-hand side leaves an O(dt^3) inconsistency.
+void Solver::implicit_consistency_correction() {
+  ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  std::vector<Real>& vpred = w.tmp;
+  std::vector<Real>& abar_e = w.ax;
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) vpred[3 * d + a] = nodes_[w.node_of[d]].v_pred[a];
+  implicit_apply(vpred, abar_e);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Node& n = nodes_[w.node_of[d]];
+    for (int a = 0; a < 3; ++a) abar_e[3 * d + a] = n.a[a] + (w.rhs[3 * d + a] - abar_e[3 * d + a]) / n.m;
+  }
+  std::vector<Real>& correction = w.correction;  // sum_p w m_p G2P(abar_e) - m abar_e
+  correction.assign(3 * nd, 0);
+  colored_particles(blocks_, block_start_, order_, [&](uint32_t p) {
+    const Stencil s = transfer_stencil(p);
+    Real u[3] = {0, 0, 0};
+    int32_t dofs[27];
+    Real ws[27];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int e = 9 * i + 3 * j + k;
+          dofs[e] = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          ws[e] = s.w[0][i] * s.w[1][j] * s.w[2][k];
+          if (dofs[e] >= 0)
+            for (int a = 0; a < 3; ++a) u[a] += ws[e] * abar_e[3 * dofs[e] + a];
+        }
+    const Real m = particles.mass[p];
+    for (int e = 0; e < 27; ++e)
+      if (dofs[e] >= 0)
+        for (int a = 0; a < 3; ++a) correction[3 * dofs[e] + a] += ws[e] * m * u[a];
+  });
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Real m = nodes_[w.node_of[d]].m;
+    for (int a = 0; a < 3; ++a) {
+      correction[3 * d + a] -= m * abar_e[3 * d + a];
+      w.rhs[3 * d + a] += correction[3 * d + a];
+    }
+  }
+}
+
+// ---- phase: after the solve, abar on the nodes; stresses, density and outputs on the particles --
+void Solver::implicit_finish(Real dt) {
+  ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  const Gs4First& gs = params.stress;
+  const int64_t nd = int64_t(w.node_of.size());
+  const Real inv = g.W1L6 / (g.W2L5 * dt);
+  const size_t np = particles.size();
+  const bool density_from_J = params.density_mode == kDensityFromJ;
+  const Real s_gain = gs.W2L5 * dt;
+  // sigma_NL, rho and the outputs first: they read w through the dof map, before abar overwrites v~.
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < int64_t(np); ++p) {
+    const Stencil s = transfer_stencil(p);
+    Mat3 L = zero3();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          if (d < 0) continue;
+          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
+                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) L(r, c) += w.x[3 * d + r] * gw[c];
+        }
+    const Sym3 D = sym_part(L);
+    const Real div = trace(D);
+    if (!density_from_J) continuity_update(gs, particles.density[p], particles.density_rate[p], div, dt);
+    particles.pressure[p] = w.p0[p] - w.bulk[p] * div;
+    Sym3 snl_alg = zero_sym();
+    if (w.ds_gain[p] != 0) {
+      Sym3 sn, rn, ds;
+      for (int q = 0; q < 6; ++q) {
+        sn.s[q] = particles.sigma_nl[6 * p + q];
+        rn.s[q] = particles.sigma_nl_rate[6 * p + q];
+        ds.s[q] = w.ds0[6 * p + q];
+      }
+      ds = ds + w.ds_gain[p] * D;
+      snl_alg = gs4_predict(gs, sn, rn, dt) + s_gain * ds;
+      gs4_update(gs, sn, rn, ds, dt);
+      for (int q = 0; q < 6; ++q) {
+        particles.sigma_nl[6 * p + q] = sn.s[q];
+        particles.sigma_nl_rate[6 * p + q] = rn.s[q];
+      }
+    }
+    // The local viscous stress that acted (the solid's deviatoric stress is explicit, in s0).
+    const bool solid = w.solid[p];
+    Sym3 sl;
+    if (solid) {
+      for (int q = 0; q < 6; ++q) sl.s[q] = w.s0[6 * p + q] + (q < 3 ? w.p0[p] : Real(0));
+    } else {
+      sl = (2 * w.mu_local[p]) * D;
+    }
+    for (int q = 0; q < 6; ++q) particles.sigma_l[6 * p + q] = sl.s[q];
+    if (heat_ && params.viscous_heating) viscous_power_[p] = solid ? Real(0) : w.vol[p] * ddot(sl + snl_alg, D);
+  }
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    // abar = g + F(w) / m: the correction moved w only, it is not a force.
+    Node& n = nodes_[w.node_of[d]];
+    Real abar[3];
+    for (int a = 0; a < 3; ++a)
+      abar[a] = n.a[a] + inv * (w.x[3 * d + a] - n.v_pred[a]) - w.correction[3 * d + a] / n.m;
+    for (int a = 0; a < 3; ++a) n.abar[a] = abar[a];
+  }
+}
+
+void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
+  static const size_t stress_phase =
+      size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
+  ScopedSeconds timer(phase_seconds_[stress_phase]);
+  if (!implicit_coefficients(dt, report)) return;
+  implicit_unknowns(dt);
+  ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  w.tmp.resize(3 * nd);
+  w.ax.resize(3 * nd);
+  implicit_consistency_correction();
+  // The constrained system: free components (P) carry the equations, prescribed ones identity rows:
+  //   (P A P + I - P) x = P (b - A x_c) + x_c,  x_c = (I - P) x0 with the prescribed values.
+  const auto constrained_apply = [&](const std::vector<Real>& u, std::vector<Real>& y) {
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nd; ++d) {
+      for (int a = 0; a < 3; ++a) w.tmp[3 * d + a] = u[3 * d + a];
+      project(w.fix[d], &w.normal[3 * d], &w.tmp[3 * d]);
+    }
+    implicit_apply(w.tmp, y);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nd; ++d) {
+      Real* yd = &y[3 * d];
+      project(w.fix[d], &w.normal[3 * d], yd);
+      for (int a = 0; a < 3; ++a) yd[a] += u[3 * d + a] - w.tmp[3 * d + a];
+    }
+  };
+  // x_c and the right-hand side's correction.
+  std::vector<Real>& xc = w.xc;
+  xc.assign(3 * nd, 0);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    Real t[3] = {w.x[3 * d], w.x[3 * d + 1], w.x[3 * d + 2]};
+    project(w.fix[d], &w.normal[3 * d], t);
+    for (int a = 0; a < 3; ++a) xc[3 * d + a] = w.x[3 * d + a] - t[a];
+  }
+  implicit_apply(xc, w.ax);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    Real* b = &w.rhs[3 * d];
+    for (int a = 0; a < 3; ++a) b[a] -= w.ax[3 * d + a];
+    project(w.fix[d], &w.normal[3 * d], b);
+    for (int a = 0; a < 3; ++a) b[a] += xc[3 * d + a];
+  }
+  const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nd; ++d) {
+      const Real* B = &w.block[6 * d];
+      const Real* rd = &r[3 * d];
+      z[3 * d] = B[0] * rd[0] + B[3] * rd[1] + B[4] * rd[2];
+      z[3 * d + 1] = B[3] * rd[0] + B[1] * rd[1] + B[5] * rd[2];
+      z[3 * d + 2] = B[4] * rd[0] + B[5] * rd[1] + B[2] * rd[2];
+    }
+  };
+  const Real bnorm = std::sqrt(deterministic_dot(w.rhs, w.rhs, w.krylov.partial));
+  const KrylovInfo info = pcg(constrained_apply, precondition, w.rhs, w.x, params.linear_tol, params.linear_max_iter,
+                              Real(1e-13) * bnorm, w.krylov);
+  report.linear_iterations = info.iterations;
+  report.linear_residual = info.residual;
+  bool finite = true;
+  for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
+  if (!info.converged || !finite) {
+    report.ok = false;
+    report.quantity = "v (the implicit velocity solve did not converge: " + std::to_string(info.iterations) +
+                      " iterations, relative residual " + std::to_string(info.residual) +
+                      "; raise solver.linear_max_iterations or lower the step)";
+    return;
+  }
+  implicit_finish(dt);
+}
+
+}  // namespace rheompm
