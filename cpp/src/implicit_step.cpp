@@ -409,25 +409,12 @@ void Solver::implicit_apply(const std::vector<Real>& u, std::vector<Real>& y) {
 // The lumped nodal system evaluates the force at w = v~_i + W2L5 dt (abar_i - a_i) / W1L6, but the
 // particles then move by their own increments (G2P(abar) - a_p) / W1L6, whose P2G is
 // (S abar - a_i) / W1L6 with the smoothing S = P2G G2P = M^-1 M_consistent. The difference,
-// W2L5 dt (I - S) abar / W1L6, is O(dt) and would make every scheme first order in dt
-// (docs/derivations.md, "Implicit schemes"). Adding M (S - I) abar_e with the explicit estimate
-// abar_e = a + (b - A v~) / m to the right-hand side leaves an O(dt^3) inconsistency.
-void Solver::implicit_consistency_correction() {
+// W2L5 dt (I - S) abar / W1L6, is O(dt) and makes the schemes first order in dt at a fixed grid
+// (docs/derivations.md, "Implicit schemes"). out = M (S - I) abar, the right-hand side's correction.
+void Solver::implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out) {
   ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
-  std::vector<Real>& vpred = w.tmp;
-  std::vector<Real>& abar_e = w.ax;
-#pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nd; ++d)
-    for (int a = 0; a < 3; ++a) vpred[3 * d + a] = nodes_[w.node_of[d]].v_pred[a];
-  implicit_apply(vpred, abar_e);
-#pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nd; ++d) {
-    const Node& n = nodes_[w.node_of[d]];
-    for (int a = 0; a < 3; ++a) abar_e[3 * d + a] = n.a[a] + (w.rhs[3 * d + a] - abar_e[3 * d + a]) / n.m;
-  }
-  std::vector<Real>& correction = w.correction;  // sum_p w m_p G2P(abar_e) - m abar_e
-  correction.assign(3 * nd, 0);
+  out.assign(3 * nd, 0);
   colored_particles(blocks_, block_start_, order_, [&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     Real u[3] = {0, 0, 0};
@@ -440,20 +427,17 @@ void Solver::implicit_consistency_correction() {
           dofs[e] = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           ws[e] = s.w[0][i] * s.w[1][j] * s.w[2][k];
           if (dofs[e] >= 0)
-            for (int a = 0; a < 3; ++a) u[a] += ws[e] * abar_e[3 * dofs[e] + a];
+            for (int a = 0; a < 3; ++a) u[a] += ws[e] * abar[3 * dofs[e] + a];
         }
     const Real m = particles.mass[p];
     for (int e = 0; e < 27; ++e)
       if (dofs[e] >= 0)
-        for (int a = 0; a < 3; ++a) correction[3 * dofs[e] + a] += ws[e] * m * u[a];
+        for (int a = 0; a < 3; ++a) out[3 * dofs[e] + a] += ws[e] * m * u[a];
   });
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     const Real m = nodes_[w.node_of[d]].m;
-    for (int a = 0; a < 3; ++a) {
-      correction[3 * d + a] -= m * abar_e[3 * d + a];
-      w.rhs[3 * d + a] += correction[3 * d + a];
-    }
+    for (int a = 0; a < 3; ++a) out[3 * d + a] -= m * abar[3 * d + a];
   }
 }
 
@@ -534,7 +518,6 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
   const int64_t nd = int64_t(w.node_of.size());
   w.tmp.resize(3 * nd);
   w.ax.resize(3 * nd);
-  implicit_consistency_correction();
   // The constrained system: free components (P) carry the equations, prescribed ones identity rows:
   //   (P A P + I - P) x = P (b - A x_c) + x_c,  x_c = (I - P) x0 with the prescribed values.
   const auto constrained_apply = [&](const std::vector<Real>& u, std::vector<Real>& y) {
@@ -579,19 +562,42 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
     }
   };
   const Real bnorm = std::sqrt(deterministic_dot(w.rhs, w.rhs, w.krylov.partial));
-  const KrylovInfo info = pcg(constrained_apply, precondition, w.rhs, w.x, params.linear_tol, params.linear_max_iter,
-                              Real(1e-13) * bnorm, w.krylov);
-  report.linear_iterations = info.iterations;
-  report.linear_residual = info.residual;
-  bool finite = true;
-  for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
-  if (!info.converged || !finite) {
+  const auto fail = [&](const KrylovInfo& info) {
     report.ok = false;
     report.quantity = "v (the implicit velocity solve did not converge: " + std::to_string(info.iterations) +
                       " iterations, relative residual " + std::to_string(info.residual) +
                       "; raise solver.linear_max_iterations or lower the step)";
-    return;
+  };
+  // Solve 1, the lumped system. Its accelerations abar0 = a + c_m (w0 - v~) are bounded by the
+  // implicit solve (unlike an explicit estimate, whose stiff part (S - I) would amplify at free
+  // surfaces), so the defect M (S - I) abar0 is a safe correction: solve 2 from w0 leaves an O(dt^2)
+  // inconsistency in w, enough for second order.
+  const KrylovInfo first = pcg(constrained_apply, precondition, w.rhs, w.x, params.linear_tol, params.linear_max_iter,
+                               Real(1e-13) * bnorm, w.krylov);
+  report.linear_iterations = first.iterations;
+  report.linear_residual = first.residual;
+  if (!first.converged) return fail(first);
+  const Real c_m = params.dynamics.W1L6 / (params.dynamics.W2L5 * dt);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Node& n = nodes_[w.node_of[d]];
+    for (int a = 0; a < 3; ++a) w.ax[3 * d + a] = n.a[a] + c_m * (w.x[3 * d + a] - n.v_pred[a]);
   }
+  implicit_smoothing_defect(w.ax, w.correction);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    Real c[3] = {w.correction[3 * d], w.correction[3 * d + 1], w.correction[3 * d + 2]};
+    project(w.fix[d], &w.normal[3 * d], c);
+    for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += c[a];
+  }
+  // Converged to the first solve's absolute tolerance: the correction is small, so this is cheap.
+  const KrylovInfo second = pcg(constrained_apply, precondition, w.rhs, w.x, Real(0), params.linear_max_iter,
+                                std::max(params.linear_tol * first.initial, Real(1e-13) * bnorm), w.krylov);
+  report.linear_iterations += second.iterations;
+  report.linear_residual = first.initial > 0 ? second.initial * second.residual / first.initial : Real(0);
+  bool finite = true;
+  for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
+  if (!second.converged || !finite) return fail(second);
   implicit_finish(dt);
 }
 

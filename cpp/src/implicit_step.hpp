@@ -29,7 +29,7 @@ struct ImplicitWork {
   std::vector<Real> mass;               // c_m m_i: the mass term of the operator
   std::vector<Real> block;              // 6 per unknown: the inverse of the preconditioner's block
   std::vector<Real> rhs, x, xc, tmp, ax;  // 3 per unknown
-  std::vector<Real> correction;           // 3 per unknown: M (S - I) abar_e (implicit_consistency_correction)
+  std::vector<Real> correction;           // 3 per unknown: M (S - I) abar0 (implicit_smoothing_defect)
   KrylovWork krylov;
 };
 

@@ -16,6 +16,7 @@ namespace rheompm {
 struct KrylovInfo {
   int iterations = 0;
   Real residual = 0;  // ||b - A x|| / ||b - A x0|| at return (the recursive residual)
+  Real initial = 0;   // ||b - A x0||
   bool converged = true;
 };
 
@@ -53,6 +54,7 @@ KrylovInfo pcg(Op&& apply_A, Prec&& apply_Minv, const std::vector<Real>& b, std:
   for (int64_t i = 0; i < n; ++i) w.r[i] = b[i] - w.Ap[i];
   KrylovInfo info;
   const Real r0 = std::sqrt(deterministic_dot(w.r, w.r, w.partial));
+  info.initial = r0;
   if (!(r0 > abs_floor)) {
     info.residual = 0;
     return info;

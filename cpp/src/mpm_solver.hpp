@@ -200,7 +200,7 @@ class Solver {
   void implicit_unknowns(Real dt);
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
   void implicit_finish(Real dt);
-  void implicit_consistency_correction();
+  void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
   ImplicitWork implicit_;
 
   template <class Body>
