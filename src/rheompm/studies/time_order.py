@@ -21,29 +21,33 @@ FULL = {"steps": (8, 16, 32, 64, 128), "reference_steps": 2048}
 QUICK = {"steps": (8, 16, 32), "reference_steps": 512}
 
 
-def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity") -> dict:
+BLOB_MATERIAL = {"name": "blob", "model": "newtonian", "mu": 2.0, "density": 1000.0, "sound_speed": 2.0}
+
+
+def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity", material: dict | None = None) -> dict:
     """flip = 1 (pure FLIP): any PIC fraction replaces part of v_p by the grid interpolant every step, a
     filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
     O(1) and no step size converges to a dt -> 0 limit at order 2. cfl = 1 and max_dt = dt make every
-    step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame."""
+    step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame.
+    ``material`` updates the blob's material (another viscosity model)."""
     return {
         "domain": {"size": [1.0, 1.0, 1.0], "cells": 16},
         "gravity": [0.0, 0.0, 0.0],
         "time": {"end": T, "fps": 1.0 / T},
         "solver": {"scheme": scheme, "flip": 1.0, "cfl": 1.0, "max_dt": dt, "density": density},
-        "materials": [{"name": "blob", "model": "newtonian", "mu": 2.0, "density": 1000.0, "sound_speed": 2.0}],
+        "materials": [{**BLOB_MATERIAL, **(material or {})}],
         "bodies": [{"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}],
         "boundaries": {},
         "output": {"preview": False},
     }
 
 
-def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continuity"):
+def blob_state(scheme: str, dt: float, T: float = T_END, density: str = "continuity", material: dict | None = None):
     """Positions and velocities (id order) of the blob after T / dt steps of exactly dt, and the initial
     positions."""
     from .common import make_simulation
 
-    sim = make_simulation(blob_scene(scheme, dt, T, density), "time-order blob")
+    sim = make_simulation(blob_scene(scheme, dt, T, density, material), "time-order blob")
     x = sim.particles["x"]
     c = x - 0.5
     # Smooth, divergent and rotational: compresses the blob (pressure waves) and shears it (viscosity).

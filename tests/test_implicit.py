@@ -1,0 +1,133 @@
+"""The semi-implicit schemes (solver.scheme = semi-implicit-be / semi-implicit-gs4; docs/derivations.md,
+"Implicit schemes"): analytic viscous flow at steps far beyond the explicit limit, agreement with the
+explicit scheme at small steps for every viscosity model, measured order in dt, and a clean failure when
+the linear solve does not converge."""
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.special import erf, erfc
+
+from rheompm.errors import SimulationError
+from rheompm.scene import scene_from_dict
+from rheompm.simulation import Simulation
+from rheompm.studies.time_order import T_END, blob_state, convergence
+
+
+def make_sim(d: dict) -> Simulation:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Simulation.from_scene(scene_from_dict(d))
+
+
+# ---- Stokes' first problem ---------------------------------------------------------------------------
+
+def stokes_slab(scheme: str, steps: int, factor: float, extra_solver: dict | None = None):
+    """A slab (48 cells tall, 64 long, one cell thick between slip walls) moving at U over a sticky ground
+    that stops it at t = 0, in steps of factor x the explicit viscous limit rho dx^2 / (2 mu). In the
+    ground's frame this is Stokes' first problem; the free top adds the image term. Returns the
+    particles of the slab's middle (far from its free ends), their heights and the analytic profile."""
+    dx, U, mu, rho = 1e-3, 0.01, 1.0, 1000.0
+    H, L = 48 * dx, 64 * dx
+    dt = factor * rho * dx**2 / (2 * mu)
+    T = steps * dt
+    d = {"domain": {"size": [L + 16 * dx, H + 4 * dx, dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
+         "time": {"end": T, "fps": 1.0 / T},
+         "solver": {"scheme": scheme, "dt": dt, "flip": 1.0, **(extra_solver or {})},
+         "materials": [{"name": "l", "model": "newtonian", "mu": mu, "density": rho, "sound_speed": 1.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [8 * dx + L / 2, H / 2, dx / 2],
+                     "size": [L, H, dx], "velocity": [U, 0.0, 0.0], "particles_per_cell": 1}],
+         "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    iterations = [sim.step(dt)["linear_iterations"] for _ in range(steps)]
+    x, v = sim.particles["x"], sim.particles["v"]
+    middle = np.abs(x[:, 0] - (8 * dx + L / 2 + U * T)) < 8 * dx
+    y, u = x[middle, 1], v[middle, 0]
+    s = 2.0 * math.sqrt(mu / rho * T)
+    exact = U * (erf(y / s) + erfc((2 * H - y) / s))
+    return u / U, exact / U, iterations
+
+
+@pytest.mark.parametrize("scheme", ["semi-implicit-gs4", pytest.param("semi-implicit-be", marks=pytest.mark.long)])
+def test_stokes_first_problem_at_100x_the_explicit_viscous_limit(scheme):
+    u, exact, iterations = stokes_slab(scheme, steps=6, factor=100.0)
+    err = np.abs(u - exact)
+    print(scheme, "max", err.max(), "rms", np.sqrt(np.mean(err**2)), "iterations", iterations)
+    assert err.max() < 0.05 and np.sqrt(np.mean(err**2)) < 0.03, (err.max(), iterations)
+    assert exact.min() < 0.2 and exact.max() > 0.95  # the profile spans the boundary layer
+
+
+def test_nonconverging_solve_fails_cleanly_and_leaves_the_state():
+    dx, dt = 1e-3, 0.05
+    d = {"domain": {"size": [0.03, 0.02, dx], "dx": dx}, "gravity": [0.0, -9.81, 0.0],
+         "time": {"end": 1.0, "fps": 10.0},
+         "solver": {"scheme": "semi-implicit-gs4", "dt": dt, "linear_max_iterations": 1},
+         "materials": [{"name": "l", "model": "newtonian", "mu": 1.0, "density": 1000.0, "sound_speed": 1.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.015, 0.008, dx / 2], "size": [0.02, 0.016, dx],
+                     "velocity": [0.01, 0.0, 0.0], "particles_per_cell": 1}],
+         "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    before = {k: sim.by_id(k) for k in ("x", "v", "a", "sigma_nl", "density")}
+    report = sim.solver.step(dt)
+    assert not report["ok"]
+    assert "did not converge" in report["quantity"] and "linear_max_iterations" in report["quantity"]
+    assert report["linear_iterations"] == 1 and report["linear_residual"] > 1e-4
+    for k, arr in before.items():
+        np.testing.assert_array_equal(sim.by_id(k), arr, err_msg=k)
+    with pytest.raises(SimulationError, match="did not converge"):
+        sim.step(dt)
+
+
+# ---- every viscosity model: the implicit solution converges to the explicit one -----------------------
+
+# mu = 30 Pa s makes the models' flows differ by 2-5 % in velocity (measured), far above the errors allowed.
+MATERIALS = {
+    "newtonian": {"mu": 30.0},
+    "oldroyd-b": {"mu": 30.0, "model": "oldroyd-b", "fv": 0.5, "lambda_b": 0.02},
+    "ucm": {"mu": 30.0, "model": "ucm", "fv": 0.0, "lambda_b": 0.02},
+    "xpp": {"mu": 30.0, "model": "xpp", "fv": 0.3, "lambda_b": 0.02, "lambda_0s": 0.01, "alpha": 0.1, "q": 2.0},
+}
+
+
+@functools.lru_cache(maxsize=None)
+def explicit_reference(name: str):
+    return blob_state("explicit-gs4", T_END / 128, material=MATERIALS[name])
+
+
+@pytest.mark.parametrize("name", list(MATERIALS))
+def test_implicit_converges_to_explicit_for_every_model(name):
+    """The blob of the time-order study (smooth compressing and shearing flow) with each viscosity model:
+    the semi-implicit GS4 runs at T/8 and T/16 approach the explicit GS4 run at T/128 at second order,
+    to errors ten times below the model's own effect (its difference from the Newtonian flow)."""
+    mat = MATERIALS[name]
+    xr, vr, x0 = explicit_reference(name)
+    scale_x = np.sqrt(np.mean(np.sum((xr - x0) ** 2, axis=1)))
+    scale_v = np.sqrt(np.mean(np.sum(vr**2, axis=1)))
+    errors = []
+    for n in (8, 16):
+        x, v, _ = blob_state("semi-implicit-gs4", T_END / n, material=mat)
+        errors.append((np.sqrt(np.mean(np.sum((x - xr) ** 2, axis=1))) / scale_x,
+                       np.sqrt(np.mean(np.sum((v - vr) ** 2, axis=1))) / scale_v))
+    print(name, errors)
+    (ex8, ev8), (ex16, ev16) = errors
+    assert ex16 < 0.01 and ev16 < 0.01, errors
+    assert ex16 < ex8 / 2.5 and ev16 < ev8 / 2.5, errors
+    if name != "newtonian":
+        effect = np.sqrt(np.mean(np.sum((vr - explicit_reference("newtonian")[1]) ** 2, axis=1))) / scale_v
+        assert ev16 < 0.1 * effect, (ev16, effect)
+
+
+# ---- order in dt ----------------------------------------------------------------------------------------
+
+@pytest.mark.long
+@pytest.mark.parametrize("scheme,low,high", [("semi-implicit-gs4", 1.8, 2.5), ("semi-implicit-be", 0.7, 1.3)])
+def test_time_order_of_the_implicit_schemes(scheme, low, high):
+    r = convergence(scheme, steps=(8, 16, 32), reference_steps=256)
+    print(scheme, r["slope_x"], r["slope_v"], r["error_x"], r["error_v"])
+    assert low < r["slope_x"] < high and low < r["slope_v"] < high, r
