@@ -25,7 +25,7 @@ class _MaterialFields:
         return dict(self.fields)
 
 
-def bench_model(model_name: str, particles: int) -> Model:
+def bench_model(model_name: str, particles: int, scheme: str = "explicit-gs4") -> Model:
     if model_name not in BENCH_MATERIALS:
         raise ValueError(f"--model must be one of {', '.join(BENCH_MATERIALS)}, got {model_name!r}")
     cells_per_side = max(2, round((particles / 8) ** (1 / 3)))
@@ -36,7 +36,7 @@ def bench_model(model_name: str, particles: int) -> Model:
     body = BodyModel("box", dict(center=[0.5, 0.25 + 0.05, 0.5], size=[block, block, block]), 0, 8, (0.0, 0.0, 0.0))
     walls = box_walls((0, 0, 0), (1, 1, 1), {f"{a}_{s}": ("separate", 0.0, None) for a in "xyz" for s in ("min", "max")})
     return Model(
-        origin=(0.0, 0.0, 0.0), size=(1.0, 1.0, 1.0), dx=dx, gravity=(0.0, -9.81, 0.0), scheme="explicit-gs4",
+        origin=(0.0, 0.0, 0.0), size=(1.0, 1.0, 1.0), dx=dx, gravity=(0.0, -9.81, 0.0), scheme=scheme,
         rho_inf=0.5, rho_inf_s=0.5, design="designed", flip=0.95, cfl=0.5, max_dt=0.0, density_mode="continuity",
         frame_dt=1.0, end_time=1.0, materials=(material_model(0, _MaterialFields(model_name, BENCH_MATERIALS[model_name])),),
         bodies=(body,), boundaries=tuple(walls),
@@ -53,21 +53,26 @@ def bytes_per_particle(sim: Simulation) -> int:
 
 
 def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: int = 20, threads: int | None = None,
-              warmup: int = 3) -> dict:
+              warmup: int = 3, scheme: str = "explicit-gs4") -> dict:
     used = set_threads(threads)
-    sim = Simulation.from_model(bench_model(model_name, particles))
+    sim = Simulation.from_model(bench_model(model_name, particles, scheme))
+    # The implicit schemes' adaptive step follows the flow (their first step, from rest, is far above the
+    # impact's), so they take it every step; the explicit schemes' stays at the stable limit.
+    adaptive = sim.model.implicit
     dt = sim.stable_dt()
     for _ in range(warmup):
-        sim.step(dt)
+        sim.step(sim.stable_dt() if adaptive else dt)
     sim.solver.reset_timers()
     t0 = time.perf_counter()
+    iterations = 0
     for _ in range(steps):
-        sim.step(dt)
+        iterations += int(sim.step(sim.stable_dt() if adaptive else dt)["linear_iterations"])
     seconds = time.perf_counter() - t0
     n = sim.num_particles
     nodes = sim.solver.nodes
     return dict(
-        model=model_name, particles=n, steps=steps, seconds=seconds, threads=used,
+        model=model_name, scheme=scheme, particles=n, steps=steps, seconds=seconds, threads=used,
+        linear_iterations_per_step=iterations / steps,
         particle_steps_per_s=n * steps / seconds,
         phases={k: v / steps for k, v in sim.solver.phase_seconds().items()},
         bytes_per_particle=bytes_per_particle(sim), grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), dt=dt,

@@ -32,7 +32,7 @@ def save_checkpoint(sim: Simulation, directory: Path, keep: int = 2) -> Path:
     meta = dict(
         format=FORMAT, frame=sim.frame, time=sim.time, steps=int(sim.solver.steps),
         last_max_speed=sim.last_max_speed, last_sound_speed=sim.last_sound_speed, speed_limit=sim.speed_limit,
-        emitted=list(sim.emitted), next_id=sim.next_id,
+        emitted=list(sim.emitted), next_id=sim.next_id, last_max_accel=sim.last_max_accel,
     )
     arrays = {name: np.array(view) for name, view in sim.particles.items()}
     path = checkpoint_path(directory, sim.frame)
@@ -69,6 +69,7 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
     sim.solver.steps = int(meta["steps"])
     sim.last_max_speed = meta["last_max_speed"]
     sim.last_sound_speed = meta["last_sound_speed"]
+    sim.last_max_accel = float(meta.get("last_max_accel", 0.0))
     sim.speed_limit = float(meta["speed_limit"])
     emitted = meta.get("emitted", [])
     if len(emitted) != len(sim.emitted):

@@ -68,6 +68,7 @@ class Simulation:
         # Speeds measured by the last step; they set the next step's size (saved in checkpoints).
         self.last_max_speed: float | None = None
         self.last_sound_speed: float | None = None
+        self.last_max_accel = 0.0  # implicit schemes: the largest particle acceleration (their step rule)
         self.speed_limit = math.inf
         # Emitters: particles inserted so far by each, and the id the next inserted particle gets.
         self.emitted = [0] * len(model.emitters)
@@ -147,8 +148,8 @@ class Simulation:
                 sound = max(sound, self.model.materials[e.material].sound_speed)
         if self.model.implicit:
             solid = max(math.sqrt(m.solid_shear_modulus / m.density) for m in self.model.materials)
-            return implicit_dt(self.model.dx, speed, float(np.linalg.norm(self.model.gravity)), solid,
-                               self.model.cfl, max_dt)
+            accel = max(float(np.linalg.norm(self.model.gravity)), self.last_max_accel)
+            return implicit_dt(self.model.dx, speed, accel, solid, self.model.cfl, max_dt)
         return stable_dt(self.model.dx, speed, sound, self.rates, self.limits, self.model.cfl, max_dt)
 
     def _pose_colliders(self, t0: float, t1: float) -> None:
@@ -164,6 +165,9 @@ class Simulation:
         self.time += dt
         self.last_max_speed = float(report["max_speed"])
         self.last_sound_speed = float(report["max_sound_speed"])
+        if self.model.implicit:
+            a = self.particles["a"]
+            self.last_max_accel = float(np.sqrt(np.max(np.sum(a * a, axis=1)))) if len(a) else 0.0
         if self.last_max_speed > self.speed_limit:
             speeds = np.linalg.norm(self.particles["v"], axis=1)
             self._fail(f"speed {self.last_max_speed:.4g} m/s above the runaway limit {self.speed_limit:.4g} m/s",

@@ -53,20 +53,23 @@ def stable_dt(
     return float(min(cfl * min(candidates), max_dt))
 
 
-def implicit_dt(dx: float, max_speed: float, gravity: float, solid_wave_speed: float, cfl: float, max_dt: float) -> float:
+def implicit_dt(dx: float, max_speed: float, max_accel: float, solid_wave_speed: float, cfl: float,
+                max_dt: float) -> float:
     """Step of the semi-implicit schemes (docs/scene-format.md, "Time step of the implicit schemes").
 
     Viscosity, the polymer stress and the Tait pressure are implicit, so neither the viscous, the
     acoustic nor the elastic limit applies. What remains:
       cfl * dx / u               advection: no particle crosses more than cfl cells (the grid moves with x~)
-      cfl * sqrt(2 dx / g)       accuracy from rest: a body starting to fall moves at most cfl dx
+      cfl * sqrt(2 dx / a)       accuracy: the largest particle acceleration of the last step (at least g)
+                                 moves a particle at most cfl dx in a step (a body starting from rest,
+                                 an impact)
       cfl * dx / (c_solid + u)   the solid phase's shear waves, whose neo-Hookean stress stays explicit
     and max_dt.
     """
     u = max(max_speed, 1e-12)
     candidates = [dx / u]
-    if gravity > 0:
-        candidates.append(math.sqrt(2.0 * dx / gravity))
+    if max_accel > 0:
+        candidates.append(math.sqrt(2.0 * dx / max_accel))
     if solid_wave_speed > 0:
         candidates.append(0.5 * dx / (solid_wave_speed + u))
     return float(min(cfl * min(candidates), max_dt))
