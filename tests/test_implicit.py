@@ -131,3 +131,55 @@ def test_time_order_of_the_implicit_schemes(scheme, low, high):
     r = convergence(scheme, steps=(8, 16, 32), reference_steps=256)
     print(scheme, r["slope_x"], r["slope_v"], r["error_x"], r["error_v"])
     assert low < r["slope_x"] < high and low < r["slope_v"] < high, r
+
+
+# ---- start-up of an Oldroyd-B slab: the velocity overshoot ----------------------------------------------
+
+def slab_mode_series(y, t, H, U, rho, eta_s, eta_p, lam, modes=400):
+    """u(y, t) of a slab 0 < y < H (no slip at 0, free at H) at U when t = 0, Oldroyd-B: in simple
+    shear the upper-convected terms of the shear stress vanish (tau_yy stays 0), so each mode
+    u = a(t) sin(k y), tau_p = b(t) cos(k y), k = (n + 1/2) pi / H, obeys the linear system
+    rho a' = -eta_s k^2 a - k b, lam b' + b = eta_p k a, a(0) = 2 U / (k H), b(0) = 0."""
+    from scipy.linalg import expm
+
+    u = np.zeros_like(y, dtype=float)
+    for n in range(modes):
+        k = (n + 0.5) * math.pi / H
+        a = expm(np.array([[-eta_s * k * k / rho, -k / rho], [eta_p * k / lam, -1.0 / lam]]) * t) @ [2 * U / (k * H), 0]
+        u += a[0] * np.sin(k * y)
+    return u
+
+
+@pytest.mark.long
+def test_oldroyd_b_slab_overshoots_as_the_mode_series():
+    """A slab 16 cells tall (160 long, free top and ends) of Oldroyd-B liquid (Fv = 0.1, lambda_b = 0.1 s,
+    elasticity lambda nu / H^2 = 0.39) moving at U is stopped by a sticky ground, in steps of 20x the
+    explicit viscous limit. Its top reverses (overshoots the final rest) to -0.15 U at t = 0.42 s
+    (mode series); a Newtonian slab of the same viscosity decays monotonically."""
+    dx, U, mu, rho, H, L, T, dt = 1e-3, 0.01, 1.0, 1000.0, 16e-3, 160e-3, 0.6, 0.01
+    tops = {}
+    for model, extra in (("oldroyd-b", {"fv": 0.1, "lambda_b": 0.1}), ("newtonian", {})):
+        d = {"domain": {"size": [L + 16 * dx, H + 4 * dx, dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
+             "time": {"end": T, "fps": 1.0 / T}, "solver": {"scheme": "semi-implicit-gs4", "dt": dt, "flip": 1.0},
+             "materials": [{"name": "l", "model": model, "mu": mu, "density": rho, "sound_speed": 1.0, **extra}],
+             "bodies": [{"shape": "box", "material": "l", "center": [8 * dx + L / 2, H / 2, dx / 2],
+                         "size": [L, H, dx], "velocity": [U, 0.0, 0.0], "particles_per_cell": 1}],
+             "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+             "output": {"preview": False}}
+        sim = make_sim(d)
+        rows = []
+        for _ in range(int(round(T / dt))):
+            sim.step(dt)
+            x, v = sim.particles["x"], sim.particles["v"]
+            top = (np.abs(x[:, 0] - np.median(x[:, 0])) < 6 * dx) & (x[:, 1] > H - dx)
+            rows.append((sim.time, float(v[top, 0].mean()) / U, float(x[top, 1].mean())))
+        tops[model] = np.array(rows)
+    t, u, y = tops["oldroyd-b"].T
+    exact = np.array([slab_mode_series(np.array([yi]), ti, H, U, rho, 0.1 * mu, 0.9 * mu, 0.1)[0] / U
+                      for ti, yi in zip(t, y)])
+    err = np.abs(u - exact)
+    print("oldroyd-b: min", u.min(), "exact", exact.min(), "max err", err.max(), "rms", np.sqrt(np.mean(err**2)))
+    assert exact.min() < -0.14 and u.min() < -0.12, (u.min(), exact.min())
+    assert abs(t[np.argmin(u)] - t[np.argmin(exact)]) <= 0.05
+    assert err.max() < 0.1 and np.sqrt(np.mean(err**2)) < 0.04
+    assert tops["newtonian"][:, 1].min() > -0.01
