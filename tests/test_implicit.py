@@ -183,3 +183,18 @@ def test_oldroyd_b_slab_overshoots_as_the_mode_series():
     assert abs(t[np.argmin(u)] - t[np.argmin(exact)]) <= 0.05
     assert err.max() < 0.1 and np.sqrt(np.mean(err**2)) < 0.04
     assert tops["newtonian"][:, 1].min() > -0.01
+
+
+def test_implicit_step_is_bit_identical_across_thread_counts():
+    from rheompm.simulation import set_threads
+
+    mat = {"model": "oldroyd-b", "fv": 0.5, "lambda_b": 0.02, "mu": 30.0}
+    runs, before = [], set_threads(None)
+    try:
+        for n in (1, 2):
+            set_threads(n)
+            runs.append(blob_state("semi-implicit-gs4", T_END / 4, material=mat))
+    finally:
+        set_threads(before)
+    for a, b in zip(runs[0][:2], runs[1][:2]):
+        np.testing.assert_array_equal(a, b)
