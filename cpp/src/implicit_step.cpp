@@ -8,7 +8,8 @@
 //   unknowns      one unknown w_i per node with mass; walls and colliders prescribe w (sticky) or
 //                 its normal part (slip; separate where the prediction moves into the solid)
 //   solve         (c_m M + K) w = c_m M v~ + M (g - a) - sum_p V s0 grad w with c_m = W1L6 / (W2L5 dt),
-//                 matrix free, PCG with a 3x3 block-Jacobi preconditioner
+//                 matrix free, PCG with a 3x3 block-Jacobi preconditioner; then once more with the
+//                 consistent-mass defect M (S - I) abar on the right (implicit_smoothing_defect)
 //   finish        abar_i = a_i + W1L6 (w_i - v~_i) / (W2L5 dt) on the nodes, the same quantity the
 //                 explicit grid update leaves, so boundaries, G2P and the positions run unchanged;
 //                 sigma_NL, the density and the outputs of each particle from D(w)
@@ -594,7 +595,9 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
   const KrylovInfo second = pcg(constrained_apply, precondition, w.rhs, w.x, Real(0), params.linear_max_iter,
                                 std::max(params.linear_tol * first.initial, Real(1e-13) * bnorm), w.krylov);
   report.linear_iterations += second.iterations;
-  report.linear_residual = first.initial > 0 ? second.initial * second.residual / first.initial : Real(0);
+  // Relative to solve 1's initial residual; a solve 2 that had nothing to do ends at its initial residual.
+  const Real final_residual = second.iterations > 0 ? second.initial * second.residual : second.initial;
+  report.linear_residual = first.initial > 0 ? final_residual / first.initial : Real(0);
   bool finite = true;
   for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
   if (!second.converged || !finite) return fail(second);

@@ -123,8 +123,8 @@ struct StepReport {
   int64_t clamped = 0;
   int heat_iterations = 0;  // PCG iterations of the heat solve (thermal scenes)
   int64_t pushed = 0;       // particles moved out of a collider by the collide phase
-  int linear_iterations = 0;  // CG iterations of the semi-implicit velocity solve
-  Real linear_residual = 0;   // its final relative residual
+  int linear_iterations = 0;  // CG iterations of the semi-implicit velocity solves (both)
+  Real linear_residual = 0;   // final residual relative to the first solve's initial one
 };
 
 class Solver {
@@ -193,8 +193,9 @@ class Solver {
   }
   void p2g_heat_source();  // the particles' viscous power to the nodes' source (per unit volume)
   // The semi-implicit schemes (implicit_step.cpp), in place of stress_and_force + grid_update:
-  // linearized stresses per particle, the nodal unknowns, one PCG solve for the algorithmic
-  // velocity, then abar on the nodes and the stress/density updates on the particles.
+  // linearized stresses per particle, the nodal unknowns, a PCG solve for the algorithmic velocity
+  // and a second one with the consistent-mass defect, then abar on the nodes and the stress/density
+  // updates on the particles.
   void implicit_stress_and_force(Real dt, StepReport& report);
   bool implicit_coefficients(Real dt, StepReport& report);
   void implicit_unknowns(Real dt);

@@ -61,7 +61,7 @@ class Simulation:
             raise InputError(
                 f"solver.rho_inf = {model.rho_inf}, solver.rho_inf_s = {model.rho_inf_s}: the explicit scheme is "
                 "unstable at every step size there (docs/derivations.md, explicit limits); use rho_inf < 1 "
-                "(default 0.5)")
+                "(default 0.5) or solver.scheme = \"semi-implicit-gs4\"")
         self.rates = model.material_rates()
         self.time = 0.0
         self.frame = 0
