@@ -17,7 +17,7 @@ struct ImplicitWork {
   //   sigma~ = s0 + 2 mu D(w) + bulk tr(D(w)) I,
   // with V = m / rho~ frozen at the prediction.
   std::vector<Real> vol, mu, bulk, s0;  // s0: 6 per particle
-  std::vector<Real> p0;                 // pressure at the prediction (sigma~ holds -p0 - (-bulk div w))
+  std::vector<Real> p0;                 // the pressure's explicit part: p~ = p0 - bulk div w
   std::vector<Real> ds0, ds_gain;       // sigma_NL' increment = ds0 + ds_gain D(w) (6 and 1 per particle)
   std::vector<Real> mu_local;           // Fv mu(T): the local viscous stress 2 mu_local D(w) (an output)
   std::vector<uint8_t> solid;           // solid phase: its deviatoric stress is explicit, in s0
