@@ -17,7 +17,7 @@ from ._core import mpm as _mpm
 from .errors import InputError, SimulationError
 from .model import DENSITY_CODES, Model
 from .sampling import sample_body
-from .timestep import stable_dt
+from .timestep import implicit_dt, stable_dt
 
 PARTICLE_ARRAYS = (
     "x", "v", "a", "F", "sigma_nl", "sigma_nl_rate", "sigma_l", "mass", "volume0", "J",
@@ -34,6 +34,8 @@ class FrameStats:
     dt_max: float
     clamped: int
     retries: int = 0  # failed steps retried at half the step size (transactional steps)
+    linear_iterations: int = 0  # semi-implicit schemes: CG iterations summed over the frame's steps
+    linear_residual_max: float = 0.0  # and the largest final relative residual among them
 
 
 def set_threads(threads: int | None) -> int:
@@ -72,22 +74,23 @@ class Simulation:
         self.solver = _mpm.Solver(
             list(model.origin), list(model.size), model.dx, dynamics, stress, model.flip, list(model.gravity),
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
-            model.thermal_params(),
+            model.thermal_params(), model.implicit_params(),
         )
         for collider in model.colliders:
             self.solver.add_collider(collider.core)
         self.limits = model.step_limits()
-        if min(self.limits.oscillation, self.limits.damping) == 0.0:
+        if not model.implicit and min(self.limits.oscillation, self.limits.damping) == 0.0:
             raise InputError(
                 f"solver.rho_inf = {model.rho_inf}, solver.rho_inf_s = {model.rho_inf_s}: the explicit scheme is "
                 "unstable at every step size there (docs/derivations.md, explicit limits); use rho_inf < 1 "
-                "(default 0.5)")
+                "(default 0.5) or solver.scheme = \"semi-implicit-gs4\"")
         self.rates = model.material_rates()
         self.time = 0.0
         self.frame = 0
         # Speeds measured by the last step; they set the next step's size (saved in checkpoints).
         self.last_max_speed: float | None = None
         self.last_sound_speed: float | None = None
+        self.last_max_accel = 0.0  # implicit schemes: the largest particle acceleration (their step rule)
         self.speed_limit = math.inf
         self.retries = 0  # failed steps retried with a smaller dt since the start (advance_frame)
         # Emitters: particles inserted so far by each, and the id the next inserted particle gets.
@@ -171,6 +174,8 @@ class Simulation:
 
     # ---- stepping --------------------------------------------------------------------------------
     def stable_dt(self) -> float:
+        if self.model.fixed_dt > 0:
+            return self.model.fixed_dt
         if self.last_max_speed is None:
             v = self.particles["v"]
             self.last_max_speed = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
@@ -186,6 +191,10 @@ class Simulation:
             if self.time < e.end:
                 speed = max(speed, e.max_speed)
                 sound = max(sound, self.model.materials[e.material].sound_speed)
+        if self.model.implicit:
+            solid = max(math.sqrt(m.solid_shear_modulus / m.density) for m in self.model.materials)
+            accel = max(float(np.linalg.norm(self.model.gravity)), self.last_max_accel)
+            return implicit_dt(self.model.dx, speed, accel, solid, self.model.cfl, max_dt)
         return stable_dt(self.model.dx, speed, sound, self.rates, self.limits, self.model.cfl, max_dt)
 
     def _pose_colliders(self, t0: float, t1: float) -> None:
@@ -204,6 +213,9 @@ class Simulation:
         self.time += dt
         self.last_max_speed = float(report["max_speed"])
         self.last_sound_speed = float(report["max_sound_speed"])
+        if self.model.implicit:
+            a = self.particles["a"]
+            self.last_max_accel = float(np.sqrt(np.max(np.sum(a * a, axis=1)))) if len(a) else 0.0
         self.emit()
         return report
 
@@ -270,6 +282,7 @@ class Simulation:
         """Step until the next frame time, landing on it exactly."""
         target = (self.frame + 1) * self.model.frame_dt
         substeps, dt_min, dt_max, clamped, retries = 0, math.inf, 0.0, 0, 0
+        iterations, residual = 0, 0.0
         while target - self.time > 1e-12 * max(1.0, target):
             dt = self.stable_dt()
             remaining = target - self.time
@@ -294,9 +307,11 @@ class Simulation:
             substeps += 1
             dt_min, dt_max = min(dt_min, dt), max(dt_max, dt)
             clamped += int(report["clamped"])
+            iterations += int(report["linear_iterations"])
+            residual = max(residual, float(report["linear_residual"]))
         self.time = target
         self.frame += 1
-        return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped, retries)
+        return FrameStats(self.frame, self.time, substeps, dt_min, dt_max, clamped, retries, iterations, residual)
 
     # ---- measurements ----------------------------------------------------------------------------
     @property

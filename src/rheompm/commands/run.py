@@ -147,6 +147,9 @@ def print_summary(summary) -> None:
           f"({summary.substeps} steps, {summary.particle_steps_per_s / 1e6:.2f} M particle-steps/s, "
           f"{summary.clamped} particle moves clamped at the domain walls, "
           f"{summary.retries} failed steps retried at half the step size)")
+    if summary.linear_iterations:
+        print(f"rheompm: implicit solves: {summary.linear_iterations / max(summary.substeps, 1):.1f} CG iterations "
+              f"per step, largest final relative residual {summary.linear_residual_max:.2g}")
     files = (["frames/*.ply"] if "ply" in summary.formats else []) + \
         (["frames/*.vtu", "particles.pvd"] if "vtk" in summary.formats else []) + \
         (["run.usdc", "usd/"] if "usd" in summary.formats else []) + (["surfaces/"] if summary.surfaces else []) + \
