@@ -39,3 +39,33 @@ def test_coulomb_friction_decelerates_at_mu_g():
     deceleration = (v[0] - v[3]) / (3 * 0.05)  # while sliding (it stops at about 0.35 s)
     assert deceleration == pytest.approx(mu * G, rel=0.05)
     assert v[-1] < 0.05
+
+
+def resting_column(c0: float = 10.0, cells: int = 10, end: float = 1.0):
+    """A water column 0.1 m wide and 0.2 m high filling the width of a closed box of slip walls, at rest
+    under gravity: (its top height at the start, at the end, the fraction of particles on a domain face)."""
+    W, Hc = 0.1, 0.2
+    dx = W / cells
+    slip = {"type": "slip"}
+    d = {"domain": {"size": [W, 0.25, 2 * dx], "dx": dx}, "time": {"end": end, "fps": 10},
+         "materials": [{"name": "w", "model": "newtonian", "mu": 1e-3, "density": 1000.0, "sound_speed": c0}],
+         "bodies": [{"shape": "box", "material": "w", "center": [W / 2, Hc / 2, dx], "size": [W, Hc, 2 * dx]}],
+         "boundaries": {k: slip for k in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")},
+         "output": {"preview": False}}
+    sim = Simulation.from_scene(scene_from_dict(d))
+    top0 = sim.diagnostics()["top_height"]
+    for _ in range(sim.model.num_frames):
+        sim.advance_frame()
+    x = sim.particles["x"]
+    lo, hi = np.zeros(3), np.array([W, 0.25, 2 * dx])
+    on_face = np.any((np.abs(x - lo) < 1e-12) | (np.abs(x - hi) < 1e-12), axis=1)
+    return top0, sim.diagnostics()["top_height"], float(on_face.mean())
+
+
+def test_resting_column_in_a_closed_box_keeps_its_height():
+    """Every wall meeting at an edge or corner node acts there (slip: the normal of each is removed). With
+    only the first wall acting, the column lost 4-10 % of its height in 1 s and 10-16 % of its particles
+    ended on a domain face (issue 11)."""
+    top0, top1, on_face = resting_column()
+    assert abs(top1 / top0 - 1.0) < 0.005
+    assert on_face == 0.0

@@ -170,13 +170,15 @@ void bind_mpm(nb::module_& root) {
   m.attr("SEPARATE") = int(kContactSeparate);
   m.attr("DENSITY_FROM_J") = int(kDensityFromJ);
   m.attr("DENSITY_CONTINUITY") = int(kDensityContinuity);
+  m.attr("TRANSFER_PIC_FLIP") = int(kTransferPicFlip);
+  m.attr("TRANSFER_APIC") = int(kTransferApic);
 
   nb::class_<Solver>(m, "Solver")
       .def(
           "__init__",
           [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,
              const Gs4First& stress, Real flip, std::array<Real, 3> gravity, int density_mode, nb::list materials,
-             nb::list boundaries, nb::object thermal) {
+             nb::list boundaries, nb::object thermal, int transfer, bool smooth_pressure) {
             GridSpec grid;
             SolverParams params;
             for (int a = 0; a < 3; ++a) {
@@ -189,6 +191,12 @@ void bind_mpm(nb::module_& root) {
             params.stress = stress;
             params.flip = flip;
             params.density_mode = density_mode;
+            if (transfer != kTransferPicFlip && transfer != kTransferApic)
+              throw std::invalid_argument("transfer must be TRANSFER_PIC_FLIP or TRANSFER_APIC");
+            params.transfer = transfer;
+            if (smooth_pressure && density_mode != kDensityContinuity)
+              throw std::invalid_argument("smooth_pressure needs the continuity density");
+            params.smooth_pressure = smooth_pressure;
             if (!thermal.is_none()) {  // {heat: Gs4First, surface_h, ambient_T, flip, tol, max_iter, viscous_heating}
               const nb::dict t = nb::cast<nb::dict>(thermal);
               params.thermal = true;
@@ -208,7 +216,8 @@ void bind_mpm(nb::module_& root) {
           },
           nb::arg("origin"), nb::arg("size"), nb::arg("dx"), nb::arg("dynamics"), nb::arg("stress"),
           nb::arg("flip"), nb::arg("gravity"), nb::arg("density_mode"), nb::arg("materials"),
-          nb::arg("boundaries"), nb::arg("thermal") = nb::none())
+          nb::arg("boundaries"), nb::arg("thermal") = nb::none(), nb::arg("transfer") = int(kTransferPicFlip),
+          nb::arg("smooth_pressure") = false)
       .def("add_collider", [](Solver& s, const nb::dict& d) { return s.add_collider(collider_from_dict(d)); },
            nb::arg("collider"), "Add a rigid collider (see collider_from_dict); returns its index.")
       .def("set_collider_pose",
@@ -265,7 +274,7 @@ void bind_mpm(nb::module_& root) {
   .def_prop_ro(                                                                                      \
       #name, [](Solver& s) { return view(s.particles.name, s.particles.size(), cols); },           \
       nb::rv_policy::reference_internal)
-      RHEOMPM_VIEW(x, 3) RHEOMPM_VIEW(v, 3) RHEOMPM_VIEW(a, 3) RHEOMPM_VIEW(F, 9) RHEOMPM_VIEW(sigma_nl, 6)
+      RHEOMPM_VIEW(x, 3) RHEOMPM_VIEW(v, 3) RHEOMPM_VIEW(a, 3) RHEOMPM_VIEW(C, 9) RHEOMPM_VIEW(F, 9) RHEOMPM_VIEW(sigma_nl, 6)
           RHEOMPM_VIEW(sigma_nl_rate, 6) RHEOMPM_VIEW(sigma_l, 6) RHEOMPM_VIEW(mass, 1) RHEOMPM_VIEW(volume0, 1)
               RHEOMPM_VIEW(J, 1) RHEOMPM_VIEW(pressure, 1) RHEOMPM_VIEW(density, 1)
                   RHEOMPM_VIEW(density_rate, 1) RHEOMPM_VIEW(T, 1) RHEOMPM_VIEW(T_rate, 1) RHEOMPM_VIEW(q_nl, 3) RHEOMPM_VIEW(q_nl_rate, 3) RHEOMPM_VIEW(material, 1) RHEOMPM_VIEW(id, 1)

@@ -11,10 +11,12 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <map>
 #include <stdexcept>
 #include <string>
 
 #include "rheompm/bspline.hpp"
+#include "rheompm/walls.hpp"
 
 namespace rheompm {
 
@@ -36,6 +38,7 @@ void Particles::resize(size_t n) {
   x.resize(3 * n);
   v.resize(3 * n);
   a.resize(3 * n);
+  C.resize(9 * n);
   F.resize(9 * n);
   sigma_nl.resize(6 * n);
   sigma_nl_rate.resize(6 * n);
@@ -71,6 +74,7 @@ void Particles::permute(const std::vector<uint32_t>& order) {
   permute_array(x, order, 3, scratch_reals_);
   permute_array(v, order, 3, scratch_reals_);
   permute_array(a, order, 3, scratch_reals_);
+  permute_array(C, order, 9, scratch_reals_);
   permute_array(F, order, 9, scratch_reals_);
   permute_array(sigma_nl, order, 6, scratch_reals_);
   permute_array(sigma_nl_rate, order, 6, scratch_reals_);
@@ -110,21 +114,38 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
   }
   nodes_.resize(size_t(n_[0]) * n_[1] * n_[2]);
   constrained_.assign(nodes_.size(), 0);
-  // A node takes the first boundary whose half-space contains it.
+  // constrained_: the first boundary whose half-space contains a node (its temperature and convection);
+  // the velocity constraint takes every such boundary (the node's wall set).
+  wall_set_of_.assign(nodes_.size(), 0);
+  wall_set_start_ = {0, 0};
+  std::map<std::vector<uint8_t>, uint16_t> set_index;
+  std::vector<uint8_t> walls;
   for (int i = 0; i < n_[0]; ++i)
     for (int j = 0; j < n_[1]; ++j)
       for (int k = 0; k < n_[2]; ++k) {
         const Real xi[3] = {grid_origin_[0] + i * grid.dx, grid_origin_[1] + j * grid.dx, grid_origin_[2] + k * grid.dx};
+        walls.clear();
         for (size_t b = 0; b < boundaries_.size(); ++b) {
           const Boundary& w = boundaries_[b];
           const Real d = (xi[0] - w.point[0]) * w.normal[0] + (xi[1] - w.point[1]) * w.normal[1] +
                          (xi[2] - w.point[2]) * w.normal[2];
-          if (d <= Real(1e-9) * grid.dx) {
-            constrained_[node_index(i, j, k)] = static_cast<uint8_t>(b + 1);
-            break;
-          }
+          if (d <= Real(1e-9) * grid.dx) walls.push_back(static_cast<uint8_t>(b));
         }
+        if (walls.empty()) continue;
+        if (walls.size() > size_t(kMaxWallsPerNode))
+          throw std::invalid_argument("more than " + std::to_string(kMaxWallsPerNode) + " boundaries meet at one node");
+        const size_t node = node_index(i, j, k);
+        constrained_[node] = static_cast<uint8_t>(walls[0] + 1);
+        auto found = set_index.find(walls);
+        if (found == set_index.end()) {
+          if (set_index.size() + 1 >= 65535) throw std::invalid_argument("too many distinct wall combinations");
+          wall_set_walls_.insert(wall_set_walls_.end(), walls.begin(), walls.end());
+          wall_set_start_.push_back(static_cast<uint32_t>(wall_set_walls_.size()));
+          found = set_index.emplace(walls, static_cast<uint16_t>(wall_set_start_.size() - 2)).first;
+        }
+        wall_set_of_[node] = found->second;
       }
+  find_ghost_nodes();
   block_start_.resize(size_t(blocks_[0]) * blocks_[1] * blocks_[2] + 1);
   phase_seconds_.assign(kNumPhases, 0.0);
   if (params.thermal) {
@@ -167,12 +188,36 @@ void Solver::predict(Real dt) {
   if (carries_q_) q_convect_.resize(3 * np);
   if (heat_ && params.viscous_heating) viscous_power_.resize(np);
   const Gs4Second& g = params.dynamics;
+  const bool smooth = params.smooth_pressure;
+  if (smooth) pressure_smooth_.resize(np);
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     Real xp[3];
     for (int a = 0; a < 3; ++a)
       xp[a] = particles.x[3 * p + a] + g.W1L1 * dt * particles.v[3 * p + a] + g.W2L2 * dt * dt * particles.a[3 * p + a];
     place_for_transfer(p, xp);
+    // The Tait pressure at the predicted density rho~ = rho + W1L4 dt rho' (what the stress phase uses),
+    // transferred to the grid by P2G and back by smooth_pressures().
+    if (smooth)
+      pressure_smooth_[p] = tait_pressure(materials_[particles.material[p]].eos,
+                                          gs4_predict(params.stress, particles.density[p], particles.density_rate[p], dt));
+  }
+}
+
+// Part of normalize (smooth_pressure): each particle's force pressure is the grid's sum w p_i, with
+// p_i = sum w m p / m_i (a mass-weighted average over about two cells): the particle-scale pressure
+// noise of the weakly compressible liquid does not reach the forces (docs/validation.md, pressure).
+void Solver::smooth_pressures(Real) {
+  const int64_t np = int64_t(particles.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < np; ++p) {
+    const Stencil s = transfer_stencil(p);
+    Real sum = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k)
+          sum += s.w[0][i] * s.w[1][j] * s.w[2][k] * nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)].p_m;
+    pressure_smooth_[p] = sum;
   }
 }
 
@@ -257,12 +302,22 @@ void Solver::for_each_active_node(Body&& body) {
 void Solver::p2g() {
   PhaseTimer timer(phase_seconds_, kP2G);
   for_each_active_node([](size_t, Node& n) { std::memset(static_cast<void*>(&n), 0, sizeof(Node)); });
+  const bool apic = params.transfer == kTransferApic;
+  const bool smooth = params.smooth_pressure && !pressure_smooth_.empty();
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     // Copied to locals: stores to nodes could alias the particle arrays and force reloads.
     const Real m = particles.mass[p];
     const Real v[3] = {particles.v[3 * p], particles.v[3 * p + 1], particles.v[3 * p + 2]};
     const Real acc[3] = {particles.a[3 * p], particles.a[3 * p + 1], particles.a[3 * p + 2]};
+    // APIC: the momentum of node i is m (v_p + C_p (x_i - x~_p)); off[a][c] = x_i - x~_p along a.
+    Real Cp[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0}, off[3][3];
+    if (apic) {
+      for (int e = 0; e < 9; ++e) Cp[e] = particles.C[9 * p + e];
+      for (int a = 0; a < 3; ++a)
+        for (int c = 0; c < 3; ++c) off[a][c] = grid_origin_[a] + (s.base[a] + c) * grid_.dx - x_pred_[3 * p + a];
+    }
+    const Real pm = smooth ? m * pressure_smooth_[p] : Real(0);  // the particle's own pressure here
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
         const Real wij = s.w[0][i] * s.w[1][j];
@@ -270,10 +325,14 @@ void Solver::p2g() {
         for (int k = 0; k < 3; ++k) {
           const Real wm = wij * s.w[2][k] * m;
           Node& n = row[k];
+          Real va[3] = {v[0], v[1], v[2]};
+          if (apic)
+            for (int r = 0; r < 3; ++r) va[r] += Cp[3 * r] * off[0][i] + Cp[3 * r + 1] * off[1][j] + Cp[3 * r + 2] * off[2][k];
           n.m += wm;
-          n.v[0] += wm * v[0];
-          n.v[1] += wm * v[1];
-          n.v[2] += wm * v[2];
+          n.v[0] += wm * va[0];
+          n.v[1] += wm * va[1];
+          n.v[2] += wm * va[2];
+          n.p_m += wij * s.w[2][k] * pm;
           n.a[0] += wm * acc[0];
           n.a[1] += wm * acc[1];
           n.a[2] += wm * acc[2];
@@ -479,10 +538,39 @@ void Solver::normalize_grid(Real dt) {
   for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     const Real inv_m = 1 / n.m;
+    n.p_m *= inv_m;
     for (int a = 0; a < 3; ++a) {
       n.v[a] *= inv_m;
       n.a[a] *= inv_m;
       n.v_pred[a] = n.v[a] + c_v * n.a[a];  // once per node rather than once per particle stencil
+    }
+  });
+  constrain_grid_state(dt);
+}
+
+// Part of normalize: the nodal v^n and a^n (and so v~, and the displacement that moves particles and
+// updates F) satisfy the walls too, not only v^{n+1}: wall nodes lose what their walls forbid (no
+// friction: that acts in the update), ghosts mirror their images. Otherwise the stress phase sees a
+// velocity through the wall, and the wall nodes move by 0.47 dt v_n (rho_inf = 0.5) while their new
+// velocity is held at zero.
+void Solver::constrain_grid_state(Real dt) {
+  if (boundaries_.empty()) return;
+  const Real c_v = params.dynamics.W1L4 * dt;
+  for_each_active_node([&](size_t i, Node& n) {
+    if (!wall_set_of_[i] || ghost_of_[i] || n.m <= 0) return;
+    constrain_node(i, false, n.v);
+    constrain_node(i, false, n.a);
+    for (int a = 0; a < 3; ++a) n.v_pred[a] = n.v[a] + c_v * n.a[a];
+  });
+  if (ghosts_.empty()) return;
+  for_each_active_node([&](size_t i, Node& n) {
+    if (!ghost_of_[i] || n.m <= 0) return;
+    const Ghost& gh = ghosts_[ghost_of_[i] - 1];
+    const Node& im = nodes_[gh.mirror];
+    for (int a = 0; a < 3; ++a) {
+      n.v[a] = im.m > 0 ? gh.sign[a] * im.v[a] : Real(0);
+      n.a[a] = im.m > 0 ? gh.sign[a] * im.a[a] : Real(0);
+      n.v_pred[a] = n.v[a] + c_v * n.a[a];
     }
   });
 }
@@ -554,7 +642,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
       rho_pred = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
     }
-    const Real pressure = tait_pressure(mat.eos, rho_pred);
+    const Real pressure = params.smooth_pressure ? pressure_smooth_[p] : tait_pressure(mat.eos, rho_pred);
     const Sym3 D = sym_part(Lpred);
     ViscosityParams visc = mat.viscosity;
     if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
@@ -699,6 +787,78 @@ void Solver::mark_collider_nodes() {
   });
 }
 
+// Ghost nodes: nodes strictly outside some wall, every such wall sticky or slip, axis-aligned and on a
+// node plane (the domain's walls; a ground plane between node planes has none). A ghost holds the
+// mirror image of the velocity at the node reflected through those walls: odd in every component for a
+// sticky wall, odd in the normal component for a slip wall. Setting it to zero instead (the constraint
+// at the wall itself) bends the velocity field within 1.5 cells of the wall: a linear shear profile
+// is no longer reproduced, the first particles move faster than the wall allows, APIC's C_p there is
+// too small, and the error recurs each step, so it acts as a viscosity growing as 1/dt
+// (docs/derivations.md, "Walls").
+void Solver::find_ghost_nodes() {
+  ghost_of_.assign(nodes_.size(), 0);
+  ghosts_.clear();
+  const auto outside = [&](const Boundary& w, const int c[3], int& axis, int& plane) {
+    axis = -1;
+    for (int a = 0; a < 3; ++a)
+      if (std::abs(std::abs(w.normal[a]) - 1) < Real(1e-9)) axis = a;
+    const Real d = (grid_origin_[0] + c[0] * grid_.dx - w.point[0]) * w.normal[0] +
+                   (grid_origin_[1] + c[1] * grid_.dx - w.point[1]) * w.normal[1] +
+                   (grid_origin_[2] + c[2] * grid_.dx - w.point[2]) * w.normal[2];
+    plane = -1;
+    if (axis >= 0) {
+      const Real q = (w.point[axis] - grid_origin_[axis]) * inv_dx_;
+      if (std::abs(q - std::round(q)) < Real(1e-6)) plane = int(std::lround(q));
+    }
+    return d < -Real(1e-9) * grid_.dx;
+  };
+  for (int i = 0; i < n_[0]; ++i)
+    for (int j = 0; j < n_[1]; ++j)
+      for (int k = 0; k < n_[2]; ++k) {
+        const int c[3] = {i, j, k};
+        int mirror[3] = {i, j, k};
+        Real sign[3] = {1, 1, 1};
+        bool any = false, ok = true;
+        for (const Boundary& w : boundaries_) {
+          int axis, plane;
+          if (!outside(w, c, axis, plane)) continue;
+          any = true;
+          if (w.type == kContactSeparate || axis < 0 || plane < 0) {
+            ok = false;
+            break;
+          }
+          mirror[axis] = 2 * plane - c[axis];
+          for (int a = 0; a < 3; ++a)
+            if (w.type == kContactSticky || a == axis) sign[a] = -sign[a];
+        }
+        if (!any || !ok) continue;
+        for (int a = 0; a < 3; ++a) ok = ok && mirror[a] >= 0 && mirror[a] < n_[a];
+        if (!ok) continue;
+        for (const Boundary& w : boundaries_) {  // the image must be inside (or on) every wall
+          int axis, plane;
+          ok = ok && !outside(w, mirror, axis, plane);
+        }
+        if (!ok) continue;
+        ghosts_.push_back({static_cast<uint32_t>(node_index(mirror[0], mirror[1], mirror[2])), {sign[0], sign[1], sign[2]}});
+        ghost_of_[node_index(i, j, k)] = static_cast<uint32_t>(ghosts_.size());
+      }
+}
+
+// The velocity (or acceleration) v of node i projected onto what every wall containing it allows.
+void Solver::constrain_node(size_t i, bool with_friction, Real v[3]) const {
+  const uint16_t set = wall_set_of_[i];
+  const uint32_t first = wall_set_start_[set], count = wall_set_start_[set + 1] - first;
+  int type[kMaxWallsPerNode];
+  Real friction[kMaxWallsPerNode], normals[3 * kMaxWallsPerNode];
+  for (uint32_t k = 0; k < count; ++k) {
+    const Boundary& w = boundaries_[wall_set_walls_[first + k]];
+    type[k] = w.type;
+    friction[k] = w.friction;
+    for (int a = 0; a < 3; ++a) normals[3 * k + a] = w.normal[a];
+  }
+  constrain_at_walls(int(count), type, friction, normals, with_friction, v);
+}
+
 // ---- phase: walls, ground and colliders ---------------------------------------------------------
 // The node's new velocity v^{n+1} = v + l4 dt a + l5 dt (abar - a)/W1L6 is constrained, and abar is
 // replaced by the value that produces the constrained velocity, so that every particle update
@@ -709,16 +869,13 @@ void Solver::apply_boundaries(Real dt) {
   if (boundaries_.empty() && colliders_.empty()) return;
   const Gs4Second& g = params.dynamics;
   for_each_active_node([&](size_t i, Node& n) {
-    const int b = constrained_[i];
+    const int b = wall_set_of_[i];
     const int c = colliders_.empty() ? 0 : collider_of_[i];
-    if ((b == 0 && c == 0) || n.m <= 0) return;
+    if ((b == 0 && c == 0) || n.m <= 0 || ghost_of_[i]) return;
     Real vn[3];
     for (int a = 0; a < 3; ++a)
       vn[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * gs4_acceleration_increment(g, n.abar[a], n.a[a]);
-    if (b) {
-      const Boundary& w = boundaries_[b - 1];
-      contact_velocity(w.type, w.friction, w.normal, vn);
-    }
+    if (b) constrain_node(i, true, vn);
     if (c) {
       const Collider& col = colliders_[c - 1];
       const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
@@ -732,6 +889,18 @@ void Solver::apply_boundaries(Real dt) {
     for (int a = 0; a < 3; ++a)
       n.abar[a] = n.a[a] + g.W1L6 * (vn[a] - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
   });
+  if (ghosts_.empty()) return;
+  // Ghosts take the reflected new velocity of their image (final: images are not ghosts).
+  for_each_active_node([&](size_t i, Node& n) {
+    if (!ghost_of_[i] || n.m <= 0) return;
+    const Ghost& gh = ghosts_[ghost_of_[i] - 1];
+    const Node& im = nodes_[gh.mirror];
+    for (int a = 0; a < 3; ++a) {
+      const Real v_image = im.m > 0 ? im.v[a] + g.l4 * dt * im.a[a] + g.l5 * dt * gs4_acceleration_increment(g, im.abar[a], im.a[a]) : Real(0);
+      const Real vn = gh.sign[a] * v_image;
+      n.abar[a] = n.a[a] + g.W1L6 * (vn - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
+    }
+  });
 }
 
 // Part of the grid update: each node keeps what G2P gathers, pre-blended so G2P reads few values.
@@ -741,7 +910,7 @@ void Solver::apply_boundaries(Real dt) {
 void Solver::prepare_transfer_back(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
-  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt, pic = 1 - params.flip;
+  const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt, pic = 1 - flip_fraction();
   for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     for (int a = 0; a < 3; ++a) {
@@ -757,7 +926,9 @@ void Solver::prepare_transfer_back(Real dt) {
 void Solver::g2p(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kG2P);
   const Gs4Second& g = params.dynamics;
-  const Real alpha = params.flip;
+  const Real alpha = flip_fraction();
+  const bool apic = params.transfer == kTransferApic;
+  const Real c_apic = 4 * inv_dx_ * inv_dx_;  // D_p^-1 of the quadratic B-spline, D_p = dx^2/4 I
   const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
   const HeatStepCoeffs heat_coeffs = heat_step_coeffs(params.heat, dt);
   const size_t np = particles.size();
@@ -766,8 +937,12 @@ void Solver::g2p(Real dt, StepReport& report) {
 #pragma omp parallel for schedule(static) reduction(max : max_speed2, max_c) reduction(min : min_J, bad)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = transfer_stencil(p);
-    Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, gabar[3] = {0, 0, 0};
-    Mat3 dF = zero3();
+    Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, gabar[3] = {0, 0, 0}, gu[3] = {0, 0, 0};
+    Mat3 dF = zero3(), B = zero3();  // B = sum w v_i^{n+1} (x_i - x~_p)^T (APIC)
+    Real off[3][3];
+    if (apic)
+      for (int a = 0; a < 3; ++a)
+        for (int c = 0; c < 3; ++c) off[a][c] = grid_origin_[a] + (s.base[a] + c) * grid_.dx - x_pred_[3 * p + a];
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
         const Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
@@ -784,8 +959,18 @@ void Solver::g2p(Real dt, StepReport& report) {
             dF(r, 1) += n.f[r] * gw[1];
             dF(r, 2) += n.f[r] * gw[2];
           }
+          if (apic)
+            for (int r = 0; r < 3; ++r) {
+              gu[r] += w * n.f[r];
+              const Real wv = w * n.v[r];
+              B(r, 0) += wv * off[0][i];
+              B(r, 1) += wv * off[1][j];
+              B(r, 2) += wv * off[2][k];
+            }
         }
       }
+    if (apic)
+      for (int e = 0; e < 9; ++e) particles.C[9 * p + e] = c_apic * B.m[e];
     Real* x = &particles.x[3 * p];
     Real* v = &particles.v[3 * p];
     Real* acc = &particles.a[3 * p];
@@ -795,7 +980,9 @@ void Solver::g2p(Real dt, StepReport& report) {
       // The particle's own GS4 increment: its algorithmic equation a~_p = G2P(abar) (see
       // docs/derivations.md: interpolating the nodal increments instead breaks second order).
       const Real da = gs4_acceleration_increment(g, gabar[r], acc[r]);
-      x[r] += c1 * v[r] + c2 * acc[r] + c3 * da;  // eq. 45
+      // eq. 45 on the particle's state; APIC moves the particle with the grid's displacement (the one
+      // whose gradient updates F), the G2P of eq. 45's nodal terms (docs/derivations.md, "APIC").
+      x[r] += apic ? gu[r] : c1 * v[r] + c2 * acc[r] + c3 * da;
       v[r] = gv[r] + alpha * (v[r] + g.l4 * dt * acc[r] + g.l5 * dt * da);  // eqs. 42-44
       acc[r] = ga[r] + alpha * (acc[r] + da);
       speed2 += v[r] * v[r];
@@ -981,6 +1168,7 @@ StepReport Solver::initialize_rates() {
   sort_by_block();
   p2g();
   normalize_grid(0);
+  if (params.smooth_pressure) smooth_pressures(0);
   mark_collider_nodes();
   stress_and_force(0, report);
   initializing_ = false;
@@ -991,7 +1179,7 @@ StepReport Solver::initialize_rates() {
     for (int a = 0; a < 3; ++a) acc[a] = n.f[a] / n.m + params.gravity[a];
     // The contacts constrain the acceleration as they do velocities (without friction; a collider's
     // own acceleration is taken as zero at the start).
-    if (const int b = constrained_[i]) contact_velocity(boundaries_[b - 1].type, 0, boundaries_[b - 1].normal, acc);
+    if (wall_set_of_[i] && !ghost_of_[i]) constrain_node(i, false, acc);
     if (const int c = colliders_.empty() ? 0 : collider_of_[i]) {
       const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
       Real normal[3];
@@ -1000,6 +1188,13 @@ StepReport Solver::initialize_rates() {
     }
     for (int a = 0; a < 3; ++a) n.abar[a] = acc[a];
   });
+  if (!ghosts_.empty())
+    for_each_active_node([&](size_t i, Node& n) {
+      if (!ghost_of_[i] || n.m <= 0) return;
+      const Ghost& gh = ghosts_[ghost_of_[i] - 1];
+      const Node& im = nodes_[gh.mirror];
+      for (int a = 0; a < 3; ++a) n.abar[a] = im.m > 0 ? gh.sign[a] * im.abar[a] : Real(0);
+    });
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) {
@@ -1067,6 +1262,7 @@ StepReport Solver::step(Real dt) {
   ++steps;
   p2g();
   normalize_grid(dt);
+  if (params.smooth_pressure) smooth_pressures(dt);
   mark_collider_nodes();
   stress_and_force(dt, report);
   if (!report.ok) return report;

@@ -22,6 +22,7 @@ namespace rheompm {
 // Structure of arrays; vector quantities are stored per particle (x of particle p at 3p..3p+2).
 struct Particles {
   std::vector<Real> x, v, a;                       // 3 per particle
+  std::vector<Real> C;                             // 9, APIC affine velocity C = B D^-1 (row-major, ~ grad v)
   std::vector<Real> F;                             // 9 per particle, row-major
   std::vector<Real> sigma_nl, sigma_nl_rate;       // 6 per particle (xx, yy, zz, xy, xz, yz)
   std::vector<Real> sigma_l;                       // 6, local viscous stress at the last step
@@ -87,11 +88,15 @@ struct GridSpec {
 };
 
 enum DensityMode : int { kDensityFromJ = 0, kDensityContinuity = 1 };
+// Particle-grid velocity transfer: the paper's PIC/FLIP blend, or APIC (docs/derivations.md, "APIC").
+enum Transfer : int { kTransferPicFlip = 0, kTransferApic = 1 };
 
 struct SolverParams {
   Gs4Second dynamics;   // GS4-II for x, v, a
   Gs4First stress;      // GS4-I for sigma_NL and the density
-  Real flip;            // FLIP fraction in [0, 1]
+  Real flip;            // FLIP fraction in [0, 1] (transfer = pic-flip)
+  int transfer = kTransferPicFlip;
+  bool smooth_pressure = false;  // the force's pressure from the grid (P2G of m p, G2P): less particle noise
   Real gravity[3];
   int density_mode;
   // Heat transfer (off unless a scene enables it): GS4-I parameters of the semi-implicit solve and
@@ -155,6 +160,8 @@ class Solver {
 
  private:
   void predict(Real dt);
+  // The FLIP fraction of the velocity and acceleration transfer: APIC transfers like PIC (plus C_p).
+  Real flip_fraction() const { return params.transfer == kTransferApic ? Real(0) : params.flip; }
   void place_for_transfer(size_t p, const Real xp[3]);
   void sort_by_block();
   void p2g();
@@ -204,7 +211,7 @@ class Solver {
   // velocity v~ = v + W1L4 dt a (read by the stress phase) and abar = f/m + g, the acceleration the
   // algorithmic equation asks for (from the grid update on).
   struct alignas(64) Node {
-    Real m, v[3], a[3], pad0_;
+    Real m, v[3], a[3], p_m;  // p_m: sum w m p, then the nodal pressure (smooth_pressure only)
     Real f[3];
     union {
       Real v_pred[3];
@@ -213,7 +220,24 @@ class Solver {
     Real pad1_[2];
   };
   std::vector<Node> nodes_;
-  std::vector<uint8_t> constrained_;  // per node: index+1 of the boundary acting there, 0 if none
+  std::vector<uint8_t> constrained_;  // per node: index+1 of the first boundary containing it, 0 if none
+  // Every boundary containing a node acts on it (walls.hpp): node -> set index (0: none), each set the
+  // boundary indices wall_set_walls_[wall_set_start_[s], wall_set_start_[s + 1]).
+  std::vector<uint16_t> wall_set_of_;
+  std::vector<uint32_t> wall_set_start_;
+  std::vector<uint8_t> wall_set_walls_;
+  void constrain_node(size_t node, bool with_friction, Real v[3]) const;
+  // Ghost nodes (outside sticky/slip domain walls) mirror their image's velocity (find_ghost_nodes).
+  struct Ghost {
+    uint32_t mirror;
+    Real sign[3];
+  };
+  std::vector<uint32_t> ghost_of_;  // per node: index+1 into ghosts_, 0 if not a ghost
+  std::vector<Ghost> ghosts_;
+  void find_ghost_nodes();
+  void constrain_grid_state(Real dt);
+  std::vector<Real> pressure_smooth_;  // per particle: the grid-smoothed pressure (smooth_pressure)
+  void smooth_pressures(Real dt);
   std::vector<Collider> colliders_;
   std::vector<uint8_t> collider_of_;  // per node with mass: index+1 of the first collider containing it
 

@@ -17,8 +17,10 @@ from .simulation import PARTICLE_ARRAYS, Simulation
 # q_nl_rate: format 2 files load with q_NL = 0, which is their state (format 2 scenes could not have
 # F_T < 1 with tau > 0, so q_NL was zero or algebraic and had no history). 4 added the emitters' state
 # (particles inserted by each, next particle id): older files had no emitters, and next id = max id + 1.
-FORMAT = 4
-ADDED_IN = {"T": 2, "T_rate": 2, "q_nl": 3, "q_nl_rate": 3}
+# 5 added C, the APIC affine velocity: older files load with C = 0 (their runs used PIC/FLIP, or APIC
+# starting from a locally uniform velocity).
+FORMAT = 5
+ADDED_IN = {"T": 2, "T_rate": 2, "q_nl": 3, "q_nl_rate": 3, "C": 5}
 _NAME = re.compile(r"checkpoint_(\d{5,})\.npz$")
 
 

@@ -18,8 +18,9 @@ from .model import DENSITY_CODES, Model
 from .sampling import sample_body
 from .timestep import stable_dt
 
+TRANSFER_CODES = {"apic": _mpm.TRANSFER_APIC, "pic-flip": _mpm.TRANSFER_PIC_FLIP}
 PARTICLE_ARRAYS = (
-    "x", "v", "a", "F", "sigma_nl", "sigma_nl_rate", "sigma_l", "mass", "volume0", "J",
+    "x", "v", "a", "C", "F", "sigma_nl", "sigma_nl_rate", "sigma_l", "mass", "volume0", "J",
     "pressure", "density", "density_rate", "T", "T_rate", "q_nl", "q_nl_rate", "material", "id",
 )
 
@@ -50,7 +51,7 @@ class Simulation:
         self.solver = _mpm.Solver(
             list(model.origin), list(model.size), model.dx, dynamics, stress, model.flip, list(model.gravity),
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
-            model.thermal_params(),
+            model.thermal_params(), transfer=TRANSFER_CODES[model.transfer], smooth_pressure=model.smooth_pressure,
         )
         for collider in model.colliders:
             self.solver.add_collider(collider.core)
@@ -263,6 +264,18 @@ class Simulation:
             heat += float(np.sum(p["mass"][mine] * H))
         return heat
 
+    def body_geometry(self) -> dict:
+        """Geometric measures of the bodies, independent of the density: the highest particle's y
+        (top_height) and the volume of the grid cells holding at least one particle (occupied_volume;
+        exact for a body filling whole cells, one partly filled surface layer too much otherwise)."""
+        x = self.particles["x"]
+        if len(x) == 0:
+            return dict(occupied_volume=0.0, top_height=0.0)
+        dx = self.model.dx
+        cells = np.floor((x - np.asarray(self.model.origin)) / dx).astype(np.int64)
+        occupied = len(np.unique(cells, axis=0))
+        return dict(occupied_volume=float(occupied * dx**3), top_height=float(x[:, 1].max()))
+
     def diagnostics(self) -> dict:
         p = self.particles
         m, v = p["mass"], p["v"]
@@ -273,6 +286,7 @@ class Simulation:
             particles=self.num_particles,
             mass=float(m.sum()),
             volume=volume,
+            **self.body_geometry(),
             kinetic_energy=float(0.5 * np.sum(m * speed**2)),
             px=float(momentum[0]), py=float(momentum[1]), pz=float(momentum[2]),
             max_speed=float(speed.max()) if len(speed) else 0.0,

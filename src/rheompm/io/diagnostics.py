@@ -13,8 +13,9 @@ from ..errors import InputError
 from .atomic import atomic_write
 
 #: Columns every diagnostics file has, in this order. Units: t, dt_* and wall_s in s; mass in kg;
-#: volume in m^3; kinetic_energy in J; px, py, pz in kg m/s; max_speed in m/s.
-COLUMNS = ("frame", "t", "substeps", "dt_min", "dt_max", "particles", "mass", "volume", "kinetic_energy",
+#: volume and occupied_volume in m^3; top_height in m; kinetic_energy in J; px, py, pz in kg m/s; max_speed in m/s.
+COLUMNS = ("frame", "t", "substeps", "dt_min", "dt_max", "particles", "mass", "volume", "occupied_volume",
+           "top_height", "kinetic_energy",
            "px", "py", "pz", "max_speed", "wall_s")
 
 

@@ -77,9 +77,19 @@ class Solver(Section):
     rho_inf_s: Annotated[float, Field(ge=0, le=1)] = 0.5
     gs4_design: Literal["designed", "paper"] = "designed"
     flip: Annotated[float, Field(ge=0, le=1)] = 0.95
+    # Velocity transfer: APIC (affine particle-in-cell) or the paper's PIC/FLIP blend set by flip.
+    transfer: Literal["apic", "pic-flip"] = "apic"
+    # The forces' pressure smoothed on the grid (P2G of m p, G2P): less particle-scale pressure noise.
+    smooth_pressure: bool = False
     cfl: Annotated[float, Field(gt=0, le=1)] = 0.5
     max_dt: Annotated[float, Field(gt=0)] | None = None
     density: Literal["J", "continuity"] = "continuity"
+
+    @model_validator(mode="after")
+    def _smoothing_needs_continuity(self) -> Solver:
+        if self.smooth_pressure and self.density != "continuity":
+            raise ValueError('smooth_pressure = true needs density = "continuity" (the default)')
+        return self
 
     @model_validator(mode="after")
     def _spurious_root_not_above_principal(self) -> Solver:

@@ -22,7 +22,8 @@ QUICK = {"steps": (8, 16, 32), "reference_steps": 512}
 
 
 def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity") -> dict:
-    """flip = 1 (pure FLIP): any PIC fraction replaces part of v_p by the grid interpolant every step, a
+    """transfer = "pic-flip" with flip = 1 (pure FLIP; APIC interpolates v from the grid each step, a
+    filter of the non-affine part of the velocity, like PIC but weaker): any PIC fraction replaces part of v_p by the grid interpolant every step, a
     filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
     O(1) and no step size converges to a dt -> 0 limit at order 2. cfl = 1 and max_dt = dt make every
     step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame."""
@@ -30,7 +31,7 @@ def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity") ->
         "domain": {"size": [1.0, 1.0, 1.0], "cells": 16},
         "gravity": [0.0, 0.0, 0.0],
         "time": {"end": T, "fps": 1.0 / T},
-        "solver": {"scheme": scheme, "flip": 1.0, "cfl": 1.0, "max_dt": dt, "density": density},
+        "solver": {"scheme": scheme, "transfer": "pic-flip", "flip": 1.0, "cfl": 1.0, "max_dt": dt, "density": density},
         "materials": [{"name": "blob", "model": "newtonian", "mu": 2.0, "density": 1000.0, "sound_speed": 2.0}],
         "bodies": [{"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}],
         "boundaries": {},

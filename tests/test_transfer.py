@@ -1,0 +1,187 @@
+"""Particle-grid transfer (APIC, the default, against the paper's PIC/FLIP blend) measured on flows with
+known answers: Stokes' first problem (the viscosity the solver really applies), an elastic torsion
+oscillation (spurious damping), a freely rotating ball (angular momentum) and the first particle layer on a
+moving plate (no overshoot). docs/derivations.md, "APIC", records the numbers."""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+from scipy.special import erfc
+
+from rheompm.scene import scene_from_dict
+from rheompm.simulation import Simulation
+
+H = 0.1          # slab depth (m)
+NU = 0.01        # kinematic viscosity (m^2/s): mu = 10 Pa s, rho = 1000
+U = 0.1          # plate speed (m/s)
+
+
+def make_sim(d: dict) -> Simulation:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Simulation.from_scene(scene_from_dict(d))
+
+
+def stokes_slab(solver: dict, cells_high: int = 20) -> tuple[Simulation, float]:
+    """Stokes' first problem in the plate's frame: a slab of depth H moving at -U over a sticky floor at rest
+    (the plate), no gravity, free top, no side walls (the slab is long: its ends do not reach the middle)."""
+    dx = H / cells_high
+    d = {"domain": {"size": [0.3, 0.12, 2 * dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
+         "time": {"end": 0.1, "fps": 20}, "solver": solver,
+         "materials": [{"name": "l", "model": "newtonian", "mu": NU * 1000.0, "density": 1000.0, "sound_speed": 10.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.15, H / 2, dx], "size": [0.2, H, 2 * dx],
+                     "velocity": [-U, 0.0, 0.0]}],
+         "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+         "output": {"preview": False}}
+    return make_sim(d), dx
+
+
+def stokes_profile(y: np.ndarray, t: float, nu: float) -> np.ndarray:
+    """Velocity relative to the plate, U erfc(y / delta) summed over the images of the shear-free top y = H."""
+    delta = 2.0 * math.sqrt(nu * t)
+    w = np.zeros_like(y)
+    for n in range(6):
+        w += (-1) ** n * (erfc((2 * n * H + y) / delta) + erfc((2 * (n + 1) * H - y) / delta))
+    return U * w
+
+
+def fitted_viscosity(sim: Simulation) -> float:
+    p = sim.particles
+    x, v = p["x"], p["v"]
+    middle = np.abs(x[:, 0] - 0.15 + U * sim.time) < 0.05
+    y, w = x[middle, 1], v[middle, 0] + U
+    res = minimize_scalar(lambda nu: float(np.sum((w - stokes_profile(y, sim.time, nu)) ** 2)),
+                          bounds=(0.2 * NU, 5 * NU), method="bounded", options={"xatol": 1e-7})
+    return float(res.x)
+
+
+def run_stokes(solver: dict) -> tuple[float, float]:
+    """(fitted viscosity / nu, largest first-layer speed relative to the plate / U over the run)."""
+    sim, dx = stokes_slab(solver)
+    worst = 0.0
+    for _ in range(sim.model.num_frames):
+        sim.advance_frame()
+        p = sim.particles
+        first = p["x"][:, 1] < 0.5 * dx
+        worst = max(worst, float(np.max(p["v"][first, 0] + U)) / U)
+    return fitted_viscosity(sim) / NU, worst
+
+
+def test_apic_viscosity_in_stokes_first_problem_is_exact_and_independent_of_cfl():
+    ratios = [run_stokes({"cfl": cfl})[0] for cfl in (0.5, 0.25)]
+    for r in ratios:
+        assert r == pytest.approx(1.0, abs=0.02)
+    assert abs(ratios[0] - ratios[1]) < 0.01
+
+
+@pytest.mark.long
+def test_pic_flip_blend_adds_a_cfl_dependent_viscosity():
+    """The issue's finding, kept as a check that the measurement can see transfer dissipation."""
+    r = [run_stokes({"transfer": "pic-flip", "flip": 0.95, "cfl": cfl})[0] for cfl in (0.5, 0.25)]
+    assert r[1] - 1.0 > 0.03 and r[1] > r[0]
+
+
+def test_first_layer_on_the_plate_never_outruns_it():
+    """The plate moves at U relative to the liquid: the first particle layer's speed relative to the liquid
+    far away stays within [0, U] (the PIC/FLIP blend overshoots to 1.17 U at dx = 2 mm)."""
+    _, worst = run_stokes({})
+    assert worst <= 1.0 + 1e-9
+
+
+# ---- elastic torsion -------------------------------------------------------------------------------
+
+def torsion_amplitudes(solver: dict, periods: float = 3.0):
+    """UCM cylinder (lambda = 10 s) on a sticky floor, twisted in its fundamental torsion mode
+    u = A r sin(pi y / 2 L) e_theta; returns (times, mode amplitudes, omega)."""
+    R, L, G, rho = 0.05, 0.1, 4000.0, 1000.0
+    dx = 0.01
+    cs = math.sqrt(G / rho)
+    omega = math.pi * cs / (2 * L)
+    d = {"domain": {"size": [0.14, 0.12, 0.14], "origin": [-0.07, 0.0, -0.07], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
+         "time": {"end": periods * 2 * math.pi / omega, "fps": 40 * omega / (2 * math.pi)}, "solver": solver,
+         "materials": [{"name": "e", "model": "ucm", "mu": G * 10.0, "lambda_b": 10.0, "density": rho,
+                        "sound_speed": 5.0}],
+         "bodies": [{"shape": "cylinder", "material": "e", "center": [0.0, L / 2, 0.0], "radius": R, "height": L}],
+         "boundaries": {"y_min": {"type": "sticky"}}, "output": {"preview": False}}
+    sim = make_sim(d)
+    A = 0.02 / R  # 2 cm/s at the rim at the top
+    x = sim.particles["x"]
+    phi = np.sin(math.pi * x[:, 1] / (2 * L))
+    sim.particles["v"][:, 0] = -A * x[:, 2] * phi
+    sim.particles["v"][:, 2] = A * x[:, 0] * phi
+    sim.particles["v"][:, 1] = 0.0
+    sim.particles["C"][...] = 0.0
+    sim.last_max_speed = None
+    sim.initialize_rates()
+    t, amp = [0.0], [1.0]
+    for _ in range(sim.model.num_frames):
+        sim.advance_frame()
+        p = sim.particles
+        x, v, m = p["x"], p["v"], p["mass"]
+        shape = np.sin(math.pi * np.clip(x[:, 1], 0, L) / (2 * L))
+        vtheta = (x[:, 0] * v[:, 2] - x[:, 2] * v[:, 0])  # r u_theta
+        r2 = x[:, 0] ** 2 + x[:, 2] ** 2
+        amp.append(float(np.sum(m * vtheta * shape) / np.sum(m * r2 * shape**2)) / A)
+        t.append(sim.time)
+    return np.array(t), np.array(amp), omega
+
+
+def decay_rate(t: np.ndarray, amp: np.ndarray) -> float:
+    """Slope of log |amplitude| through the velocity extrema (one per half period)."""
+    a = np.abs(amp)
+    peaks = [k for k in range(1, len(a) - 1) if a[k] >= a[k - 1] and a[k] >= a[k + 1] and a[k] > 0.2]
+    peaks = [0] + peaks
+    slope, _ = np.polyfit(t[peaks], np.log(a[peaks]), 1)
+    return -float(slope)
+
+
+@pytest.mark.long
+def test_apic_keeps_the_elastic_torsion_mode():
+    t, amp, omega = torsion_amplitudes({})
+    relaxation = 1.0 / (2 * 10.0)  # UCM amplitude decay 1/(2 lambda) at omega lambda >> 1
+    assert decay_rate(t, amp) - relaxation < 0.1
+
+
+# ---- angular momentum ----------------------------------------------------------------------------
+
+def angular_momentum(sim: Simulation) -> np.ndarray:
+    """Particle angular momentum about the origin, with APIC's affine part m (C D)^T : eps, D = dx^2/4 I."""
+    p = sim.particles
+    m, x, v = p["mass"], p["x"], p["v"]
+    L = np.sum(m[:, None] * np.cross(x, v), axis=0)
+    C = p["C"].reshape(-1, 3, 3)
+    D = sim.model.dx**2 / 4
+    spin = np.stack([C[:, 2, 1] - C[:, 1, 2], C[:, 0, 2] - C[:, 2, 0], C[:, 1, 0] - C[:, 0, 1]], axis=1)
+    return L + D * np.sum(m[:, None] * spin, axis=0)
+
+
+def rotating_ball(solver: dict) -> float:
+    """Relative change of the angular momentum of a ball spinning freely (no gravity, no walls touched)."""
+    omega = np.array([0.0, 0.0, 20.0])
+    d = {"domain": {"size": [0.4, 0.4, 0.4], "origin": [-0.2, -0.2, -0.2], "cells": 20}, "gravity": [0.0, 0.0, 0.0],
+         "time": {"end": 0.05, "fps": 100}, "solver": solver,
+         "materials": [{"name": "l", "model": "newtonian", "mu": 1.0, "density": 1000.0, "sound_speed": 10.0}],
+         "bodies": [{"shape": "sphere", "material": "l", "center": [0.01, 0.0, 0.0], "radius": 0.08}],
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    x = sim.particles["x"]
+    sim.particles["v"][...] = np.cross(omega, x)
+    if solver.get("transfer", "apic") == "apic":
+        C = np.zeros((3, 3))
+        C[0, 1], C[1, 0] = -omega[2], omega[2]
+        sim.particles["C"][...] = C.ravel()
+    sim.last_max_speed = None
+    sim.initialize_rates()
+    L0 = angular_momentum(sim)
+    for _ in range(sim.model.num_frames):
+        sim.advance_frame()
+    return float(np.linalg.norm(angular_momentum(sim) - L0) / np.linalg.norm(L0))
+
+
+def test_angular_momentum_of_a_free_spinning_ball():
+    apic, blend = rotating_ball({}), rotating_ball({"transfer": "pic-flip"})
+    assert apic < 1e-3 and apic < blend / 10
