@@ -41,9 +41,10 @@ def test_coulomb_friction_decelerates_at_mu_g():
     assert v[-1] < 0.05
 
 
-def resting_column(c0: float = 10.0, cells: int = 10, end: float = 1.0):
-    """A water column 0.1 m wide and 0.2 m high filling the width of a closed box of slip walls, at rest
-    under gravity: (its top height at the start, at the end, the fraction of particles on a domain face)."""
+def resting_column(end: float, c0: float = 20.0, cells: int = 10):
+    """A water column 0.1 m wide and 0.2 m high filling the width of a closed box of slip walls, released
+    at rest under gravity. Returns the ratios (top surface, mean height) end / start and the fraction of
+    particles on a domain face."""
     W, Hc = 0.1, 0.2
     dx = W / cells
     slip = {"type": "slip"}
@@ -53,19 +54,28 @@ def resting_column(c0: float = 10.0, cells: int = 10, end: float = 1.0):
          "boundaries": {k: slip for k in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")},
          "output": {"preview": False}}
     sim = Simulation.from_scene(scene_from_dict(d))
-    top0 = sim.diagnostics()["top_height"]
+    top0, mean0 = np.percentile(sim.particles["x"][:, 1], 99.5), sim.particles["x"][:, 1].mean()
     for _ in range(sim.model.num_frames):
         sim.advance_frame()
     x = sim.particles["x"]
     lo, hi = np.zeros(3), np.array([W, 0.25, 2 * dx])
     on_face = np.any((np.abs(x - lo) < 1e-12) | (np.abs(x - hi) < 1e-12), axis=1)
-    return top0, sim.diagnostics()["top_height"], float(on_face.mean())
+    return np.percentile(x[:, 1], 99.5) / top0, x[:, 1].mean() / mean0, float(on_face.mean())
 
 
-def test_resting_column_in_a_closed_box_keeps_its_height():
-    """Every wall meeting at an edge or corner node acts there (slip: the normal of each is removed). With
-    only the first wall acting, the column lost 4-10 % of its height in 1 s and 10-16 % of its particles
-    ended on a domain face (issue 11)."""
-    top0, top1, on_face = resting_column()
-    assert abs(top1 / top0 - 1.0) < 0.005
+def test_resting_column_keeps_its_particles_off_the_walls():
+    """Every wall meeting at an edge or corner node acts there (slip: the normal of each is removed), and
+    the nodes beyond a wall mirror the velocity inside. With only the first wall acting the column sank
+    into its walls (measured at 1 s: top -7.3 %, 13.4 % of the particles on a domain face)."""
+    top, mean, on_face = resting_column(0.3)
     assert on_face == 0.0
+    assert top > 0.995 and abs(mean - 1.0) < 0.005
+
+
+@pytest.mark.long
+def test_resting_column_keeps_its_height_for_a_second():
+    # The column rings (it is released uncompressed and water barely damps sound): its surface rises and
+    # falls by a few tenths of a percent; sinking into the walls would lower it by several percent.
+    top, mean, on_face = resting_column(1.0)
+    assert on_face == 0.0
+    assert top > 0.995 and abs(mean - 1.0) < 0.005

@@ -265,16 +265,17 @@ class Simulation:
         return heat
 
     def body_geometry(self) -> dict:
-        """Geometric measures of the bodies, independent of the density: the highest particle's y
-        (top_height) and the volume of the grid cells holding at least one particle (occupied_volume;
-        exact for a body filling whole cells, one partly filled surface layer too much otherwise)."""
+        """Geometric measures of the bodies, independent of the density: the 99.5th percentile of the
+        particles' y (top_height: the top surface, blind to a few drops flying above it) and the volume of
+        the grid cells holding at least one particle (occupied_volume; exact for a body filling whole
+        cells, one partly filled surface layer too much otherwise)."""
         x = self.particles["x"]
         if len(x) == 0:
             return dict(occupied_volume=0.0, top_height=0.0)
         dx = self.model.dx
         cells = np.floor((x - np.asarray(self.model.origin)) / dx).astype(np.int64)
         occupied = len(np.unique(cells, axis=0))
-        return dict(occupied_volume=float(occupied * dx**3), top_height=float(x[:, 1].max()))
+        return dict(occupied_volume=float(occupied * dx**3), top_height=float(np.percentile(x[:, 1], 99.5)))
 
     def diagnostics(self) -> dict:
         p = self.particles
