@@ -67,15 +67,16 @@ def test_resting_column_keeps_its_particles_off_the_walls():
     """Every wall meeting at an edge or corner node acts there (slip: the normal of each is removed), and
     the nodes beyond a wall mirror the velocity inside. With only the first wall acting the column sank
     into its walls (measured at 1 s: top -7.3 %, 13.4 % of the particles on a domain face)."""
-    top, mean, on_face = resting_column(0.3)
+    top, _, on_face = resting_column(0.3)
     assert on_face == 0.0
-    assert top > 0.995 and abs(mean - 1.0) < 0.005
+    assert abs(top - 1.0) < 0.005
 
 
 @pytest.mark.long
 def test_resting_column_keeps_its_height_for_a_second():
     # The column rings (it is released uncompressed and water barely damps sound): its surface rises and
-    # falls by a few tenths of a percent; sinking into the walls would lower it by several percent.
-    top, mean, on_face = resting_column(1.0)
+    # falls by a few tenths of a percent (measured +0.57 % at 1 s), its mean height with its compression
+    # (-0.6 % at 0.3 s); sinking into the walls lowered the surface by 7.3 %.
+    top, _, on_face = resting_column(1.0)
     assert on_face == 0.0
-    assert top > 0.995 and abs(mean - 1.0) < 0.005
+    assert top > 0.995

@@ -568,8 +568,10 @@ void Solver::constrain_grid_state(Real dt) {
     const Ghost& gh = ghosts_[ghost_of_[i] - 1];
     const Node& im = nodes_[gh.mirror];
     for (int a = 0; a < 3; ++a) {
-      n.v[a] = im.m > 0 ? gh.sign[a] * im.v[a] : Real(0);
-      n.a[a] = im.m > 0 ? gh.sign[a] * im.a[a] : Real(0);
+      if (gh.sign[a] != 0) {
+        n.v[a] = im.m > 0 ? gh.sign[a] * im.v[a] : Real(0);
+        n.a[a] = im.m > 0 ? gh.sign[a] * im.a[a] : Real(0);
+      }
       n.v_pred[a] = n.v[a] + c_v * n.a[a];
     }
   });
@@ -790,7 +792,9 @@ void Solver::mark_collider_nodes() {
 // Ghost nodes: nodes strictly outside some wall, every such wall sticky or slip, axis-aligned and on a
 // node plane (the domain's walls; a ground plane between node planes has none). A ghost holds the
 // mirror image of the velocity at the node reflected through those walls: odd in every component for a
-// sticky wall, odd in the normal component for a slip wall. Setting it to zero instead (the constraint
+// sticky wall (sign -1 each; the reflections compose), odd in the normal component for a slip wall,
+// whose ghosts keep their own tangential velocity (sign 0), so that a slip wall exerts no tangential force
+// and the tangential momentum stays exact. Setting it to zero instead (the constraint
 // at the wall itself) bends the velocity field within 1.5 cells of the wall: a linear shear profile
 // is no longer reproduced, the first particles move faster than the wall allows, APIC's C_p there is
 // too small, and the error recurs each step, so it acts as a viscosity growing as 1/dt
@@ -818,7 +822,7 @@ void Solver::find_ghost_nodes() {
         const int c[3] = {i, j, k};
         int mirror[3] = {i, j, k};
         Real sign[3] = {1, 1, 1};
-        bool any = false, ok = true;
+        bool any = false, ok = true, sticky = false;
         for (const Boundary& w : boundaries_) {
           int axis, plane;
           if (!outside(w, c, axis, plane)) continue;
@@ -828,10 +832,14 @@ void Solver::find_ghost_nodes() {
             break;
           }
           mirror[axis] = 2 * plane - c[axis];
+          sticky = sticky || w.type == kContactSticky;
           for (int a = 0; a < 3; ++a)
             if (w.type == kContactSticky || a == axis) sign[a] = -sign[a];
         }
         if (!any || !ok) continue;
+        if (!sticky)
+          for (int a = 0; a < 3; ++a)
+            if (sign[a] > 0) sign[a] = 0;  // tangential to every slip wall here: the ghost's own
         for (int a = 0; a < 3; ++a) ok = ok && mirror[a] >= 0 && mirror[a] < n_[a];
         if (!ok) continue;
         for (const Boundary& w : boundaries_) {  // the image must be inside (or on) every wall
@@ -896,6 +904,7 @@ void Solver::apply_boundaries(Real dt) {
     const Ghost& gh = ghosts_[ghost_of_[i] - 1];
     const Node& im = nodes_[gh.mirror];
     for (int a = 0; a < 3; ++a) {
+      if (gh.sign[a] == 0) continue;  // the ghost's own (unconstrained) tangential velocity
       const Real v_image = im.m > 0 ? im.v[a] + g.l4 * dt * im.a[a] + g.l5 * dt * gs4_acceleration_increment(g, im.abar[a], im.a[a]) : Real(0);
       const Real vn = gh.sign[a] * v_image;
       n.abar[a] = n.a[a] + g.W1L6 * (vn - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
@@ -1193,7 +1202,8 @@ StepReport Solver::initialize_rates() {
       if (!ghost_of_[i] || n.m <= 0) return;
       const Ghost& gh = ghosts_[ghost_of_[i] - 1];
       const Node& im = nodes_[gh.mirror];
-      for (int a = 0; a < 3; ++a) n.abar[a] = im.m > 0 ? gh.sign[a] * im.abar[a] : Real(0);
+      for (int a = 0; a < 3; ++a)
+        if (gh.sign[a] != 0) n.abar[a] = im.m > 0 ? gh.sign[a] * im.abar[a] : Real(0);
     });
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)

@@ -230,7 +230,7 @@ class Solver {
   // Ghost nodes (outside sticky/slip domain walls) mirror their image's velocity (find_ghost_nodes).
   struct Ghost {
     uint32_t mirror;
-    Real sign[3];
+    Real sign[3];  // v_ghost = sign v_image per component; 0: the ghost keeps its own
   };
   std::vector<uint32_t> ghost_of_;  // per node: index+1 into ghosts_, 0 if not a ghost
   std::vector<Ghost> ghosts_;

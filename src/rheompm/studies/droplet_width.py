@@ -5,6 +5,8 @@ Width: the horizontal extent of the particles within one cell (dx) of the plate,
 diameter, averaged over the x and z directions (the drop is axisymmetric), plus one particle spacing
 (the particles are cell-interior samples, so their centres span the body minus one spacing: without it
 the width would carry an O(dx) bias that looks like non-convergence). 0 before the drop touches.
+Also the spread diameter: the same mean extent over all particles (the drop's widest section, which a
+no-slip plate lets run ahead of the contact line; a VOF or experimental "width" is often this one).
 """
 from __future__ import annotations
 
@@ -28,6 +30,10 @@ def contact_width(x: np.ndarray, floor: float, dx: float, spacing: float) -> flo
     return 0.5 * float(extent) + spacing
 
 
+def spread_diameter(x: np.ndarray, spacing: float) -> float:
+    return 0.5 * float(np.ptp(x[:, 0]) + np.ptp(x[:, 2])) + spacing
+
+
 def width_history(scene_file: str, scheme: str, cells: int, end: float) -> dict:
     from .common import load_scene_dict, make_simulation
 
@@ -38,11 +44,13 @@ def width_history(scene_file: str, scheme: str, cells: int, end: float) -> dict:
     floor, dx = data["domain"]["origin"][1], sim.model.dx
     spacing = float(np.cbrt(np.mean(sim.particles["volume0"])))
     t, w, steps = [0.0], [contact_width(sim.particles["x"], floor, dx, spacing)], 0
+    diameter = [spread_diameter(sim.particles["x"], spacing)]
     for _ in range(sim.model.num_frames):
         steps += sim.advance_frame().substeps
         t.append(sim.time)
         w.append(contact_width(sim.particles["x"], floor, dx, spacing))
-    return {"t": np.array(t), "width": np.array(w), "D": D, "U": U, "dx": dx,
+        diameter.append(spread_diameter(sim.particles["x"], spacing))
+    return {"t": np.array(t), "width": np.array(w), "diameter": np.array(diameter), "D": D, "U": U, "dx": dx,
             "particles": sim.num_particles, "steps": steps}
 
 
@@ -55,20 +63,22 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
             for cells in cfg["cells"]:
                 h = width_history(scene_file, scheme, cells, cfg["end"])
                 runs[(case, scheme, cells)] = h
-                rows += [(case, scheme, cells, h["dx"], ti, wi, ti * h["U"] / h["D"], wi / h["D"])
-                         for ti, wi in zip(h["t"], h["width"])]
+                rows += [(case, scheme, cells, h["dx"], ti, wi, ti * h["U"] / h["D"], wi / h["D"], di / h["D"])
+                         for ti, wi, di in zip(h["t"], h["width"], h["diameter"])]
     out.write_csv("droplet_width.csv", ["case", "scheme", "cells", "dx_m", "t_s", "width_m", "t_U_over_D",
-                                        "width_over_D"], rows)
+                                        "width_over_D", "diameter_over_D"], rows)
 
     with out.figure("droplet_width.png", ncols=len(CASES)) as (fig, axes):
         for ax, case in zip(axes, CASES):
             for (c, scheme, cells), h in runs.items():
                 if c != case:
                     continue
-                ax.plot(h["t"] * h["U"] / h["D"], h["width"] / h["D"], marker="o", ms=2.5,
-                        label=f"{scheme}, {cells} cells (D/dx = {h['D'] / h['dx']:.1f})")
+                line, = ax.plot(h["t"] * h["U"] / h["D"], h["width"] / h["D"], marker="o", ms=2.5,
+                                label=f"{scheme}, {cells} cells (D/dx = {h['D'] / h['dx']:.1f}): wetted width")
+                ax.plot(h["t"] * h["U"] / h["D"], h["diameter"] / h["D"], ls="--", color=line.get_color(),
+                        label="  spread diameter")
             ax.set_xlabel("dimensionless time t U / D")
-            ax.set_ylabel("wetted width / D (particles within dx of the plate)")
+            ax.set_ylabel("width / D (solid: particles within dx of the plate; dashed: whole drop)")
             ax.set_title(f"{case} droplet, Re = 5" + (", Fr = 2.26" if case == "newtonian" else ", Wi = 1"))
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
@@ -89,6 +99,8 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
                     "D_over_dx": h["D"] / h["dx"], "particles": h["particles"], "steps": h["steps"],
                     "final_width_over_D": h["width"][-1] / h["D"],
                     "max_width_over_D": float(h["width"].max() / h["D"]),
+                    "final_diameter_over_D": h["diameter"][-1] / h["D"],
+                    "max_diameter_over_D": float(h["diameter"].max() / h["D"]),
                     # Same frame times at every resolution: compare frame by frame.
                     "max_diff_to_finest_over_D": float(np.max(np.abs(h["width"] - ref["width"])[late]) / h["D"]),
                     "mean_diff_to_finest_over_D": float(np.mean(np.abs(h["width"] - ref["width"])[late]) / h["D"]),
