@@ -548,6 +548,30 @@ void Solver::normalize_grid(Real dt) {
   constrain_grid_state(dt);
 }
 
+// The same for the nodes inside a collider (after mark_collider_nodes): v^n relative to the solid's
+// velocity and a^n (the solid's acceleration taken as zero) lose what the contact forbids, so a sticky
+// node's displacement is the solid's own, l1 dt v_s.
+void Solver::constrain_collider_state(Real dt) {
+  if (colliders_.empty()) return;
+  const Real c_v = params.dynamics.W1L4 * dt;
+  for_each_active_node([&](size_t i, Node& n) {
+    const int c = collider_of_[i];
+    if (!c || n.m <= 0) return;
+    const Collider& col = colliders_[c - 1];
+    const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
+    Real normal[3], vc[3], rel[3];
+    col.sdf(xi, Real(0.5) * grid_.dx, normal);
+    col.velocity_at(xi, vc);
+    for (int a = 0; a < 3; ++a) rel[a] = n.v[a] - vc[a];
+    contact_velocity(col.type, 0, normal, rel);
+    contact_velocity(col.type, 0, normal, n.a);
+    for (int a = 0; a < 3; ++a) {
+      n.v[a] = vc[a] + rel[a];
+      n.v_pred[a] = n.v[a] + c_v * n.a[a];
+    }
+  });
+}
+
 // Part of normalize: the nodal v^n and a^n (and so v~, and the displacement that moves particles and
 // updates F) satisfy the walls too, not only v^{n+1}: wall nodes lose what their walls forbid (no
 // friction: that acts in the update), ghosts mirror their images. Otherwise the stress phase sees a
@@ -1179,6 +1203,7 @@ StepReport Solver::initialize_rates() {
   normalize_grid(0);
   if (params.smooth_pressure) smooth_pressures(0);
   mark_collider_nodes();
+  constrain_collider_state(0);
   stress_and_force(0, report);
   initializing_ = false;
   if (!report.ok) return report;
@@ -1274,6 +1299,7 @@ StepReport Solver::step(Real dt) {
   normalize_grid(dt);
   if (params.smooth_pressure) smooth_pressures(dt);
   mark_collider_nodes();
+  constrain_collider_state(dt);
   stress_and_force(dt, report);
   if (!report.ok) return report;
   if (heat_) {

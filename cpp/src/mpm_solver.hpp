@@ -236,6 +236,7 @@ class Solver {
   std::vector<Ghost> ghosts_;
   void find_ghost_nodes();
   void constrain_grid_state(Real dt);
+  void constrain_collider_state(Real dt);
   std::vector<Real> pressure_smooth_;  // per particle: the grid-smoothed pressure (smooth_pressure)
   void smooth_pressures(Real dt);
   std::vector<Collider> colliders_;
