@@ -1,4 +1,4 @@
-"""Particle-grid transfer (APIC, the default, against the paper's PIC/FLIP blend) measured on flows with
+"""Particle-grid transfer (APIC against the paper's PIC/FLIP blend, the default) measured on flows with
 known answers: Stokes' first problem (the viscosity the solver really applies), an elastic torsion
 oscillation (spurious damping), a freely rotating ball (angular momentum) and the first particle layer on a
 moving plate (no overshoot). docs/derivations.md, "APIC", records the numbers."""
@@ -76,7 +76,7 @@ def run_stokes(solver: dict) -> tuple[float, float]:
     "measured nu_fit / nu = 0.971 (cfl 0.5) and 0.980 (cfl 0.25): independent of cfl to 0.9 %, but 2.9 % low at "
     "cfl 0.5, at 20 and at 40 cells over the depth and with a slab twice as long (0.976); cause not found"))
 def test_apic_viscosity_in_stokes_first_problem_is_exact_and_independent_of_cfl():
-    ratios = [run_stokes({"cfl": cfl})[0] for cfl in (0.5, 0.25)]
+    ratios = [run_stokes({"transfer": "apic", "cfl": cfl})[0] for cfl in (0.5, 0.25)]
     for r in ratios:
         assert r == pytest.approx(1.0, abs=0.02)
     assert abs(ratios[0] - ratios[1]) < 0.01
@@ -93,7 +93,7 @@ def test_pic_flip_blend_adds_a_cfl_dependent_viscosity():
 def test_first_layer_on_the_plate_never_outruns_it():
     """The plate moves at U relative to the liquid: the first particle layer's speed relative to the liquid
     far away stays within [0, U] (the PIC/FLIP blend overshoots to 1.17 U at dx = 2 mm)."""
-    _, worst = run_stokes({})
+    _, worst = run_stokes({"transfer": "apic"})
     assert worst <= 1.0 + 1e-9
 
 
@@ -149,7 +149,7 @@ def decay_rate(t: np.ndarray, amp: np.ndarray) -> float:
     "issue 11's goal (spurious decay < 0.1 1/s) is not reached: measured decay 0.43 1/s with APIC "
     "(3.06 1/s with the PIC/FLIP blend) against 0.05 1/s from relaxation; the source is not found yet"))
 def test_apic_keeps_the_elastic_torsion_mode():
-    t, amp, omega = torsion_amplitudes({})
+    t, amp, omega = torsion_amplitudes({"transfer": "apic"})
     relaxation = 1.0 / (2 * 10.0)  # UCM amplitude decay 1/(2 lambda) at omega lambda >> 1
     assert decay_rate(t, amp) - relaxation < 0.1
 
@@ -178,7 +178,7 @@ def rotating_ball(solver: dict) -> float:
     sim = make_sim(d)
     x = sim.particles["x"]
     sim.particles["v"][...] = np.cross(omega, x)
-    if solver.get("transfer", "apic") == "apic":
+    if solver.get("transfer") == "apic":
         C = np.zeros((3, 3))
         C[0, 1], C[1, 0] = -omega[2], omega[2]
         sim.particles["C"][...] = C.ravel()
@@ -192,11 +192,11 @@ def rotating_ball(solver: dict) -> float:
 
 def test_apic_transfers_conserve_angular_momentum_to_round_off():
     """With symplectic Euler the step is Jiang et al.'s APIC exactly (P2G at x^n, x^{n+1} = x^n + dt v_p^{n+1})."""
-    assert rotating_ball({"scheme": "symplectic-euler"}) < 1e-12
+    assert rotating_ball({"transfer": "apic", "scheme": "symplectic-euler"}) < 1e-12
 
 
 def test_gs4_apic_keeps_angular_momentum_far_better_than_the_blend():
     """GS4's old-acceleration term changes L at first order in dt (docs/derivations.md, "APIC"): measured
     3.6e-4 over one radian at cfl = 0.5 against 0.23 for the PIC/FLIP blend, whose PIC part damps rotation."""
-    apic, blend = rotating_ball({}), rotating_ball({"transfer": "pic-flip"})
+    apic, blend = rotating_ball({"transfer": "apic"}), rotating_ball({"transfer": "pic-flip"})
     assert apic < 1e-3 and apic < blend / 100

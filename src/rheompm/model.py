@@ -81,7 +81,7 @@ class Model:
     thermal: dict | None = None  # surface_h, ambient_T, tol, max_iter; None: no heat transfer
     colliders: tuple = field(default_factory=tuple)  # rheompm.colliders.ColliderModel
     emitters: tuple = ()  # rheompm.emitter.EmitterModel
-    transfer: str = "apic"  # or "pic-flip" (with flip)
+    transfer: str = "pic-flip"  # or "apic"
     smooth_pressure: bool = False
 
     @property
