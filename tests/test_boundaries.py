@@ -49,6 +49,7 @@ def resting_column(end: float, c0: float = 20.0, cells: int = 10):
     dx = W / cells
     slip = {"type": "slip"}
     d = {"domain": {"size": [W, 0.25, 2 * dx], "dx": dx}, "time": {"end": end, "fps": 10},
+         "solver": {"transfer": "apic", "wall_ghosts": True},
          "materials": [{"name": "w", "model": "newtonian", "mu": 1e-3, "density": 1000.0, "sound_speed": c0}],
          "bodies": [{"shape": "box", "material": "w", "center": [W / 2, Hc / 2, dx], "size": [W, Hc, 2 * dx]}],
          "boundaries": {k: slip for k in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")},
@@ -65,7 +66,7 @@ def resting_column(end: float, c0: float = 20.0, cells: int = 10):
 
 def test_resting_column_keeps_its_particles_off_the_walls():
     """Every wall meeting at an edge or corner node acts there (slip: the normal of each is removed), and
-    the nodes beyond a wall mirror the velocity inside. With only the first wall acting the column sank
+    (wall_ghosts, with APIC) the nodes beyond a wall mirror the velocity inside. With only the first wall acting the column sank
     into its walls (measured at 1 s: top -7.3 %, 13.4 % of the particles on a domain face)."""
     top, _, on_face = resting_column(0.3)
     assert on_face == 0.0

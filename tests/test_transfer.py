@@ -31,7 +31,7 @@ def stokes_slab(solver: dict, cells_high: int = 20, length: float = 0.2) -> tupl
     (the plate), no gravity, free top, no side walls (the slab is long: its ends do not reach the middle)."""
     dx = H / cells_high
     d = {"domain": {"size": [length + 0.1, 0.12, 2 * dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
-         "time": {"end": 0.1, "fps": 20}, "solver": solver,
+         "time": {"end": 0.1, "fps": 20}, "solver": {"wall_ghosts": True, **solver},
          "materials": [{"name": "l", "model": "newtonian", "mu": NU * 1000.0, "density": 1000.0, "sound_speed": 10.0}],
          "bodies": [{"shape": "box", "material": "l", "center": [0.05 + length / 2, H / 2, dx], "size": [length, H, 2 * dx],
                      "velocity": [-U, 0.0, 0.0]}],
@@ -107,7 +107,8 @@ def torsion_amplitudes(solver: dict, periods: float = 3.0):
     cs = math.sqrt(G / rho)
     omega = math.pi * cs / (2 * L)
     d = {"domain": {"size": [0.14, 0.12, 0.14], "origin": [-0.07, 0.0, -0.07], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
-         "time": {"end": periods * 2 * math.pi / omega, "fps": 40 * omega / (2 * math.pi)}, "solver": solver,
+         "time": {"end": periods * 2 * math.pi / omega, "fps": 40 * omega / (2 * math.pi)},
+         "solver": {"wall_ghosts": True, **solver},
          "materials": [{"name": "e", "model": "ucm", "mu": G * 10.0, "lambda_b": 10.0, "density": rho,
                         "sound_speed": 5.0}],
          "bodies": [{"shape": "cylinder", "material": "e", "center": [0.0, L / 2, 0.0], "radius": R, "height": L}],

@@ -178,7 +178,7 @@ void bind_mpm(nb::module_& root) {
           "__init__",
           [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,
              const Gs4First& stress, Real flip, std::array<Real, 3> gravity, int density_mode, nb::list materials,
-             nb::list boundaries, nb::object thermal, int transfer, bool smooth_pressure) {
+             nb::list boundaries, nb::object thermal, int transfer, bool smooth_pressure, bool wall_ghosts) {
             GridSpec grid;
             SolverParams params;
             for (int a = 0; a < 3; ++a) {
@@ -197,6 +197,7 @@ void bind_mpm(nb::module_& root) {
             if (smooth_pressure && density_mode != kDensityContinuity)
               throw std::invalid_argument("smooth_pressure needs the continuity density");
             params.smooth_pressure = smooth_pressure;
+            params.wall_ghosts = wall_ghosts;
             if (!thermal.is_none()) {  // {heat: Gs4First, surface_h, ambient_T, flip, tol, max_iter, viscous_heating}
               const nb::dict t = nb::cast<nb::dict>(thermal);
               params.thermal = true;
@@ -217,7 +218,7 @@ void bind_mpm(nb::module_& root) {
           nb::arg("origin"), nb::arg("size"), nb::arg("dx"), nb::arg("dynamics"), nb::arg("stress"),
           nb::arg("flip"), nb::arg("gravity"), nb::arg("density_mode"), nb::arg("materials"),
           nb::arg("boundaries"), nb::arg("thermal") = nb::none(), nb::arg("transfer") = int(kTransferPicFlip),
-          nb::arg("smooth_pressure") = false)
+          nb::arg("smooth_pressure") = false, nb::arg("wall_ghosts") = false)
       .def("add_collider", [](Solver& s, const nb::dict& d) { return s.add_collider(collider_from_dict(d)); },
            nb::arg("collider"), "Add a rigid collider (see collider_from_dict); returns its index.")
       .def("set_collider_pose",

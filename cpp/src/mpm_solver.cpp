@@ -145,7 +145,10 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
         }
         wall_set_of_[node] = found->second;
       }
-  find_ghost_nodes();
+  if (params.wall_ghosts)
+    find_ghost_nodes();
+  else
+    ghost_of_.assign(nodes_.size(), 0);
   block_start_.resize(size_t(blocks_[0]) * blocks_[1] * blocks_[2] + 1);
   phase_seconds_.assign(kNumPhases, 0.0);
   if (params.thermal) {
@@ -545,7 +548,7 @@ void Solver::normalize_grid(Real dt) {
       n.v_pred[a] = n.v[a] + c_v * n.a[a];  // once per node rather than once per particle stencil
     }
   });
-  constrain_grid_state(dt);
+  if (params.wall_ghosts) constrain_grid_state(dt);
 }
 
 // The same for the nodes inside a collider (after mark_collider_nodes): v^n relative to the solid's
@@ -1203,7 +1206,7 @@ StepReport Solver::initialize_rates() {
   normalize_grid(0);
   if (params.smooth_pressure) smooth_pressures(0);
   mark_collider_nodes();
-  constrain_collider_state(0);
+  if (params.wall_ghosts) constrain_collider_state(0);
   stress_and_force(0, report);
   initializing_ = false;
   if (!report.ok) return report;
@@ -1299,7 +1302,7 @@ StepReport Solver::step(Real dt) {
   normalize_grid(dt);
   if (params.smooth_pressure) smooth_pressures(dt);
   mark_collider_nodes();
-  constrain_collider_state(dt);
+  if (params.wall_ghosts) constrain_collider_state(dt);
   stress_and_force(dt, report);
   if (!report.ok) return report;
   if (heat_) {

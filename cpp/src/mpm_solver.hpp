@@ -96,7 +96,10 @@ struct SolverParams {
   Gs4First stress;      // GS4-I for sigma_NL and the density
   Real flip;            // FLIP fraction in [0, 1] (transfer = pic-flip)
   int transfer = kTransferPicFlip;
-  bool smooth_pressure = false;  // the force's pressure from the grid (P2G of m p, G2P): less particle noise
+  bool smooth_pressure = false;
+  // Ghost nodes beyond sticky/slip domain walls mirror the velocity inside, and the nodal v^n, a^n of wall
+  // and collider nodes satisfy the contacts before the stress phase (docs/derivations.md, "Ghost nodes").
+  bool wall_ghosts = false;  // the force's pressure from the grid (P2G of m p, G2P): less particle noise
   Real gravity[3];
   int density_mode;
   // Heat transfer (off unless a scene enables it): GS4-I parameters of the semi-implicit solve and

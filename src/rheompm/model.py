@@ -83,6 +83,7 @@ class Model:
     emitters: tuple = ()  # rheompm.emitter.EmitterModel
     transfer: str = "pic-flip"  # or "apic"
     smooth_pressure: bool = False
+    wall_ghosts: bool = False
 
     @property
     def num_frames(self) -> int:

@@ -92,7 +92,7 @@ def model_from_scene(scene) -> Model:
         colliders=tuple(collider_model(i, c, float(scene.domain.cell_size), c.temperature if thermal else None)
                         for i, c in enumerate(scene.colliders)),
         emitters=emitter_models(scene),
-        transfer=s.transfer, smooth_pressure=s.smooth_pressure,
+        transfer=s.transfer, smooth_pressure=s.smooth_pressure, wall_ghosts=s.wall_ghosts,
     )
 
 

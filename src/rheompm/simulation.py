@@ -52,6 +52,7 @@ class Simulation:
             list(model.origin), list(model.size), model.dx, dynamics, stress, model.flip, list(model.gravity),
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
             model.thermal_params(), transfer=TRANSFER_CODES[model.transfer], smooth_pressure=model.smooth_pressure,
+            wall_ghosts=model.wall_ghosts,
         )
         for collider in model.colliders:
             self.solver.add_collider(collider.core)

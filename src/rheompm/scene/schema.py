@@ -82,6 +82,9 @@ class Solver(Section):
     transfer: Literal["apic", "pic-flip"] = "pic-flip"
     # The forces' pressure smoothed on the grid (P2G of m p, G2P): less particle-scale pressure noise.
     smooth_pressure: bool = False
+    # Nodes beyond sticky/slip domain walls mirror the velocity inside, and the wall and collider nodes' v^n, a^n
+    # obey the contacts before the stress phase (no first-cell pinning; opt-in until it is tested more widely).
+    wall_ghosts: bool = False
     cfl: Annotated[float, Field(gt=0, le=1)] = 0.5
     max_dt: Annotated[float, Field(gt=0)] | None = None
     density: Literal["J", "continuity"] = "continuity"
