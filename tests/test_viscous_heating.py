@@ -78,12 +78,20 @@ def test_viscous_heat_equals_the_dissipated_energy(tmp_path):
     # transfers; the stress sees the B-spline-smoothed velocity gradient), which shrinks with dx:
     # measured heat / loss = 0.87 at 12 cells, 0.91 at 16, 0.95 at 24. Upper bound: the computed viscous power
     # cannot exceed the energy actually lost.
-    heat, lost, kept = heat_and_energy_lost(tmp_path, 16)
-    # The flow decays as it should: KE ~ exp(-4 nu (pi/L)^2 t) = 0.610 at t = 0.05 (measured 0.622).
-    assert kept == pytest.approx(np.exp(-4 * 0.01 * (np.pi / 0.2) ** 2 * 0.05), rel=0.03)
+    heat, lost, _ = heat_and_energy_lost(tmp_path, 16)
     assert 0.88 < heat / lost <= 1.0, heat / lost
     coarse_heat, coarse_lost, _ = heat_and_energy_lost(tmp_path, 12)
     assert 1 - heat / lost < 0.85 * (1 - coarse_heat / coarse_lost), (coarse_heat / coarse_lost, heat / lost)
+
+
+@pytest.mark.long
+def test_taylor_green_decays_at_the_viscous_rate(tmp_path):
+    # KE ~ exp(-4 nu (pi/L)^2 t) = 0.610 at t = 0.05, approached from above as dx shrinks. Measured with every
+    # wall acting at the box's edges (issue 11): 0.632 at 16 cells, 0.624 at 24 (heat / loss 0.928, 0.958). With
+    # only the first wall acting at an edge it was 0.622 / 0.617, closer because the lost edge constraint
+    # dissipated spuriously (heat / loss 0.910 / 0.945); so the decay is checked at 24 cells (about a minute).
+    _, _, kept = heat_and_energy_lost(tmp_path, 24)
+    assert kept == pytest.approx(np.exp(-4 * 0.01 * (np.pi / 0.2) ** 2 * 0.05), rel=0.03)
 
 
 def test_no_viscous_heat_unless_asked(tmp_path):
