@@ -21,8 +21,9 @@ from .simulation import PARTICLE_ARRAYS, Simulation
 # (particles inserted by each, next particle id): older files had no emitters, and next id = max id + 1.
 # 5 records the core's scalar type and the code version, and a file that does not match is refused
 # (older files were written by double cores: the single-precision option never passed the tests).
-FORMAT = 5
-ADDED_IN = {"T": 2, "T_rate": 2, "q_nl": 3, "q_nl_rate": 3}
+# 6 added C, the APIC affine velocity: older files load with C = 0 (their runs used PIC/FLIP).
+FORMAT = 6
+ADDED_IN = {"T": 2, "T_rate": 2, "q_nl": 3, "q_nl_rate": 3, "C": 6}
 _NAME = re.compile(r"checkpoint_(\d{5,})\.npz$")
 
 

@@ -90,6 +90,9 @@ class Model:
     def implicit(self) -> bool:
         """A semi-implicit scheme (viscous stresses and pressure in one linear solve per step)."""
         return self.scheme in IMPLICIT_SCHEMES
+    transfer: str = "pic-flip"  # or "apic"
+    smooth_pressure: bool = False
+    wall_ghosts: bool = False
 
     @property
     def num_frames(self) -> int:

@@ -80,6 +80,14 @@ class Solver(Section):
     rho_inf_s: Annotated[float, Field(ge=0, le=1)] = 0.5
     gs4_design: Literal["designed", "paper"] = "designed"
     flip: Annotated[float, Field(ge=0, le=1)] = 0.95
+    # Velocity transfer: the paper's PIC/FLIP blend set by flip, or APIC (affine particle-in-cell; not yet the
+    # default: isolated particles, e.g. emitter drops, are unstable with it at cfl 0.5, docs/derivations.md).
+    transfer: Literal["apic", "pic-flip"] = "pic-flip"
+    # The forces' pressure smoothed on the grid (P2G of m p, G2P): less particle-scale pressure noise.
+    smooth_pressure: bool = False
+    # Nodes beyond sticky/slip domain walls mirror the velocity inside, and the wall and collider nodes' v^n, a^n
+    # obey the contacts before the stress phase (no first-cell pinning; opt-in until it is tested more widely).
+    wall_ghosts: bool = False
     cfl: Annotated[float, Field(gt=0, le=1)] = 0.5
     max_dt: Annotated[float, Field(gt=0)] | None = None
     density: Literal["J", "continuity"] = "continuity"
@@ -89,6 +97,12 @@ class Solver(Section):
     linear_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-4
     linear_max_iterations: Annotated[int, Field(ge=1)] = 500
     linear_preconditioner: Literal["block-jacobi", "jacobi"] = "block-jacobi"
+
+    @model_validator(mode="after")
+    def _smoothing_needs_continuity(self) -> Solver:
+        if self.smooth_pressure and self.density != "continuity":
+            raise ValueError('smooth_pressure = true needs density = "continuity" (the default)')
+        return self
 
     @model_validator(mode="after")
     def _spurious_root_not_above_principal(self) -> Solver:
