@@ -32,28 +32,7 @@
 namespace rheompm {
 
 namespace {
-constexpr int kBlock = 4;  // as in mpm_solver.cpp: the colour passes rely on it
-
-// The explicit solver's colour passes (mpm_solver.cpp, for_each_block_colored), over the same
-// block-sorted particle order, so that no two threads scatter into one node.
-template <class Body>
-void colored_particles(const int blocks[3], const std::vector<uint32_t>& block_start, const std::vector<uint32_t>& order,
-                       Body&& body) {
-  for (int color = 0; color < 8; ++color) {
-    const int c[3] = {color & 1, (color >> 1) & 1, (color >> 2) & 1};
-    int nb[3];
-    for (int a = 0; a < 3; ++a) nb[a] = (blocks[a] - c[a] + 1) / 2;
-    const int64_t count = int64_t(nb[0]) * nb[1] * nb[2];
-#pragma omp parallel for schedule(dynamic, 8)
-    for (int64_t t = 0; t < count; ++t) {
-      const int bz = c[2] + 2 * int(t % nb[2]);
-      const int by = c[1] + 2 * int((t / nb[2]) % nb[1]);
-      const int bx = c[0] + 2 * int(t / (int64_t(nb[2]) * nb[1]));
-      const size_t b = (size_t(bx) * blocks[1] + by) * blocks[2] + bz;
-      for (uint32_t q = block_start[b]; q < block_start[b + 1]; ++q) body(order[q]);
-    }
-  }
-}
+constexpr int kBlock = 4;  // nodes per block edge, as in mpm_solver.cpp
 
 struct ScopedSeconds {
   double& acc;
@@ -307,7 +286,7 @@ void Solver::implicit_unknowns(Real dt) {
   // c_m m I + sum_p V (mu |grad w|^2 I + (mu + bulk) grad w grad w^T).
   std::vector<Real>& blk = w.block;
   blk.assign(6 * nd, 0);
-  colored_particles(blocks_, block_start_, order_, [&](uint32_t p) {
+  for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     const Real V = w.vol[p], mu = w.mu[p], lam = w.bulk[p];
     const Real* s0 = &w.s0[6 * p];
@@ -375,7 +354,7 @@ void Solver::implicit_apply(const std::vector<Real>& u, std::vector<Real>& y) {
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d)
     for (int a = 0; a < 3; ++a) y[3 * d + a] = w.mass[d] * u[3 * d + a];
-  colored_particles(blocks_, block_start_, order_, [&](uint32_t p) {
+  for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     int32_t dofs[27];
     Real gws[27][3];
@@ -416,7 +395,7 @@ void Solver::implicit_smoothing_defect(const std::vector<Real>& abar, std::vecto
   ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   out.assign(3 * nd, 0);
-  colored_particles(blocks_, block_start_, order_, [&](uint32_t p) {
+  for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     Real u[3] = {0, 0, 0};
     int32_t dofs[27];

@@ -309,4 +309,24 @@ class Solver {
   }
 };
 
+// The colour passes over the block-sorted particles: blocks of one colour are two apart on every axis,
+// so no two threads scatter into one node (mpm_solver.cpp and implicit_step.cpp both scatter this way).
+template <class Body>
+inline void Solver::for_each_block_colored(Body&& body) {
+  for (int color = 0; color < 8; ++color) {
+    const int c[3] = {color & 1, (color >> 1) & 1, (color >> 2) & 1};
+    int nb[3];
+    for (int a = 0; a < 3; ++a) nb[a] = (blocks_[a] - c[a] + 1) / 2;
+    const int64_t count = int64_t(nb[0]) * nb[1] * nb[2];
+#pragma omp parallel for schedule(dynamic, 8)
+    for (int64_t t = 0; t < count; ++t) {
+      const int bz = c[2] + 2 * int(t % nb[2]);
+      const int by = c[1] + 2 * int((t / nb[2]) % nb[1]);
+      const int bx = c[0] + 2 * int(t / (int64_t(nb[2]) * nb[1]));
+      const size_t b = (size_t(bx) * blocks_[1] + by) * blocks_[2] + bz;
+      for (uint32_t q = block_start_[b]; q < block_start_[b + 1]; ++q) body(order_[q]);
+    }
+  }
+}
+
 }  // namespace rheompm
