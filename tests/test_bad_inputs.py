@@ -20,12 +20,15 @@ from pathlib import Path
 
 import pytest
 
+import rheompm
 from rheompm.errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_IO
 
 CORPUS = Path(__file__).parent / "bad_inputs"
 TINY = str(CORPUS / "tiny.toml")
+# The subprocesses import the rheompm these tests import: the source tree (with a dev build) or the
+# installed package (a fresh clone's src/ holds no compiled core).
 ENV = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(
-    [str(Path(__file__).parents[1] / "src")] + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
+    [str(Path(rheompm.__file__).resolve().parents[1])] + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
 
 # (id, command line after `rheompm` with {out} for the output directory, exit code, text the message
 # must contain). Each file in bad_inputs/ is one class of bad input.
