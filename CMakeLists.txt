@@ -32,5 +32,5 @@ if(NOT MSVC)
 endif()
 install(TARGETS _core LIBRARY DESTINATION rheompm)
 # The paper's scenes travel with the package, so `rheompm run cube_impact_1` and the studies work
-# from an installed copy too (rheompm/scene_library.py), with the meshes they read.
+# from an installed copy too (rheompm/scene/library.py), with the meshes they read.
 install(DIRECTORY scenes/ DESTINATION rheompm/scenes FILES_MATCHING PATTERN "*.toml" PATTERN "*.obj" PATTERN "*.gcode")

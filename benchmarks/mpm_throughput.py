@@ -9,7 +9,7 @@ import argparse
 import json
 import platform
 
-from rheompm.bench import run_bench
+from rheompm.runtime.bench import run_bench
 from rheompm.io.run_info import cpu_model
 
 

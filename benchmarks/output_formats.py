@@ -18,8 +18,8 @@ from rheompm.io.frame import ParticleFrame
 from rheompm.io.run_info import cpu_model
 from rheompm.io.usd import write_usd_frame
 from rheompm.io.vtk import write_particles_vtu
-from rheompm.sampling import sample_body
-from rheompm.surface import SurfaceSettings, reconstruct_surface
+from rheompm.geometry.sampling import sample_body
+from rheompm.geometry.surface import SurfaceSettings, reconstruct_surface
 
 
 def best_of(repeat: int, work) -> tuple[float, object]:

@@ -16,7 +16,7 @@ import sys
 import tempfile
 import time
 
-from rheompm.cpus import usable_cpus
+from rheompm.runtime.cpus import usable_cpus
 
 
 def wall(scene: str, frames: int, threads: int | None, env: dict) -> float:

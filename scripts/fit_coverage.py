@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rheompm import materials, rheometer
+from rheompm.physics import materials, rheometer
 from rheompm.fit import ParameterSpace, fit, read_dataset
 
 TRUTH = dict(mu=4.9, fv=0.02, lambda_b=0.098, lambda_0s=0.03, alpha=0.3, q=8.0)

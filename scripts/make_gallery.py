@@ -15,10 +15,10 @@ import time
 from pathlib import Path
 
 from rheompm.errors import RheompmError
-from rheompm.runner import Run
+from rheompm.runtime.runner import Run
 from rheompm.scene import load_scene
-from rheompm.scene_library import resolve_scene, shipped_scenes
-from rheompm.surface import SurfaceSettings, reconstruct_surface
+from rheompm.scene.library import resolve_scene, shipped_scenes
+from rheompm.geometry.surface import SurfaceSettings, reconstruct_surface
 
 ROOT = Path(__file__).resolve().parents[1]
 PICTURES = ROOT / "docs" / "gallery"

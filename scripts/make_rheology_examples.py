@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rheompm import materials, rheometer
+from rheompm.physics import materials, rheometer
 
 OUT = Path(__file__).resolve().parents[1] / "examples" / "rheology"
 #: A light viscoelastic liquid like scenes/cube_impact_3.toml (mu = 4.9 Pa s, lambda_b = 0.098 s).

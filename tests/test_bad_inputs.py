@@ -105,7 +105,7 @@ def test_bad_input_gives_one_clear_message(scene_results, name, expected_code, t
 
 # ---- warnings: the run goes on, the user is told ---------------------------------------------------
 def test_overlapping_bodies_are_named_with_the_overlap_volume():
-    from rheompm.sampling import sample_body
+    from rheompm.geometry.sampling import sample_body
     from rheompm.scene import load_scene
     from rheompm.simulation import Simulation
 
@@ -122,8 +122,8 @@ def test_overlapping_bodies_are_named_with_the_overlap_volume():
 
 def test_a_melting_point_outside_every_temperature_warns():
     from rheompm.scene import load_scene
-    from rheompm.scene_library import shipped_scene
-    from rheompm.scene_model import model_from_scene
+    from rheompm.scene.library import shipped_scene
+    from rheompm.scene.to_model import model_from_scene
 
     scene = load_scene(shipped_scene("melting_cube"), {"materials.0.melting_point": 5.0})
     with pytest.warns(UserWarning, match=r"materials\[0\] \('wax'\)\.melting_point = 5 lies outside every temperature.*"
@@ -138,7 +138,7 @@ def test_a_melting_point_outside_every_temperature_warns():
 
 
 def test_threads_beyond_the_cpus_are_capped_with_a_warning(scene_results):
-    from rheompm.cpus import usable_cpus
+    from rheompm.runtime.cpus import usable_cpus
 
     result, _ = scene_results["threads_10000"]
     assert result["code"] == 0, result["stderr"]
@@ -219,7 +219,7 @@ def test_a_signal_stops_cleanly_and_prints_the_resume_command(tmp_path, signum):
     assert f"interrupted by {signal.Signals(signum).name}" in stderr
     assert f"continue with: rheompm resume {out} --frames 100000" in stderr
     assert not list(out.rglob(".*.tmp")) and not (out / ".rheompm.lock").exists()
-    from rheompm.runner import Run
+    from rheompm.runtime.runner import Run
 
     newest = int(stderr.split("the checkpoint of frame ")[1].split()[0])
     run = Run.resume(out)  # loads the checkpoint the message named: it is complete

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rheompm import __version__
-from rheompm.checkpoint import load_checkpoint, save_checkpoint
+from rheompm.io.checkpoint import load_checkpoint, save_checkpoint
 from rheompm.errors import InputError
 from rheompm.scene import scene_from_dict
 from rheompm.simulation import Simulation

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from rheompm import gs4
+from rheompm.physics import gs4
 from rheompm._core import geometry, mpm
-from rheompm.colliders import collider_model
+from rheompm.geometry.colliders import collider_model
 from rheompm.errors import InputError
-from rheompm.kinematics import Motion
+from rheompm.geometry.kinematics import Motion
 from rheompm.scene import scene_from_dict
 from rheompm.scene.schema import BoxCollider, CylinderCollider, MeshCollider, RevolveCollider, SphereCollider
 from rheompm.simulation import Simulation
@@ -222,7 +222,7 @@ def test_bad_colliders_are_named(change, message):
 def test_run_writes_collider_surfaces_and_draws_them(tmp_path):
     import plyfile
 
-    from rheompm.runner import Run
+    from rheompm.runtime.runner import Run
     from rheompm.io import read_particles_ply
 
     lid = {"shape": "box", "center": [0, 0.4, 0], "size": [0.2, 0.05, 0.2],

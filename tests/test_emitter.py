@@ -174,7 +174,7 @@ def gcode_scene(tmp_path, text=SQUARE, **options):
 
 
 def test_a_gcode_nozzle_follows_the_mapped_toolpath(tmp_path):
-    from rheompm.gcode import read_gcode
+    from rheompm.sources.gcode import read_gcode
 
     with pytest.warns(UserWarning, match=r"G28 \(1\)"):
         sim = Simulation.from_scene(load_scene(gcode_scene(tmp_path)))

@@ -186,8 +186,8 @@ def test_a_resting_block_surface_is_closed_and_matches_the_particle_volume():
     of the particles' volume, and closed (every edge shared by two triangles)."""
     import trimesh
 
-    from rheompm.sampling import sample_body
-    from rheompm.surface import SurfaceSettings, reconstruct_surface
+    from rheompm.geometry.sampling import sample_body
+    from rheompm.geometry.surface import SurfaceSettings, reconstruct_surface
 
     dx = 0.02
     positions, volume = sample_body("box", {"center": [0.1, 0.1, 0.1], "size": [0.12, 0.08, 0.1]}, dx, 8, [0, 0, 0])

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rheompm import materials, rheometer
+from rheompm.physics import materials, rheometer
 from rheompm.cli import main
 from rheompm.errors import InputError
 from rheompm.fit import ParameterSpace, fit, read_dataset

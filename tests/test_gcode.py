@@ -1,11 +1,11 @@
-"""The G-code reader (rheompm.gcode): modes, units, G92, retraction, errors, extruded volume."""
+"""The G-code reader (rheompm.sources.gcode): modes, units, G92, retraction, errors, extruded volume."""
 import math
 
 import numpy as np
 import pytest
 
 from rheompm.errors import InputError
-from rheompm.gcode import ignored_summary, parse_gcode, read_gcode
+from rheompm.sources.gcode import ignored_summary, parse_gcode, read_gcode
 
 AREA = math.pi * 1.75e-3**2 / 4
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rheompm import gs4
+from rheompm.physics import gs4
 
 RHO_PAIRS = [(1.0, 1.0), (0.5, 0.5), (0.8, 0.3), (0.0, 0.0), (0.6, 0.0)]
 EXPLICIT_PAIRS = [(0.5, 0.5), (0.8, 0.3), (0.0, 0.0), (0.6, 0.0)]

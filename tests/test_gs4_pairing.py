@@ -4,7 +4,7 @@ Before the pairing was fixed, (0.8, 0.3) measured 0.26 / 0.89 and (0.5, 0) 0.22 
 import numpy as np
 import pytest
 
-from rheompm import gs4
+from rheompm.physics import gs4
 from rheompm.studies.time_order import convergence
 
 PAIRS = [(0.5, 0.5), (0.8, 0.3), (0.5, 0.0)]

@@ -1,4 +1,4 @@
-"""C-F heat transfer on the grid (rheompm.heat): the step against an independent scipy direct solve for
+"""C-F heat transfer on the grid (rheompm.physics.heat): the step against an independent scipy direct solve for
 each boundary condition, the multigrid-CG convergence, the Fourier slab against the analytic solution
 with measured time order, the Cattaneo/C-F single mode against the roots of its characteristic
 equation, and heat conservation. Derivation: docs/derivations.md, "Non-Fourier (C-F) heat transfer"."""
@@ -7,9 +7,9 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from rheompm import gs4
+from rheompm.physics import gs4
 from rheompm.errors import InputError, SimulationError
-from rheompm.heat import HeatSolver
+from rheompm.physics.heat import HeatSolver
 
 
 def measured_order(errors, dts):

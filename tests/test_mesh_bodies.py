@@ -7,8 +7,8 @@ import pytest
 import trimesh
 
 from rheompm.errors import InputError
-from rheompm.mesh import load_mesh, placed_vertices, winding_numbers
-from rheompm.sampling import sample_body
+from rheompm.geometry.mesh import load_mesh, placed_vertices, winding_numbers
+from rheompm.geometry.sampling import sample_body
 from rheompm.scene import load_scene, scene_from_dict
 from rheompm.simulation import Simulation
 
@@ -145,13 +145,13 @@ def test_an_open_box_counts_as_filled(write):
 
 
 def test_mesh_is_read_once_for_validation_and_seeding(write, monkeypatch):
-    import rheompm.mesh
+    import rheompm.geometry.mesh
 
     path = write(trimesh.creation.box(extents=[0.2, 0.2, 0.2]), "cached.obj")
     reads = []
     original = trimesh.load
     monkeypatch.setattr(trimesh, "load", lambda *a, **k: reads.append(a) or original(*a, **k))
-    rheompm.mesh._read.cache_clear()
+    rheompm.geometry.mesh._read.cache_clear()
     sim = Simulation.from_scene(scene_from_dict(scene_data({"path": str(path), "velocity": [0, -1, 0]})))
     assert len(reads) == 1
     sim.advance_frame()

@@ -1,4 +1,4 @@
-"""The memory estimate and the thread-count choice (rheompm/memory.py, rheompm/cpus.py)."""
+"""The memory estimate and the thread-count choice (rheompm/runtime/memory.py, rheompm/runtime/cpus.py)."""
 from __future__ import annotations
 
 import math
@@ -9,10 +9,10 @@ import warnings
 
 import pytest
 
-from rheompm import cpus, memory
+from rheompm.runtime import cpus, memory
 from rheompm.errors import InputError
 from rheompm.scene import load_scene
-from rheompm.scene_library import shipped_scene
+from rheompm.scene.library import shipped_scene
 from rheompm.simulation import Simulation
 
 

@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
-from rheompm import materials, rheometer
+from rheompm.physics import materials, rheometer
 from rheompm.cli import main
 from rheompm.errors import SimulationError
 

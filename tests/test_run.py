@@ -161,7 +161,7 @@ def test_demo_runs_from_the_packaged_scene(tmp_path, capsys, monkeypatch):
 
 def test_shipped_scene_by_name(tmp_path, capsys):
     from rheompm.scene import load_scene
-    from rheompm.scene_library import resolve_scene, shipped_scenes
+    from rheompm.scene.library import resolve_scene, shipped_scenes
 
     names = shipped_scenes()
     assert {"cube_impact_1", "ball_impact_2", "droplet_xpp"} <= set(names)
@@ -172,7 +172,7 @@ def test_shipped_scene_by_name(tmp_path, capsys):
 
 
 def test_run_list_names_every_shipped_scene(capsys):
-    from rheompm.scene_library import shipped_scenes
+    from rheompm.scene.library import shipped_scenes
 
     assert main(["run", "--list"]) == 0
     out = capsys.readouterr().out

@@ -7,7 +7,7 @@ import pytest
 from rheompm.errors import InputError
 from rheompm.scene import grid_override, load_scene, scene_from_dict
 
-from rheompm.tomlread import tomllib
+from rheompm.io.tomlread import tomllib
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "scenes" / "two_cubes.toml"
 

@@ -57,7 +57,7 @@ def test_droplet_spreads_and_resolutions_agree(tmp_path):
 
 def test_efficiency_times_every_scene(tmp_path):
     from rheompm.scene import load_scene
-    from rheompm.scene_library import scenes_dir
+    from rheompm.scene.library import scenes_dir
 
     s = quick("efficiency", tmp_path)
     rows = {r["scene"]: r for r in s["scenes"]}

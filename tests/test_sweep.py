@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import rheompm
-from rheompm.checkpoint import list_checkpoints
+from rheompm.io.checkpoint import list_checkpoints
 from rheompm.cli import main
 from rheompm.errors import InputError
 from rheompm.sweep import parse_vary, plan_variants

@@ -7,7 +7,7 @@ import pytest
 
 from rheompm.scene import load_scene
 from rheompm.scene.schema import CrossWLF
-from rheompm.scene_model import model_from_scene
+from rheompm.scene.to_model import model_from_scene
 from rheompm.simulation import PARTICLE_ARRAYS, Simulation, set_threads
 
 from test_thermal import CUBE, HALVES

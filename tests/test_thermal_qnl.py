@@ -5,7 +5,7 @@ import textwrap
 
 import numpy as np
 
-from rheompm.checkpoint import load_checkpoint, save_checkpoint
+from rheompm.io.checkpoint import load_checkpoint, save_checkpoint
 from rheompm.cli import main
 from rheompm.scene import load_scene
 from rheompm.simulation import Simulation

@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
-from rheompm import materials
+from rheompm.physics import materials
 from rheompm._core import viscosity as core
 from rheompm.errors import InputError
 
@@ -150,7 +150,7 @@ def test_invalid_stretch_is_a_clear_error():
 
 
 def test_switching_a_newtonian_preset_to_a_polymer_model_makes_it_viscoelastic():
-    from rheompm.materials import viscosity
+    from rheompm.physics.materials import viscosity
 
     v = viscosity("cube-impact-1", model="xpp")
     assert v.has_nonlocal_stress and v.fv < 1 and v.g0 > 0

@@ -6,10 +6,10 @@ try:
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
-from .cpus import set_wait_policy  # noqa: E402
+from .runtime.cpus import set_wait_policy  # noqa: E402
 
 set_wait_policy()  # before the C++ core (and its OpenMP runtime) is loaded
 
-from . import gs4  # noqa: E402
+from .physics import gs4  # noqa: E402
 
 __all__ = ["gs4", "__version__"]

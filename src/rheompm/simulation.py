@@ -15,9 +15,9 @@ import numpy as np
 
 from ._core import mpm as _mpm
 from .errors import InputError, SimulationError
-from .model import DENSITY_CODES, Model
-from .sampling import sample_body
-from .timestep import implicit_dt, stable_dt
+from .physics.model import DENSITY_CODES, Model
+from .geometry.sampling import sample_body
+from .physics.timestep import implicit_dt, stable_dt
 
 TRANSFER_CODES = {"apic": _mpm.TRANSFER_APIC, "pic-flip": _mpm.TRANSFER_PIC_FLIP}
 PARTICLE_ARRAYS = (
@@ -121,7 +121,7 @@ class Simulation:
 
     @classmethod
     def from_scene(cls, scene) -> "Simulation":
-        from .scene_model import model_from_scene
+        from .scene.to_model import model_from_scene
 
         return cls.from_model(model_from_scene(scene))
 

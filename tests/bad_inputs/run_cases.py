@@ -18,8 +18,8 @@ import traceback
 
 import rheompm.cli
 # What a command imports on first use (the commands, the scene schema, the runner, trimesh), once.
-import rheompm.mesh  # noqa: F401,E402
-import rheompm.runner  # noqa: F401,E402
+import rheompm.geometry.mesh  # noqa: F401,E402
+import rheompm.runtime.runner  # noqa: F401,E402
 import trimesh  # noqa: F401,E402
 
 rheompm.cli.build_parser()

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import json
 
-from ..bench import BENCH_MATERIALS, run_bench
-from ..cpus import choose_threads
+from ..runtime.bench import BENCH_MATERIALS, run_bench
+from ..runtime.cpus import choose_threads
 from ..errors import InputError
 from ..io.run_info import cpu_model
 from ..studies import SCHEMES

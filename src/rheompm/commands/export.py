@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 import time
 
-from ..export import FORMATS, export_run
+from ..io.export import FORMATS, export_run
 
 
 def register(sub):

@@ -1,10 +1,10 @@
 """`rheompm resume DIR`: continue a run from its last checkpoint, bit-identically."""
 from __future__ import annotations
 
-from ..cpus import choose_threads
+from ..runtime.cpus import choose_threads
 from ..errors import InputError
-from ..memory import OVERRIDE_ENV
-from ..runner import Run
+from ..runtime.memory import OVERRIDE_ENV
+from ..runtime.runner import Run
 from .run import print_header, print_summary, run_frames
 
 

@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 
-from .. import materials, rheometer
+from ..physics import materials, rheometer
 from ..errors import InputError
 from ..io import atomic_path
 

@@ -4,15 +4,15 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-from ..cpus import choose_threads
+from ..runtime.cpus import choose_threads
 from ..errors import Interrupted, InputError
 from ..io.run_lock import remove_stale_temporaries
-from ..memory import OVERRIDE_ENV, format_bytes
-from ..progress import FrameProgress
-from ..runner import Run
+from ..runtime.memory import OVERRIDE_ENV, format_bytes
+from ..runtime.progress import FrameProgress
+from ..runtime.runner import Run
 from ..scene import grid_override
-from ..scene_library import resolve_scene, shipped_scene, shipped_scenes
-from ..tomlread import tomllib
+from ..scene.library import resolve_scene, shipped_scene, shipped_scenes
+from ..io.tomlread import tomllib
 
 DEMO_SCENE = "two_cubes"
 DEMO_OUT = "rheompm-demo"

@@ -8,7 +8,7 @@ from pathlib import Path
 from ..errors import InputError, RheompmError
 from ..io import atomic_write
 from ..scene import grid_override, load_scene
-from ..scene_library import resolve_scene
+from ..scene.library import resolve_scene
 from ..sweep import parse_vary, plan_variants
 from ..sweep.summary import contact_sheet, write_summary
 from ..sweep.task import is_complete, run_variant

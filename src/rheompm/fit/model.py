@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .. import gs4, materials, rheometer
+from ..physics import gs4, materials, rheometer
 from .._core import viscosity as _core
 from ..errors import InputError, SimulationError
 from .data import Dataset

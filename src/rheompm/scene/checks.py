@@ -7,7 +7,7 @@ from collections import Counter
 import numpy as np
 
 from ..errors import InputError
-from ..materials import viscosity
+from ..physics.materials import viscosity
 from .schema import THERMAL_ATTRIBUTES, WALL_NAMES, Scene
 
 # Bodies may touch the domain walls; allow for round-off in sums like center + size/2.
@@ -55,7 +55,7 @@ def cross_section_problems(scene: Scene) -> list[str]:
 
 def emitter_problems(scene: Scene) -> list[str]:
     """Emitter materials exist, and the nozzle, with its disk, stays inside the domain wherever it emits."""
-    from ..scene_model import emitter_knots
+    from .to_model import emitter_knots
 
     problems = []
     names = [m.name for m in scene.materials]

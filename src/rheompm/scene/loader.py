@@ -7,7 +7,7 @@ import os
 from pydantic import ValidationError
 
 from ..errors import InputError
-from ..tomlread import tomllib
+from ..io.tomlread import tomllib
 from .checks import cross_section_problems
 from .messages import format_validation_error
 from .schema import Scene

@@ -149,7 +149,7 @@ class Material(Section):
         return self
 
     def viscosity_fields(self) -> dict:
-        """Keyword arguments for rheompm.materials.viscosity(): the preset plus explicit overrides."""
+        """Keyword arguments for rheompm.physics.materials.viscosity(): the preset plus explicit overrides."""
         fields = {name: getattr(self, name) for name in VISCOSITY_FIELDS if getattr(self, name) is not None}
         return {"preset": self.preset, **fields}
 
@@ -212,7 +212,7 @@ def _uniform_scale(value):
 def _readable_solid_mesh(path: str, info: ValidationInfo) -> str:
     """Resolve a relative mesh path against the scene file's directory (the ``base_dir`` context of
     load_scene) and read the mesh now, so that a bad file is reported with the other problems."""
-    from ..mesh import load_mesh
+    from ..geometry.mesh import load_mesh
 
     resolved = Path((info.context or {}).get("base_dir", "."), os.path.expanduser(path)).absolute()
     try:
@@ -223,7 +223,7 @@ def _readable_solid_mesh(path: str, info: ValidationInfo) -> str:
 
 
 class MeshBody(_Body):
-    """A triangle mesh file (OBJ, STL, PLY) filled by the winding number (rheompm/mesh.py)."""
+    """A triangle mesh file (OBJ, STL, PLY) filled by the winding number (rheompm/geometry/mesh.py)."""
 
     shape: Literal["mesh"]
     path: Annotated[str, Field(min_length=1)]
@@ -233,7 +233,7 @@ class MeshBody(_Body):
     _resolve_path = field_validator("path")(_readable_solid_mesh)
 
     def bounds(self) -> tuple[list[float], list[float]]:
-        from ..mesh import load_mesh, placed_vertices
+        from ..geometry.mesh import load_mesh, placed_vertices
 
         v = placed_vertices(load_mesh(self.path), self.scale, self.rotation, self.center)
         return v.min(axis=0).tolist(), v.max(axis=0).tolist()
@@ -252,7 +252,7 @@ class Keyframe(Section):
 
 class _Collider(Section):
     """A rigid object the liquid cannot enter: a signed distance field evaluated at the grid nodes
-    (rheompm/colliders.py, docs/colliders.md). Static unless keyframes script its pose."""
+    (rheompm/geometry/colliders.py, docs/colliders.md). Static unless keyframes script its pose."""
 
     shape: str  # narrowed by each shape, like bodies
     center: Vec3
@@ -343,7 +343,7 @@ class GCodeProgram(Section):
     def _readable_gcode(cls, path: str, info: ValidationInfo) -> str:
         """Resolve against the scene's directory like mesh paths, and parse now so that a bad file is
         reported with the other problems."""
-        from ..gcode import read_gcode
+        from ..sources.gcode import read_gcode
 
         resolved = Path((info.context or {}).get("base_dir", "."), os.path.expanduser(path)).absolute()
         try:
@@ -433,7 +433,7 @@ class Output(Section):
     @field_validator("formats", mode="before")
     @classmethod
     def _no_bgeo(cls, formats):
-        from ..export import BGEO_REFUSAL
+        from ..io.export import BGEO_REFUSAL
 
         if isinstance(formats, list) and "bgeo" in formats:
             raise ValueError(BGEO_REFUSAL)

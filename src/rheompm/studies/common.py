@@ -17,9 +17,9 @@ from ..errors import InputError
 from ..io import atomic_path, atomic_write
 from ..io.run_info import run_info
 from ..scene import apply_overrides, scene_from_dict
-from ..scene_library import scenes_dir, shipped_scene
+from ..scene.library import scenes_dir, shipped_scene
 from ..simulation import Simulation
-from ..tomlread import tomllib
+from ..io.tomlread import tomllib
 
 
 def load_scene_dict(name: str, overrides: dict | None = None, material: dict | None = None) -> dict:

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from ..scene_library import shipped_scenes
+from ..scene.library import shipped_scenes
 from .common import load_scene_dict, make_simulation
 
 USES_SCHEMES = True

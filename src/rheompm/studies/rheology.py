@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 
-from .. import materials, rheometer
+from ..physics import materials, rheometer
 
 USES_SCHEMES = False
 DEFAULT_SCHEMES = ()

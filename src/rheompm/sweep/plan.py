@@ -9,7 +9,7 @@ import tomli_w
 
 from ..commands.run import parse_settings
 from ..errors import InputError
-from ..tomlread import tomllib
+from ..io.tomlread import tomllib
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..checkpoint import list_checkpoints
+from ..io.checkpoint import list_checkpoints
 from ..io import atomic_path, atomic_write
 from .plan import Variant, toml_value
 from .task import read_state

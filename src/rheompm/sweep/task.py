@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..checkpoint import list_checkpoints
+from ..io.checkpoint import list_checkpoints
 from ..io import atomic_write
 
 #: Exit codes of `rheompm run` that mean the variant itself is bad (input, blow-up): not retried.

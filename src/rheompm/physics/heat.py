@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import gs4
-from ._core import heat as _heat
-from .errors import InputError, SimulationError
+from .._core import heat as _heat
+from ..errors import InputError, SimulationError
 
 #: Grid walls a convective (Robin) boundary can be put on: axis and side.
 WALLS = ("x-", "x+", "y-", "y+", "z-", "z+")

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .gcode import read_gcode
-from .sampling import lattice_per_axis
+from ..geometry.sampling import lattice_per_axis
 
 #: Printer frame (X, Y, Z up) to scene frame (y up): x = X, y = Z, z = -Y. The printer's front (-Y)
 #: faces +z, the preview camera.

@@ -9,7 +9,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._core import gs4 as _gs4
+from .._core import gs4 as _gs4
 
 FirstOrderParams = _gs4.FirstOrderParams
 SecondOrderParams = _gs4.SecondOrderParams

@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .io.frame import ParticleFrame, frame_from_ply
-from .io.ply import read_particles_ply
-from .io.vtk import write_particles_vtu, write_pvd
-from .surface import SurfaceSettings, reconstruct_surface, write_surface
+from ..errors import InputError
+from .frame import ParticleFrame, frame_from_ply
+from .ply import read_particles_ply
+from .vtk import write_particles_vtu, write_pvd
+from ..geometry.surface import SurfaceSettings, reconstruct_surface, write_surface
 
 #: Every format a run or `rheompm export` can write; "ply" (particle frames) is the run's own.
 FORMATS = ("ply", "vtk", "usd", "obj")
@@ -56,10 +56,10 @@ class ExportPlan:
     def check_libraries(self) -> None:
         """InputError naming what to install, before anything is written."""
         if "usd" in self.formats:
-            from .io.usd import require_pxr
+            from .usd import require_pxr
             require_pxr()
         if self.surfaces:
-            from .surface import require_pysplashsurf
+            from ..geometry.surface import require_pysplashsurf
             require_pysplashsurf()
 
     def prepare(self) -> None:
@@ -80,7 +80,7 @@ class ExportPlan:
         if "vtk" in self.formats:
             write_particles_vtu(self.vtu_path(frame.frame), frame)
         if "usd" in self.formats:
-            from .io.usd import write_usd_frame
+            from .usd import write_usd_frame
             write_usd_frame(self.usd_layer_path(frame.frame), frame, self.fps, self.particle_width, colliders, surface)
         return surface
 
@@ -91,7 +91,7 @@ class ExportPlan:
             listed = sorted(f for f in times if self.vtu_path(f).exists())
             write_pvd(self.out / "particles.pvd", [(times[f], self.vtu_path(f).relative_to(self.out)) for f in listed])
         if "usd" in self.formats and stitch_usd:
-            from .io.usd import stitch_stage
+            from .usd import stitch_stage
             layers = sorted(f for f in times if self.usd_layer_path(f).exists())
             if layers:
                 stitch_stage(self.out / "run.usdc", [self.usd_layer_path(f) for f in layers], self.fps)
@@ -199,7 +199,7 @@ def export_run(run_dir, formats, surface: bool = False, frames: str | None = Non
     """Write ``formats`` for the frames of a finished (or running) run directory, ``jobs`` frames at a time."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from .scene import load_scene
+    from ..scene import load_scene
 
     run_dir = Path(run_dir)
     scene_file = run_dir / "scene.resolved.toml"

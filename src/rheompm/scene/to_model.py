@@ -5,13 +5,13 @@ from __future__ import annotations
 import dataclasses
 import warnings
 
-from .colliders import collider_model
-from .errors import InputError
-from .materials import viscosity
-from .scene.schema import CrossWLF, Thermal
-from .emitter import EmitterModel, clip_volume, gcode_knots
-from .gcode import ignored_summary, read_gcode
-from .model import BodyModel, MaterialModel, Model, as_vec3, box_walls, ground_plane
+from ..geometry.colliders import collider_model
+from ..errors import InputError
+from ..physics.materials import viscosity
+from .schema import CrossWLF, Thermal
+from ..sources.emitter import EmitterModel, clip_volume, gcode_knots
+from ..sources.gcode import ignored_summary, read_gcode
+from ..physics.model import BodyModel, MaterialModel, Model, as_vec3, box_walls, ground_plane
 
 
 def material_model(index: int, material) -> MaterialModel:

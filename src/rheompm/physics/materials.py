@@ -11,8 +11,8 @@ import math
 import warnings
 from dataclasses import dataclass
 
-from ._core import viscosity as _core
-from .errors import InputError
+from .._core import viscosity as _core
+from ..errors import InputError
 
 MODELS = ("newtonian", "oldroyd-b", "ucm", "xpp")
 _MODEL_CODES = {

@@ -10,8 +10,8 @@ import math
 import numpy as np
 
 from . import gs4
-from ._core import viscosity as _core
-from .errors import InputError, SimulationError
+from .._core import viscosity as _core
+from ..errors import InputError, SimulationError
 from .materials import Viscosity
 
 FLOWS = ("shear", "extension")

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import gs4
-from ._core import mpm as _mpm
+from .._core import mpm as _mpm
 from .timestep import MaterialRates, StepLimits
 
 MODEL_CODES = {"newtonian": 0, "oldroyd-b": 1, "ucm": 2, "xpp": 3}
@@ -81,8 +81,8 @@ class Model:
     bodies: tuple
     boundaries: tuple = field(default_factory=tuple)  # dicts for the core
     thermal: dict | None = None  # surface_h, ambient_T, tol, max_iter; None: no heat transfer
-    colliders: tuple = field(default_factory=tuple)  # rheompm.colliders.ColliderModel
-    emitters: tuple = ()  # rheompm.emitter.EmitterModel
+    colliders: tuple = field(default_factory=tuple)  # rheompm.geometry.colliders.ColliderModel
+    emitters: tuple = ()  # rheompm.sources.emitter.EmitterModel
     fixed_dt: float = 0.0  # > 0: every step this long (solver.dt), else the adaptive rule
     linear: dict = field(default_factory=lambda: dict(tol=1e-4, max_iter=500, preconditioner="block-jacobi"))
 

@@ -17,17 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
-from .colliders import preview_solids, surfaces_ply
-from .errors import InputError, OutputError
-from .export import plan_for_scene
-from .io import DiagnosticsCSV, atomic_write, write_particles_ply, write_run_json
-from .io.frame import SYM6_COMPONENTS, frame_from_simulation
-from .io.run_lock import RunLock, remove_stale_temporaries
+from ..io.checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
+from ..geometry.colliders import preview_solids, surfaces_ply
+from ..errors import InputError, OutputError
+from ..io.export import plan_for_scene
+from ..io import DiagnosticsCSV, atomic_write, write_particles_ply, write_run_json
+from ..io.frame import SYM6_COMPONENTS, frame_from_simulation
+from ..io.run_lock import RunLock, remove_stale_temporaries
 from .memory import check_fits, estimate_scene
-from .scene import load_scene
-from .scene_model import model_from_scene
-from .simulation import FrameStats, Simulation, set_threads
+from ..scene import load_scene
+from ..scene.to_model import model_from_scene
+from ..simulation import FrameStats, Simulation, set_threads
 
 EXTRA_COLUMNS = ("clamped", "retries")
 #: Thermal scenes add the fluid (I_s = 0) fraction of the particles and sum m c T.
@@ -163,7 +163,7 @@ class Run:
         """Validate everything (``frames``: the --frames the run will go to), then lock DIR and write
         frame 0 and the first checkpoint. Nothing is written to DIR before the scene, the memory
         estimate and the particles are known to be good. ``threads`` may be a callable choosing the
-        count (rheompm.cpus.choose_threads), called once the scene is known to be valid."""
+        count (rheompm.runtime.cpus.choose_threads), called once the scene is known to be valid."""
         scene = load_scene(scene_path, overrides)
         out = Path(out_dir)
         _refuse_existing_run(out)
@@ -319,7 +319,7 @@ class Run:
 
     def write_preview(self, frame: int, surface=None) -> Path:
         """The frame's picture: the reconstructed surface when there is one, else the particles as splats."""
-        from .render import render_particles
+        from ..render import render_particles
 
         sim, output = self.sim, self.scene.output
         p = sim.particles
@@ -350,7 +350,7 @@ class Run:
         return path
 
     def write_video(self) -> Path | None:
-        from .render import write_mp4
+        from ..render import write_mp4
 
         pngs = sorted(self.preview_dir.glob("frame_*.png"))
         if len(pngs) < 2:

@@ -58,7 +58,7 @@ def body_volume(body) -> float:
         return math.pi * body.radius**2 * body.height
     import numpy as np
 
-    from .mesh import load_mesh
+    from ..geometry.mesh import load_mesh
 
     mesh = load_mesh(body.path)
     v = mesh.vertices[mesh.faces]
@@ -68,7 +68,7 @@ def body_volume(body) -> float:
 
 def estimate_scene(scene) -> MemoryEstimate:
     """Particles (bodies plus everything the emitters insert by time.end) and grid nodes of a scene."""
-    from .scene_model import emitter_knots
+    from ..scene.to_model import emitter_knots
 
     dx = scene.domain.cell_size
     particles = 0.0
@@ -119,7 +119,7 @@ def override_requested(flag: bool = False) -> bool:
 def check_fits(estimate: MemoryEstimate, allow_large: bool = False) -> int | None:
     """Raise InputError when the estimate exceeds the available memory (unless overridden); returns
     the available bytes (None where unknown)."""
-    from .errors import InputError
+    from ..errors import InputError
 
     available = available_bytes()
     if available is not None and estimate.bytes > available and not override_requested(allow_large):

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._core import mpm as _mpm
+from .._core import mpm as _mpm
 from .kinematics import Motion, StepPose
 from .mesh import load_mesh, winding_numbers
 
@@ -126,7 +126,7 @@ def _mesh_field(c, dx: float):
     """The mesh in its own frame (scaled, its bounding-box centre at the origin) and its signed distance
     sampled on a lattice that covers it with a margin: distance to the nearest triangle, negative where
     the winding number says inside."""
-    from ._core import geometry
+    from .._core import geometry
 
     mesh = load_mesh(c.path)
     v = mesh.vertices * np.asarray(c.scale, dtype=float)

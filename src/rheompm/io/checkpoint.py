@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, _core
-from .errors import InputError
-from .io import atomic_open
-from .simulation import PARTICLE_ARRAYS, Simulation
+from .. import __version__, _core
+from ..errors import InputError
+from . import atomic_open
+from ..simulation import PARTICLE_ARRAYS, Simulation
 
 # 2 added T and T_rate: format 1 files (no heat transfer) load with T = T' = 0. 3 added q_nl and
 # q_nl_rate: format 2 files load with q_NL = 0, which is their state (format 2 scenes could not have

@@ -7,9 +7,9 @@ import resource
 import sys
 import time
 
-from .model import Model, box_walls
-from .scene_model import material_model
-from .simulation import Simulation, set_threads
+from ..physics.model import Model, box_walls
+from ..scene.to_model import material_model
+from ..simulation import Simulation, set_threads
 
 BENCH_MATERIALS = {
     "newtonian": dict(model="newtonian", mu=1.0, fv=1.0),
@@ -18,7 +18,7 @@ BENCH_MATERIALS = {
 
 
 class _MaterialFields:
-    """Adapter giving rheompm.scene_model the fields of a scene material."""
+    """Adapter giving rheompm.scene.to_model the fields of a scene material."""
 
     def __init__(self, name: str, fields: dict):
         self.name, self.fields = name, fields
@@ -34,7 +34,7 @@ def bench_model(model_name: str, particles: int, scheme: str = "explicit-gs4") -
     cells_per_side = max(2, round((particles / 8) ** (1 / 3)))
     dx = 1.0 / (2 * cells_per_side)  # block fills half of a unit box along each axis
     block = cells_per_side * dx
-    from .model import BodyModel
+    from ..physics.model import BodyModel
 
     body = BodyModel("box", dict(center=[0.5, 0.25 + 0.05, 0.5], size=[block, block, block]), 0, 8, (0.0, 0.0, 0.0))
     walls = box_walls((0, 0, 0), (1, 1, 1), {f"{a}_{s}": ("separate", 0.0, None) for a in "xyz" for s in ("min", "max")})

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .input_file import file_version
+from ..errors import InputError
+from ..io.input_file import file_version
 
 #: Tree nodes farther than BETA times their radius count by their far-field expansion (Barill et al.
 #: 2018 recommend 2). Measured on the Stanford bunny: |w - exact| < 0.05 everywhere, and no point
@@ -30,7 +30,7 @@ class Mesh:
 
 def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, beta: float = BETA) -> np.ndarray:
     """Generalized winding number of the mesh at each point: 1 inside, 0 outside a closed mesh."""
-    from ._core import geometry
+    from .._core import geometry
 
     return geometry.winding_numbers(np.ascontiguousarray(vertices, dtype=np.float64),
                                     np.ascontiguousarray(faces, dtype=np.int64),

@@ -79,7 +79,7 @@ def choose_threads(requested: int | None) -> int:
     if requested is None:
         return default_threads()
     if requested < 1:
-        from .errors import InputError
+        from ..errors import InputError
 
         raise InputError(f"--threads must be >= 1, got {requested}")
     usable = usable_cpus()

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .input_file import file_version
+from ..errors import InputError
+from ..io.input_file import file_version
 
 _MM = 1e-3
 _INCH = 25.4e-3

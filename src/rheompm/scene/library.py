@@ -5,13 +5,13 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from .errors import InputError
+from ..errors import InputError
 
 
 def scenes_dir() -> Path:
     """scenes/ of the source checkout when running from one (edits show at once), else the copy
     installed with the package."""
-    checkout = Path(__file__).resolve().parents[2] / "scenes"
+    checkout = Path(__file__).resolve().parents[3] / "scenes"
     if checkout.is_dir():
         return checkout
     return Path(str(resources.files("rheompm") / "scenes"))

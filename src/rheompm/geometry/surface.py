@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 SMOOTHING_LENGTH = 2.0  # in particle radii
 CUBE_SIZE = 0.75  # in particle radii
@@ -69,7 +69,7 @@ def write_surface(path, surface: SurfaceMesh) -> None:
     """PLY or OBJ by the path's extension, atomically."""
     import trimesh
 
-    from .io.atomic import atomic_write
+    from ..io.atomic import atomic_write
 
     mesh = trimesh.Trimesh(surface.vertices, surface.triangles, process=False)
     kind = str(path).rsplit(".", 1)[-1].lower()

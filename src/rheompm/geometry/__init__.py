@@ -1,0 +1,1 @@
+"""Geometry: mesh bodies, particle sampling, rigid colliders and their motion, reconstructed surfaces."""

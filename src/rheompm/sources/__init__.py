@@ -1,0 +1,1 @@
+"""Material sources: emitters (printer nozzles) and the G-code toolpaths that drive them."""
