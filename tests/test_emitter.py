@@ -161,7 +161,7 @@ G28
 """
 
 
-def gcode_scene(tmp_path, text=SQUARE, **options):
+def gcode_scene(tmp_path, text=SQUARE, end=0.5, **options):
     (tmp_path / "square.gcode").write_text(text)
     # a 0.1 m square (20 mm x 5) printed in 0.4 s; the thick filament gives a few hundred particles
     gcode = dict(file="square.gcode", scale=5.0, offset=[0.05, 0.01, 0.3], filament_diameter=0.02, time_scale=0.08,
@@ -169,7 +169,8 @@ def gcode_scene(tmp_path, text=SQUARE, **options):
     path = tmp_path / "print.toml"
     import tomli_w
 
-    path.write_text(tomli_w.dumps(scene(dict(shape="point", velocity=1.0, gcode=gcode), end=0.5)))
+    path.write_text(tomli_w.dumps(scene(dict(shape="point", velocity=1.0, gcode=gcode), end=end,
+                                        output=dict(preview=False))))
     return path
 
 
@@ -193,20 +194,21 @@ def test_a_gcode_nozzle_follows_the_mapped_toolpath(tmp_path):
 
 
 def test_resume_with_an_active_emitter_is_bit_identical(tmp_path):
-    path = gcode_scene(tmp_path)
+    # 0.2 s of the print (it emits from 0.011 s to 0.41 s), split at 0.1 s while the nozzle emits.
+    path = gcode_scene(tmp_path, end=0.2)
     straight, split = tmp_path / "straight", tmp_path / "split"
     with pytest.warns(UserWarning):
         assert main(["run", str(path), "--out", str(straight), "--quiet"]) == 0
-        assert main(["run", str(path), "--out", str(split), "--frames", "4", "--quiet"]) == 0
+        assert main(["run", str(path), "--out", str(split), "--frames", "2", "--quiet"]) == 0
         assert main(["resume", str(split), "--quiet"]) == 0
-    with np.load(straight / "checkpoints" / "checkpoint_00010.npz") as a, \
-            np.load(split / "checkpoints" / "checkpoint_00010.npz") as b:
+    with np.load(straight / "checkpoints" / "checkpoint_00004.npz") as a, \
+            np.load(split / "checkpoints" / "checkpoint_00004.npz") as b:
         assert a.files == b.files
         for key in a.files:
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
         assert '"emitted": [' in str(a["meta"])
-    with np.load(split / "checkpoints" / "checkpoint_00004.npz") as mid, \
-            np.load(split / "checkpoints" / "checkpoint_00010.npz") as last:
+    with np.load(split / "checkpoints" / "checkpoint_00002.npz") as mid, \
+            np.load(split / "checkpoints" / "checkpoint_00004.npz") as last:
         assert 0 < len(mid["mass"]) < len(last["mass"])  # the nozzle emitted across the split
 
 

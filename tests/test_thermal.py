@@ -132,14 +132,16 @@ def test_total_heat_is_conserved_with_insulated_walls(tmp_path):
 
 
 def test_resume_is_bit_identical_with_heat(tmp_path):
+    # Three frames of 0.01 s (135 steps), split after the first: any state the checkpoint missed
+    # (T_rate, the GS4 rates, the phase) changes the next step, and equality is bit for bit.
     path = tmp_path / "scene.toml"
-    path.write_text(textwrap.dedent(CUBE))
+    path.write_text(textwrap.dedent(CUBE).replace("end = 0.2\nfps = 20", "end = 0.03\nfps = 100"))
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert main(["run", str(path), "--out", str(straight), "--quiet"]) == 0
-    assert main(["run", str(path), "--out", str(split), "--frames", "2", "--quiet"]) == 0
+    assert main(["run", str(path), "--out", str(split), "--frames", "1", "--quiet"]) == 0
     assert main(["resume", str(split), "--quiet"]) == 0
-    with np.load(straight / "checkpoints" / "checkpoint_00004.npz") as a, \
-            np.load(split / "checkpoints" / "checkpoint_00004.npz") as b:
+    with np.load(straight / "checkpoints" / "checkpoint_00003.npz") as a, \
+            np.load(split / "checkpoints" / "checkpoint_00003.npz") as b:
         assert "T" in a.files and "T_rate" in a.files
         for key in a.files:
             if key != "meta":

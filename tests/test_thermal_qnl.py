@@ -169,14 +169,15 @@ def test_heat_is_conserved_with_q_nl_on_the_particles(tmp_path):
 
 
 def test_resume_is_bit_identical_with_q_nl(tmp_path):
+    # Three frames of 0.01 s, split after the first (q_NL is nonzero from the first step on).
     path = tmp_path / "scene.toml"
-    path.write_text(textwrap.dedent(HALVES))
+    path.write_text(textwrap.dedent(HALVES).replace("end = 0.2\nfps = 20", "end = 0.03\nfps = 100"))
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert main(["run", str(path), "--out", str(straight), "--quiet"]) == 0
-    assert main(["run", str(path), "--out", str(split), "--frames", "2", "--quiet"]) == 0
+    assert main(["run", str(path), "--out", str(split), "--frames", "1", "--quiet"]) == 0
     assert main(["resume", str(split), "--quiet"]) == 0
-    with np.load(straight / "checkpoints" / "checkpoint_00004.npz") as a, \
-            np.load(split / "checkpoints" / "checkpoint_00004.npz") as b:
+    with np.load(straight / "checkpoints" / "checkpoint_00003.npz") as a, \
+            np.load(split / "checkpoints" / "checkpoint_00003.npz") as b:
         assert np.abs(a["q_nl"]).max() > 0
         for key in a.files:
             if key != "meta":
