@@ -148,8 +148,9 @@ def test_static_bowl_holds_liquid_at_rest():
 def test_moving_sticky_plate_drags_the_liquid():
     plate = {"shape": "box", "center": [-0.2, 0.05, 0.0], "size": [0.3, 0.1, 0.3], "type": "sticky",
              "keyframes": [{"t": 0.0}, {"t": 1.0, "center": [0.3, 0.05, 0.0]}]}
+    # The domain spans the plate's path (x = -0.35 ... 0.2 m by t = 0.5 s) at dx = 0.025 m.
     sim = scene([plate], [{"shape": "box", "material": "w", "center": [-0.2, 0.15, 0.0], "size": [0.1, 0.1, 0.1]}],
-                size=(1.0, 0.4, 0.4), origin=(-0.5, 0.0, -0.2), cells=40,
+                size=(0.7, 0.4, 0.4), origin=(-0.4, 0.0, -0.2), cells=28,
                 material={**WATER, "mu": 50.0})
     x0 = sim.particles["x"][:, 0].mean()
     for _ in range(10):  # 0.5 s at 0.5 m/s
@@ -162,16 +163,17 @@ def test_moving_sticky_plate_drags_the_liquid():
 
 def test_spinning_container_spins_the_liquid_up_to_rigid_rotation():
     """The steady state of a viscous liquid in a container turning at Omega is rigid rotation at Omega;
-    the slowest spin-up mode decays at 3.83^2 nu / R^2 (here 29 /s, once the liquid, released 4 cm
-    above the container's bottom, lands there at 0.09 s)."""
+    the slowest spin-up mode decays at 3.83^2 nu / R^2 (here 29 /s, once the liquid, released 5 mm
+    above the container's bottom, lands there at 0.03 s): by 0.2 s it is within e^-5 of Omega
+    (measured 0.993 Omega; 0.96 Omega at 0.15 s, 0 with a container that does not turn)."""
     omega = 4.0  # rad/s about y; the container is the inside of a cylinder
     turns = [{"t": 0.0, "rotation": [0, 0, 0]}, {"t": 1.0, "rotation": [0, math.degrees(omega), 0]}]
     container = {"shape": "cylinder", "center": [0, 0.15, 0], "radius": 0.12, "height": 0.28, "invert": True,
                  "type": "sticky", "keyframes": turns}
-    sim = scene([container], [{"shape": "cylinder", "material": "w", "center": [0, 0.1, 0], "radius": 0.1,
-                               "height": 0.1}], size=(0.3, 0.3, 0.3), origin=(-0.15, 0, -0.15), cells=24,
+    sim = scene([container], [{"shape": "cylinder", "material": "w", "center": [0, 0.065, 0], "radius": 0.1,
+                               "height": 0.1}], size=(0.3, 0.3, 0.3), origin=(-0.15, 0, -0.15), cells=16,
                 material={**WATER, "mu": 20.0}, fps=10)
-    for _ in range(3):
+    for _ in range(2):
         sim.advance_frame()
     p = sim.particles
     r = p["x"][:, [0, 2]]
@@ -283,7 +285,8 @@ def test_preview_draws_solids_grey_and_cuts_containers_away():
 
 
 def test_resume_with_a_moving_collider_is_bit_identical(tmp_path):
-    """Collider poses are functions of time, so a resumed run meets them exactly where it left off."""
+    """Collider poses are functions of time, so a resumed run meets them exactly where it left off.
+    Split at t = 0.067 s, while the cylinder moves down; it reaches the liquid (top at 0.11 m) at ~0.075 s."""
     from rheompm.cli import main
 
     text = """
@@ -291,8 +294,8 @@ def test_resume_with_a_moving_collider_is_bit_identical(tmp_path):
 size = [0.4, 0.3, 0.4]
 cells = 16
 [time]
-end = 0.2
-fps = 20
+end = 0.1
+fps = 30
 [[materials]]
 name = "w"
 model = "newtonian"
@@ -319,8 +322,8 @@ preview = false
     assert main(["run", str(scene), "--out", str(straight), "--quiet"]) == 0
     assert main(["run", str(scene), "--out", str(split), "--frames", "2", "--quiet"]) == 0
     assert main(["resume", str(split), "--quiet"]) == 0
-    with np.load(straight / "checkpoints" / "checkpoint_00004.npz") as a, \
-            np.load(split / "checkpoints" / "checkpoint_00004.npz") as b:
+    with np.load(straight / "checkpoints" / "checkpoint_00003.npz") as a, \
+            np.load(split / "checkpoints" / "checkpoint_00003.npz") as b:
         assert a.files == b.files
         for key in a.files:
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
