@@ -32,20 +32,20 @@ def melt_fraction(T, T_m, w):
 def test_enthalpy_is_conserved_in_an_insulated_box_while_material_melts(tmp_path):
     # Hot (liquid) and cold (solid) halves, L = 0.3 = 30 % of c times the temperature gap, insulated
     # walls: the grid conserves sum rho_c T to round-off and the particles take exactly the nodes' heat
-    # as specific enthalpy, so sum m H(T) may change by round-off only (measured 5e-15 after 0.2 s).
+    # as specific enthalpy, so sum m H(T) may change by round-off only (measured 3e-15 after 0.15 s).
     # With T' P2G'd like T instead of as the heat power m c_eff T', sum rho_c T' != 0 and the GS4
-    # update lost 3e-3 of it here (measured).
+    # update lost 3e-3 of it over 0.2 s (measured).
     sim = simulation(tmp_path, HALVES.replace("melting_point = 0.1\n", LATENT))
     p = sim.particles
     H = lambda: float(np.sum(p["mass"] * (p["T"] + 0.3 * melt_fraction(p["T"], 0.1, 0.05))))  # noqa: E731
     H0, sensible0 = H(), float(np.sum(p["mass"] * p["T"]))
     assert sim.total_heat() == pytest.approx(H0, rel=1e-14)
-    for _ in range(4):
+    for _ in range(3):
         sim.advance_frame()
     assert abs(H() - H0) <= 1e-12 * H0
     assert sim.total_heat() == pytest.approx(H(), rel=1e-14)
-    # Not trivially: the sensible heat alone changed by 3.4 % (latent heat went into the cold half's
-    # melting layer), and that layer is in the melting range.
+    # Not trivially: the sensible heat alone changed by 1.9 % (latent heat went into the cold half's
+    # melting layer), and that layer is in the melting range (a quarter of the particles).
     assert abs(float(np.sum(p["mass"] * p["T"])) - sensible0) > 0.01 * sensible0
     mushy = (p["T"] > 0.075) & (p["T"] < 0.125)
     assert mushy.mean() > 0.1

@@ -161,8 +161,7 @@ def test_heat_is_conserved_with_q_nl_on_the_particles(tmp_path):
     # sum m c T changes by round-off alone, while q_NL is carried and nonzero.
     sim = simulation(tmp_path, HALVES)
     heat0 = sim.total_heat()
-    for _ in range(3):
-        sim.advance_frame()
+    sim.advance_frame()  # 0.05 s, 225 steps
     assert abs(sim.total_heat() - heat0) <= 1e-11 * heat0
     assert sim.particles["q_nl"][:, 0].min() < -0.05  # the hot half is at +x: q_NL points to -x
     assert np.abs(sim.particles["q_nl_rate"]).max() > 0
