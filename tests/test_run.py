@@ -40,14 +40,18 @@ checkpoint_every = 1
 """
 
 
-def write_scene(tmp_path, text=SCENE, name="scene.toml"):
+def write_scene(tmp_path, text=SCENE, name="scene.toml", preview=False):
+    """The scene file; without the preview images (a second per frame), which only
+    test_run_writes_every_output checks."""
+    if not preview:
+        text = text.replace("preview_resolution = [160, 120]", "preview = false")
     path = tmp_path / name
     path.write_text(textwrap.dedent(text))
     return path
 
 
 def test_run_writes_every_output(tmp_path, capsys):
-    scene = write_scene(tmp_path)
+    scene = write_scene(tmp_path, preview=True)
     out = tmp_path / "out"
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
     frames = sorted((out / "frames").glob("frame_*.ply"))
