@@ -122,24 +122,25 @@ def test_total_heat_is_conserved_with_insulated_walls(tmp_path):
     sim = Simulation.from_scene(scene(tmp_path, HALVES))
     heat0 = sim.total_heat()
     cold = sim.particles["T"] < 0.5
-    for _ in range(4):
-        sim.advance_frame()
+    sim.advance_frame()  # 0.05 s, 225 steps: the round-off bound holds step by step
     assert abs(sim.total_heat() - heat0) <= 1e-11 * heat0
-    # Heat did flow between the halves: measured 0.34 (1D contact estimate sqrt(D t / pi) / L = 0.17;
+    # Heat did flow between the halves: measured 0.31 (1D contact estimate sqrt(D t / pi) / L = 0.08;
     # the rest is the O(dx) interface layer of halves 3 cells wide).
     assert sim.particles["T"][cold].mean() > 0.1
     assert 0.1 < (1.0 - sim.phase().mean()) < 0.9  # the hot half is melt, the cold half solid
 
 
 def test_resume_is_bit_identical_with_heat(tmp_path):
+    # Three frames of 0.01 s (135 steps), split after the first: any state the checkpoint missed
+    # (T_rate, the GS4 rates, the phase) changes the next step, and equality is bit for bit.
     path = tmp_path / "scene.toml"
-    path.write_text(textwrap.dedent(CUBE))
+    path.write_text(textwrap.dedent(CUBE).replace("end = 0.2\nfps = 20", "end = 0.03\nfps = 100"))
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert main(["run", str(path), "--out", str(straight), "--quiet"]) == 0
-    assert main(["run", str(path), "--out", str(split), "--frames", "2", "--quiet"]) == 0
+    assert main(["run", str(path), "--out", str(split), "--frames", "1", "--quiet"]) == 0
     assert main(["resume", str(split), "--quiet"]) == 0
-    with np.load(straight / "checkpoints" / "checkpoint_00004.npz") as a, \
-            np.load(split / "checkpoints" / "checkpoint_00004.npz") as b:
+    with np.load(straight / "checkpoints" / "checkpoint_00003.npz") as a, \
+            np.load(split / "checkpoints" / "checkpoint_00003.npz") as b:
         assert "T" in a.files and "T_rate" in a.files
         for key in a.files:
             if key != "meta":

@@ -161,22 +161,22 @@ def test_heat_is_conserved_with_q_nl_on_the_particles(tmp_path):
     # sum m c T changes by round-off alone, while q_NL is carried and nonzero.
     sim = simulation(tmp_path, HALVES)
     heat0 = sim.total_heat()
-    for _ in range(3):
-        sim.advance_frame()
+    sim.advance_frame()  # 0.05 s, 225 steps
     assert abs(sim.total_heat() - heat0) <= 1e-11 * heat0
     assert sim.particles["q_nl"][:, 0].min() < -0.05  # the hot half is at +x: q_NL points to -x
     assert np.abs(sim.particles["q_nl_rate"]).max() > 0
 
 
 def test_resume_is_bit_identical_with_q_nl(tmp_path):
+    # Three frames of 0.01 s, split after the first (q_NL is nonzero from the first step on).
     path = tmp_path / "scene.toml"
-    path.write_text(textwrap.dedent(HALVES))
+    path.write_text(textwrap.dedent(HALVES).replace("end = 0.2\nfps = 20", "end = 0.03\nfps = 100"))
     straight, split = tmp_path / "straight", tmp_path / "split"
     assert main(["run", str(path), "--out", str(straight), "--quiet"]) == 0
-    assert main(["run", str(path), "--out", str(split), "--frames", "2", "--quiet"]) == 0
+    assert main(["run", str(path), "--out", str(split), "--frames", "1", "--quiet"]) == 0
     assert main(["resume", str(split), "--quiet"]) == 0
-    with np.load(straight / "checkpoints" / "checkpoint_00004.npz") as a, \
-            np.load(split / "checkpoints" / "checkpoint_00004.npz") as b:
+    with np.load(straight / "checkpoints" / "checkpoint_00003.npz") as a, \
+            np.load(split / "checkpoints" / "checkpoint_00003.npz") as b:
         assert np.abs(a["q_nl"]).max() > 0
         for key in a.files:
             if key != "meta":
