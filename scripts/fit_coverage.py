@@ -1,14 +1,16 @@
-"""Coverage of `rheompm fit`'s 95 % intervals: N replicates of SAOS + steady shear + steady extension data
-(the rates of examples/rheology/, 2 % log-normal noise drawn anew for each replicate) of the XPP material of
-examples/rheology/truth.json, each fitted with one start. Prints every fit, how many intervals hold the truth,
-and the spread of (fit - truth) / (interval half-width / 1.97), which is 1 for well calibrated intervals.
+"""Coverage of `rheompm fit`'s 95 % intervals, profile likelihood against the linearised (Wald) ones: N
+replicates of synthetic data of the XPP material of examples/rheology/truth.json (the example's rates, 2 %
+log-normal noise drawn anew for each replicate: SAOS + steady shear + steady extension, and with --startup the
+example's start-up shear and extension too), each fitted with one start and both interval methods. Prints every
+replicate's fit and the parameters whose interval missed the truth, then how many intervals hold the truth.
 
-    python3 scripts/fit_coverage.py N
+    python3 scripts/fit_coverage.py N [--startup] [--first SEED]
 """
 from __future__ import annotations
 
-import sys
+import argparse
 import tempfile
+import time
 import warnings
 from pathlib import Path
 
@@ -18,34 +20,69 @@ from rheompm import materials, rheometer
 from rheompm.fit import ParameterSpace, fit, read_dataset
 
 TRUTH = dict(mu=4.9, fv=0.02, lambda_b=0.098, lambda_0s=0.03, alpha=0.3, q=8.0)
+METHODS = ("wald", "profile")
 
 
-def main(replicates: int) -> None:
-    warnings.simplefilter("ignore")
-    visc = materials.viscosity("xpp", **TRUTH)
+def clean_data(visc, startup: bool) -> dict:
+    """Noise-free tables: file name -> (header, condition columns, measured columns)."""
     omega, shear_rates, ext_rates = np.logspace(-1, 3, 17), np.logspace(-1, 3, 13), np.logspace(-1, 2.5, 11)
     saos = rheometer.saos_linear(visc, omega)
     shear = rheometer.steady_curve(visc, "shear", shear_rates, tol=1e-10)
     ext = rheometer.steady_curve(visc, "extension", ext_rates, tol=1e-10)
+    tables = {"saos.csv": ("omega,G_storage,G_loss", [omega], [saos["G_storage"], saos["G_loss"]]),
+              "shear.csv": ("rate,eta,psi1", [shear_rates], [shear["eta"], shear["psi1"]]),
+              "ext.csv": ("rate,eta_e", [ext_rates], [ext["eta_e"]])}
+    if startup:  # as scripts/make_rheology_examples.py
+        for name, flow, rates in (("startup_shear.csv", "shear", (10.0, 100.0)),
+                                  ("startup_ext.csv", "extension", (3.0, 20.0))):
+            blocks = []
+            for rate in rates:
+                r = rheometer.startup(visc, flow, rate, 0.5, 1e-4)
+                k = np.arange(0, r["t"].size, 200)
+                blocks.append([r["t"][k], np.full(k.size, rate)] + ([r["sxy"][k], r["N1"][k]] if flow == "shear"
+                                                                      else [r["N1"][k]]))
+            cols = [np.concatenate(c) for c in zip(*blocks)]
+            tables[name] = ("t,rate,sigma_xy,N1" if flow == "shear" else "t,rate,sigma_e", cols[:2], cols[2:])
+    return tables
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("replicates", type=int)
+    ap.add_argument("--startup", action="store_true", help="add the example's start-up shear and extension data")
+    ap.add_argument("--first", type=int, default=0, help="seed of the first replicate")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    tables = clean_data(materials.viscosity("xpp", **TRUTH), args.startup)
     work = Path(tempfile.mkdtemp())
-    hits, z = {k: 0 for k in TRUTH}, {k: [] for k in TRUTH}
-    for seed in range(replicates):
+    hits = {m: {k: 0 for k in TRUTH} for m in METHODS}
+    seconds = {m: 0.0 for m in METHODS}
+    for seed in range(args.first, args.first + args.replicates):
         rng = np.random.default_rng(seed)
-        noisy = lambda y: y * np.exp(0.02 * rng.standard_normal(np.shape(y)))  # noqa: E731
-        tables = {"saos.csv": ("omega,G_storage,G_loss", omega, noisy(saos["G_storage"]), noisy(saos["G_loss"])),
-                  "shear.csv": ("rate,eta,psi1", shear_rates, noisy(shear["eta"]), noisy(shear["psi1"])),
-                  "ext.csv": ("rate,eta_e", ext_rates, noisy(ext["eta_e"]))}
-        for name, (header, *cols) in tables.items():
-            np.savetxt(work / name, np.column_stack(cols), delimiter=",", header=header, comments="")
-        res = fit([read_dataset(work / name) for name in tables], ParameterSpace("xpp", {}), starts=1)
-        for k, true in TRUTH.items():
-            lo, hi = res.intervals[k] or (np.nan, np.nan)
-            hits[k] += bool(lo <= true <= hi)
-            z[k].append((res.values[k] - true) / ((hi - lo) / 2 / 1.97))
-        print(seed, {k: round(res.values[k], 4) for k in TRUTH}, flush=True)
-    print("intervals holding the truth:", hits, f"of {replicates}")
-    print("spread of the standardised error:", {k: round(float(np.nanstd(v)), 2) for k, v in z.items()})
+        for name, (header, conditions, measured) in tables.items():
+            noisy = [y * np.exp(0.02 * rng.standard_normal(np.shape(y))) for y in measured]
+            np.savetxt(work / name, np.column_stack(conditions + noisy), delimiter=",", header=header, comments="")
+        datasets = [read_dataset(work / name) for name in tables]
+        line = [str(seed)]
+        for method in METHODS:
+            t0 = time.perf_counter()
+            res = fit(datasets, ParameterSpace("xpp", {}), starts=1, interval_method=method)
+            seconds[method] += time.perf_counter() - t0
+            missed = []
+            for k, true in TRUTH.items():
+                lo, hi = res.intervals[k] or (np.nan, np.nan)
+                hits[method][k] += bool(lo <= true <= hi)
+                if not lo <= true <= hi:
+                    missed.append(f"{k} [{lo:.4g}, {hi:.4g}]")
+            line.append(f"{method} misses: {', '.join(missed) or '-'}")
+        print(" | ".join(line), "| fit:", {k: round(res.values[k], 4) for k in TRUTH}, flush=True)
+    n = args.replicates
+    print(f"\nintervals holding the truth, of {n} replicates ({'with' if args.startup else 'without'} start-up data):")
+    print("| method | " + " | ".join(f"`{k}`" for k in TRUTH) + " | seconds per fit |")
+    print("|---|" + "---|" * (len(TRUTH) + 1))
+    for m in METHODS:
+        print(f"| {m} | " + " | ".join(str(hits[m][k]) for k in TRUTH) + f" | {seconds[m] / n:.1f} |")
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]))
+    main()

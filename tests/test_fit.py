@@ -72,6 +72,70 @@ def test_intervals_cover_the_truth_95_percent_of_the_time(tmp_path):
         assert 0.85 <= k / trials <= 1.0, (n, k)  # binomial(40, 0.95): 0.85 is 3 standard deviations below
 
 
+def steady_xpp_files(tmp_path, seed):
+    """4 shear rates (eta, psi1) and 4 extension rates of the XPP of examples/rheology/, 2 % noise."""
+    v = viscosity("xpp", **EXAMPLE)
+    rng = np.random.default_rng(seed)
+    shear_rates, ext_rates = np.logspace(0, 3, 4), np.logspace(0, 2.5, 4)
+    sh = rheometer.steady_curve(v, "shear", shear_rates, tol=1e-10)
+    ex = rheometer.steady_curve(v, "extension", ext_rates, tol=1e-10)
+    return [write(tmp_path / "shear.csv", "rate,eta,psi1", shear_rates, noisy(rng, sh["eta"]), noisy(rng, sh["psi1"])),
+            write(tmp_path / "ext.csv", "rate,eta_e", ext_rates, noisy(rng, ex["eta_e"]))]
+
+
+EXAMPLE = dict(mu=4.9, fv=0.02, lambda_b=0.098, lambda_0s=0.03, alpha=0.3, q=8.0)
+
+
+@pytest.mark.parametrize("seed", [35, 3])
+def test_profile_intervals_hold_the_truth_where_the_linearised_ones_miss(tmp_path, seed):
+    """The XPP's nonlinear parameters from 12 steady values (mu, fv, lambda_b fixed): the profile of alpha is
+    far from the parabola of the linearised model (seed 3: from 0.04 to 0.33 about 0.30). Seed 35 is one where
+    the Wald interval of alpha misses the truth (docs/rheometer.md)."""
+    datasets = [read_dataset(f) for f in steady_xpp_files(tmp_path, seed)]
+    space = ParameterSpace("xpp", {n: EXAMPLE[n] for n in ("mu", "fv", "lambda_b")})
+    res = fit(datasets, space, starts=1)
+    assert res.interval_method == "profile" and not res.not_identifiable
+    for name in space.free:
+        lo, hi = res.intervals[name]
+        assert lo <= EXAMPLE[name] <= hi and lo < res.values[name] < hi, (name, lo, hi)
+    if seed == 35:
+        lo, hi = fit(datasets, space, starts=1, interval_method="wald").intervals["alpha"]
+        assert not lo <= EXAMPLE["alpha"] <= hi
+    if seed == 3:
+        lo, hi = res.intervals["alpha"]
+        assert hi - res.values["alpha"] < 0.2 * (res.values["alpha"] - lo)  # strongly one-sided
+
+
+def test_profile_interval_of_a_model_linear_in_theta_is_the_wald_interval(tmp_path):
+    """Newtonian: log eta = theta, so the profile's signed root is exactly the Wald statistic."""
+    rates = np.logspace(-1, 2, 6)
+    path = write(tmp_path / "eta.csv", "rate,eta", rates, noisy(np.random.default_rng(11), np.full(rates.size, 3.0)))
+    space = ParameterSpace("newtonian", {})
+    profile = fit([read_dataset(path)], space, starts=1).intervals["mu"]
+    wald = fit([read_dataset(path)], space, starts=1, interval_method="wald").intervals["mu"]
+    half = np.log(wald[1] / wald[0]) / 2
+    assert abs(np.log(profile[0] / wald[0])) < 0.02 * half and abs(np.log(profile[1] / wald[1])) < 0.02 * half
+
+
+def test_profile_at_a_bound_is_one_sided_and_one_that_does_not_close_is_not_identifiable(tmp_path):
+    """Oldroyd-B SAOS at omega lambda_b <= 0.25: G'' is about mu omega and G' about (1 - fv) mu lambda_b omega^2,
+    so fv and lambda_b trade off; at omega lambda_b <= 0.025 they are not determined at all."""
+    v = viscosity("oldroyd-b", mu=3.0, fv=0.2, lambda_b=0.5)
+    space = ParameterSpace("oldroyd-b", {})
+    res = fit([read_dataset(saos_file(tmp_path / "s.csv", v, np.random.default_rng(2), np.logspace(-2, -0.3, 8)))],
+              space, starts=1)
+    assert not res.not_identifiable
+    assert res.intervals["fv"][0] == 0.0 and 0.2 < res.intervals["fv"][1] < 0.5  # clipped at fv = 0
+    for name in space.free:
+        lo, hi = res.intervals[name]
+        assert lo <= getattr(v, name) <= hi
+    res = fit([read_dataset(saos_file(tmp_path / "s.csv", v, np.random.default_rng(2), np.logspace(-2, -1.3, 8)))],
+              space, starts=1)
+    assert sorted(res.not_identifiable) == ["fv", "lambda_b"]
+    assert "does not reach the 95 % level within a factor 10 above" in res.not_identifiable["lambda_b"]
+    assert res.intervals["fv"] is None and res.intervals["mu"][0] <= 3.0 <= res.intervals["mu"][1]
+
+
 def test_startup_fit_through_the_cli_and_the_material_loads_in_a_scene(tmp_path, capsys):
     rng = np.random.default_rng(3)
     v = viscosity("oldroyd-b", mu=2.0, fv=0.1, lambda_b=0.5)

@@ -28,6 +28,9 @@ def register(sub):
                    help="hold a parameter at a value, e.g. --fix q=8 (repeatable)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--starts", type=int, default=6, help="number of starting points (default: 6)")
+    p.add_argument("--intervals", choices=("profile", "wald"), default="profile",
+                   help="95 %% intervals from the profile likelihood (default) or linearised at the best fit "
+                        "(wald: quicker, too narrow where the model is far from linear in a parameter)")
     p.add_argument("--seed", type=int, default=0, help="seed of the starting points after the first (default: 0)")
     p.add_argument("--name", default="fitted", help="material name in material.toml (default: fitted)")
     p.add_argument("--density", type=float, default=1000.0, help="density written to material.toml [kg/m^3] "
@@ -67,8 +70,8 @@ def main(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise InputError(f"cannot create the output directory {out}: {err.strerror}") from None
-    res = fit(datasets, space, starts=args.starts, seed=args.seed)
-    print(f"{args.model} fit, {len(res.starts)} starts, {res.dof} degrees of freedom:")
+    res = fit(datasets, space, starts=args.starts, seed=args.seed, interval_method=args.intervals)
+    print(f"{args.model} fit, {len(res.starts)} starts, {res.dof} degrees of freedom, {args.intervals} intervals:")
     for name in space.free:
         iv = res.intervals.get(name)
         if name in res.not_identifiable:

@@ -13,6 +13,9 @@ from ..io import atomic_path, atomic_write
 from .model import FREE, PARAMETERS
 from .solve import FitResult
 
+#: fit.json's names of the interval methods (docs/rheometer.md, "Intervals and identifiability").
+INTERVAL_NAMES = {"profile": "profile-likelihood", "wald": "wald"}
+
 _UNITS = {"mu": "Pa s", "fv": "-", "lambda_b": "s", "lambda_0s": "s", "alpha": "-", "q": "-"}
 _LABELS = {"sigma_xy": "sigma_xy [Pa]", "N1": "N1 [Pa]", "sigma_e": "sigma_e [Pa]", "eta": "eta [Pa s]",
            "psi1": "psi1 [Pa s^2]", "eta_e": "eta_E [Pa s]", "G_storage": "G' [Pa]", "G_loss": "G'' [Pa]"}
@@ -30,6 +33,7 @@ def fit_json(res: FitResult, files: list[str], datasets) -> dict:
         "parameters": parameters,
         "intervals": {n: (list(res.intervals[n]) if res.intervals.get(n) else None) for n in space.free},
         "confidence": 0.95,
+        "interval_method": INTERVAL_NAMES[res.interval_method],
         "fixed": {n: space.fixed[n] for n in used if n in space.fixed},
         "not_identifiable": res.not_identifiable,
         "best_fit": {n: res.values[n] for n in space.free},
@@ -52,7 +56,7 @@ def material_toml(res: FitResult, name: str, density: float, sound_speed: float,
     block.update(density=float(density), sound_speed=float(sound_speed))
     when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [f"# Fitted by `rheompm fit --model {space.model}` to {', '.join(files)} ({when}).",
-             "# 95 % intervals (fit.json):"]
+             f"# 95 % intervals ({INTERVAL_NAMES[res.interval_method]}, fit.json):"]
     for n in space.free:
         iv = res.intervals.get(n)
         lines.append(f"#   {n} = {res.values[n]:.6g} " + (f"[{iv[0]:.4g}, {iv[1]:.4g}]" if iv else "NOT IDENTIFIABLE"))

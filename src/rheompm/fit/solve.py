@@ -3,7 +3,9 @@
 Residuals: log(model) - log(data) for every measured value > 0, weighted by 1/sqrt(n) where n is the
 number of values of that quantity in that file, so each measured quantity counts equally whatever its
 sampling. The covariance of the fitted theta is the sandwich (J^T J)^-1 J^T diag(w^2 s_g^2) J (J^T J)^-1
-with each quantity's own noise variance s_g^2 estimated from its residuals (docs/rheometer.md, "Fitting").
+with each quantity's own noise variance s_g^2 estimated from its residuals. The 95 % intervals are
+profile-likelihood intervals scaled by it (Profile), or optionally the linearised (Wald) ones
+(docs/rheometer.md, "Intervals and identifiability").
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ RCOND = 1e-6
 WIDE_FACTOR = 10.0
 WIDE_LINEAR = 0.5
 _FAILED = 1e3  # residual of each value where the model has no prediction
+INTERVAL_METHODS = ("profile", "wald")
 
 
 @dataclass
@@ -50,6 +53,7 @@ class FitResult:
     excluded: dict[tuple[str, str], int]  # (file, column) -> values <= 0 left out of the log fit
     starts: list[dict] = field(default_factory=list)
     dof: int = 0
+    interval_method: str = "profile"
 
 
 def groups_of(datasets: list[Dataset]) -> tuple[list[Group], dict]:
@@ -151,7 +155,13 @@ def _starts(space: ParameterSpace, guess: dict[str, float], count: int, seed: in
     return [np.clip(x, lo, hi) for x in out]
 
 
-def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: int = 0) -> FitResult:
+def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: int = 0,
+        interval_method: str = "profile") -> FitResult:
+    """Best fit over ``starts`` starting points; 95 % intervals by ``interval_method``: "profile"
+    (profile likelihood, the default) or "wald" (linearised at the optimum: quicker, too narrow where the
+    model is far from linear in a parameter, docs/rheometer.md)."""
+    if interval_method not in INTERVAL_METHODS:
+        raise ValueError(f"interval_method must be one of {INTERVAL_METHODS}, got {interval_method!r}")
     obj = Objective(space, datasets)
     lo, hi = space.bounds()
     best, tried = None, []
@@ -188,23 +198,25 @@ def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: i
     corr = np.zeros((0, 0))
     dof = m - len(keep)
     if keep and dof > 0:
-        cov = _covariance(J[:, keep], raw, obj, len(keep))
-        half = stats.t.ppf(0.975, dof) * np.sqrt(np.maximum(np.diag(cov), 0))
+        Jk = J[:, keep]
+        a_inv = np.linalg.pinv(Jk.T @ Jk)
+        cov = _covariance(Jk, a_inv, raw, obj)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0))
+        tcrit = stats.t.ppf(0.975, dof)
+        profile = Profile(obj, theta, keep, a_inv, cov, 2 * float(best.cost)) if interval_method == "profile" else None
         for j, i in enumerate(keep):
-            name, t = names[i], theta[i]
-            if name in LOG:
-                if half[j] > math.log(WIDE_FACTOR):
-                    not_id[name] = (f"its 95 % interval [{math.exp(t - half[j]):.3g}, {math.exp(t + half[j]):.3g}] "
-                                    f"spans more than a factor {WIDE_FACTOR:g} either way")
-                intervals[name] = (max(RANGE[name][0], math.exp(t - half[j])), math.exp(t + half[j]))
+            name = names[i]
+            if profile is None:
+                ends, why = _wald(name, theta[i], tcrit * sd[j])
             else:
-                a, b = RANGE[name]
-                if half[j] > WIDE_LINEAR * (b - a):
-                    not_id[name] = (f"its 95 % interval {t:.3g} +- {half[j]:.3g} covers most of the admissible "
-                                    f"range [{a:g}, {b:g}]")
-                intervals[name] = (max(a, float(t - half[j])), min(b, float(t + half[j])))
-        sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
-        corr = cov / np.outer(sd, sd)
+                ends, why = profile.interval(j, tcrit)
+            if why:
+                not_id[name] = why
+            else:
+                ends = [math.exp(e) if name in LOG else e for e in ends]
+                intervals[name] = (max(RANGE[name][0], ends[0]), min(RANGE[name][1], ends[1]))
+        sd_floor = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+        corr = cov / np.outer(sd_floor, sd_floor)
     for name in not_id:
         intervals[name] = None
     corr_names = [names[i] for i in keep]
@@ -215,18 +227,129 @@ def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: i
         rms[(g.ds.name, g.column)] = float(np.sqrt(np.mean(r**2)))
         start += g.rows.size
     return FitResult(space, theta, space.values(theta), intervals, not_id, (corr_names, corr), float(best.cost),
-                     obj.groups, pred, rms, obj.excluded, tried, dof)
+                     obj.groups, pred, rms, obj.excluded, tried, dof, interval_method)
 
 
-def _covariance(J: np.ndarray, raw: np.ndarray, obj: Objective, n: int) -> np.ndarray:
+def _wald(name: str, t: float, half: float):
+    """theta +- half (the linearised interval); not identifiable when wider than WIDE_FACTOR / WIDE_LINEAR."""
+    if name in LOG and half > math.log(WIDE_FACTOR):
+        return None, (f"its 95 % interval [{math.exp(t - half):.3g}, {math.exp(t + half):.3g}] spans more than "
+                      f"a factor {WIDE_FACTOR:g} either way")
+    if name not in LOG:
+        a, b = RANGE[name]
+        if half > WIDE_LINEAR * (b - a):
+            return None, (f"its 95 % interval {t:.3g} +- {half:.3g} covers most of the admissible range "
+                          f"[{a:g}, {b:g}]")
+    return (t - half, t + half), None
+
+
+class Profile:
+    """Profile-likelihood intervals in theta. The profile S(psi) of one kept parameter is the weighted SSR
+    minimised over the other kept ones with it held at psi (parameters found not identifiable stay at the
+    best fit). Its signed root tau(psi) = sign(psi - psi_hat) sqrt((S(psi) - S_hat) / s_j^2) reaches
+    +-t(0.975, m - n) at the interval's ends. s_j^2 = V_jj / (J^T J)^-1_jj, with V the sandwich covariance:
+    for a model linear in theta tau is then (psi - psi_hat) / sd_j, the Wald statistic, so the profile keeps
+    the sandwich's per-quantity noise levels and adds the model's nonlinearity; with one noise level and
+    equal weights s_j^2 is the residual variance S_hat / (m - n) (the F-based profile interval)."""
+
+    MAX_EVALS = 10
+    TAU_TOL = 0.01  # relative: an end within about 1 % of the half-width
+
+    def __init__(self, obj: Objective, theta: np.ndarray, keep: list[int], a_inv: np.ndarray, cov: np.ndarray,
+                 ssr: float):
+        self.obj, self.theta, self.keep = obj, theta, keep
+        self.a_inv, self.cov, self.ssr = a_inv, cov, ssr
+        self.lo, self.hi = obj.space.bounds()
+
+    def interval(self, j: int, tcrit: float):
+        """(low, high) in theta of keep[j], or (None, why) where the profile does not close."""
+        ends = []
+        for d in (-1, 1):
+            end, why = self._side(j, d, tcrit)
+            if why:
+                return None, why
+            ends.append(end)
+        return tuple(ends), None
+
+    def _side(self, j: int, d: int, tcrit: float):
+        """The end on side d (-1 low, +1 high): the root of tau = d tcrit by secant steps from the Wald end,
+        searched as far as the identifiability limit (WIDE_FACTOR, WIDE_LINEAR) or the admissible bound if that
+        comes first; a profile still below the level at the bound ends the interval there."""
+        i = self.keep[j]
+        name, psi_hat = self.obj.space.free[i], self.theta[i]
+        others = [k for k in range(len(self.keep)) if k != j]
+        # The others' linear response to psi: exact for a linear model, a warm start otherwise.
+        trace = self.a_inv[others, j] / self.a_inv[j, j]
+        scale = self.cov[j, j] / self.a_inv[j, j]
+        reach = math.log(WIDE_FACTOR) if name in LOG else WIDE_LINEAR * (RANGE[name][1] - RANGE[name][0])
+        bound = self.lo[i] if d < 0 else self.hi[i]
+        at_bound = d * (bound - psi_hat) <= reach
+        limit = bound if at_bound else psi_hat + d * reach
+        if d * (limit - psi_hat) <= 0:  # the best fit is on the bound
+            return float(limit), None
+        below = prev = (psi_hat, 0.0, self.theta[[self.keep[k] for k in others]])
+        above = None
+        wald = tcrit * math.sqrt(self.cov[j, j])
+        psi = psi_hat + d * wald if wald < abs(limit - psi_hat) else limit
+        for _ in range(self.MAX_EVALS):
+            base = below if above is None or abs(psi - below[0]) <= abs(psi - above[0]) else above
+            ssr, x = self._minimise(j, others, psi, base[2] + trace * (psi - base[0]))
+            tau = math.sqrt(max(ssr - self.ssr, 0.0) / scale)
+            if abs(tau - tcrit) <= self.TAU_TOL * tcrit:
+                return float(psi), None
+            if tau > tcrit:
+                above = (psi, tau, x)
+            else:
+                below, prev = (psi, tau, x), below
+            if above is not None:  # bracketed: interpolate
+                psi = below[0] + (above[0] - below[0]) * (tcrit - below[1]) / (above[1] - below[1])
+                continue
+            if below[0] == limit:
+                break
+            slope = (below[1] - prev[1]) / abs(below[0] - prev[0])
+            far = abs(below[0] - psi_hat)
+            step = (tcrit - below[1]) / slope if slope > 0 else 2 * far
+            psi = below[0] + d * min(step, 2 * far)
+            psi = min(psi, limit) if d > 0 else max(psi, limit)
+        if above is not None:
+            return float(psi), None
+        if at_bound and below[0] == limit:
+            return float(limit), None
+        value = math.exp(psi_hat) if name in LOG else psi_hat
+        side = "below" if d < 0 else "above"
+        if name in LOG:
+            return None, (f"its profile likelihood does not reach the 95 % level within a factor {WIDE_FACTOR:g} "
+                          f"{side} the best fit {value:.3g}")
+        a, b = RANGE[name]
+        return None, (f"its profile likelihood does not reach the 95 % level within {reach:g} {side} the best fit "
+                      f"{value:.3g} (half the admissible range [{a:g}, {b:g}])")
+
+    def _minimise(self, j: int, others: list[int], psi: float, start: np.ndarray):
+        """S(psi) and the others' values there (indices into keep)."""
+        theta = self.theta.copy()
+        theta[self.keep[j]] = psi
+        idx = [self.keep[k] for k in others]
+        if not idx:
+            return float(np.sum(self.obj(theta) ** 2)), start
+
+        def residuals(x):
+            theta[idx] = x
+            return self.obj(theta)
+
+        lo, hi = self.lo[idx], self.hi[idx]
+        res = optimize.least_squares(residuals, np.clip(start, lo, hi), bounds=(lo, hi), method="trf",
+                                     x_scale="jac", diff_step=1e-7, max_nfev=50 * (len(idx) + 1))
+        return 2 * float(res.cost), res.x
+
+
+def _covariance(J: np.ndarray, a_inv: np.ndarray, raw: np.ndarray, obj: Objective) -> np.ndarray:
     """Sandwich covariance with each quantity's noise variance from its own residuals."""
     w = obj.weights()
     var = np.empty_like(raw)
-    start, m = 0, obj.m
+    start, m, n = 0, obj.m, J.shape[1]
     for g in obj.groups:
         r = raw[start:start + g.rows.size]
         # Each group's share of the n degrees of freedom the fit used.
         var[start:start + g.rows.size] = np.sum(r**2) / max(g.rows.size * (1 - n / m), 1e-12)
         start += g.rows.size
-    a_inv = np.linalg.pinv(J.T @ J)
     return a_inv @ (J.T * (w**2 * var)) @ J @ a_inv
