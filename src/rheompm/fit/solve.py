@@ -337,8 +337,10 @@ class Profile:
             return self.obj(theta)
 
         lo, hi = self.lo[idx], self.hi[idx]
+        # S needs only a small fraction of the level's rise t^2 s_psi^2 (a few % of S): ftol 1e-6 is ample.
         res = optimize.least_squares(residuals, np.clip(start, lo, hi), bounds=(lo, hi), method="trf",
-                                     x_scale="jac", diff_step=1e-7, max_nfev=50 * (len(idx) + 1))
+                                     x_scale="jac", diff_step=1e-7, ftol=1e-6, xtol=1e-6,
+                                     max_nfev=50 * (len(idx) + 1))
         return 2 * float(res.cost), res.x
 
 
