@@ -149,6 +149,7 @@ def test_startup_fit_through_the_cli_and_the_material_loads_in_a_scene(tmp_path,
     assert main(["fit", str(data), "--model", "oldroyd-b", "--out", str(out), "--starts", "2"]) == 0
     report = json.loads((out / "fit.json").read_text())
     assert report["model"] == "oldroyd-b" and report["files"][0]["type"] == "startup-shear"
+    assert report["interval_method"] == "profile-likelihood"
     assert report["excluded_values"] == {"startup.csv:N1": 2}  # N1 = 0 at t = 0: no log
     for name in ("mu", "fv", "lambda_b"):
         lo, hi = report["intervals"][name]
@@ -224,8 +225,9 @@ def test_fixed_parameters(tmp_path):
     data = saos_file(tmp_path / "saos.csv", viscosity("xpp", **XPP), np.random.default_rng(6))
     out = tmp_path / "fit"
     assert main(["fit", str(data), "--out", str(out), "--starts", "1", "--fix", "q=4", "--fix", "alpha=0.3",
-                 "--fix", "lambda_0s=0.2"]) == 0
+                 "--fix", "lambda_0s=0.2", "--intervals", "wald"]) == 0
     report = json.loads((out / "fit.json").read_text())
+    assert report["interval_method"] == "wald" and "(wald, fit.json)" in (out / "material.toml").read_text()
     assert report["fixed"] == {"lambda_0s": 0.2, "alpha": 0.3, "q": 4.0} and not report["not_identifiable"]
     assert report["parameters"]["q"] == 4.0
 
