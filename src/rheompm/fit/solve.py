@@ -201,9 +201,10 @@ def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: i
         Jk = J[:, keep]
         a_inv = np.linalg.pinv(Jk.T @ Jk)
         cov = _covariance(Jk, a_inv, raw, obj)
-        sd = np.sqrt(np.maximum(np.diag(cov), 0))
+        sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
         tcrit = stats.t.ppf(0.975, dof)
-        profile = Profile(obj, theta, keep, a_inv, cov, 2 * float(best.cost)) if interval_method == "profile" else None
+        profile = Profile(obj, theta, keep, a_inv, cov, 2 * float(best.cost)) if interval_method == "profile" \
+            else None
         for j, i in enumerate(keep):
             name = names[i]
             if profile is None:
@@ -215,8 +216,7 @@ def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: i
             else:
                 ends = [math.exp(e) if name in LOG else e for e in ends]
                 intervals[name] = (max(RANGE[name][0], ends[0]), min(RANGE[name][1], ends[1]))
-        sd_floor = np.sqrt(np.maximum(np.diag(cov), 1e-300))
-        corr = cov / np.outer(sd_floor, sd_floor)
+        corr = cov / np.outer(sd, sd)
     for name in not_id:
         intervals[name] = None
     corr_names = [names[i] for i in keep]
