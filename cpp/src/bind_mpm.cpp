@@ -190,6 +190,7 @@ nb::dict report_dict(const StepReport& r) {
   d["pushed"] = r.pushed;
   d["linear_iterations"] = r.linear_iterations;
   d["linear_residual"] = r.linear_residual;
+  d["pressure_iterations"] = r.pressure_iterations;
   return d;
 }
 
@@ -208,6 +209,8 @@ void bind_mpm(nb::module_& root) {
   m.attr("PRECOND_BLOCK_JACOBI") = int(kPrecondBlockJacobi);
   m.attr("TRANSFER_PIC_FLIP") = int(kTransferPicFlip);
   m.attr("TRANSFER_APIC") = int(kTransferApic);
+  m.attr("SURFACE_PRESSURE_TAIT") = int(kSurfacePressureTait);
+  m.attr("SURFACE_PRESSURE_NORMAL_STRESS") = int(kSurfacePressureNormalStress);
 
   nb::class_<Solver>(m, "Solver")
       .def(
@@ -215,7 +218,7 @@ void bind_mpm(nb::module_& root) {
           [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,
              const Gs4First& stress, Real flip, std::array<Real, 3> gravity, int density_mode, nb::list materials,
              nb::list boundaries, nb::object thermal, nb::object implicit, int transfer, bool smooth_pressure,
-             bool wall_ghosts) {
+             bool wall_ghosts, int free_surface_pressure) {
             GridSpec grid;
             SolverParams params;
             for (int a = 0; a < 3; ++a) {
@@ -235,6 +238,9 @@ void bind_mpm(nb::module_& root) {
               throw std::invalid_argument("smooth_pressure needs the continuity density");
             params.smooth_pressure = smooth_pressure;
             params.wall_ghosts = wall_ghosts;
+            if (free_surface_pressure != kSurfacePressureTait && free_surface_pressure != kSurfacePressureNormalStress)
+              throw std::invalid_argument("free_surface_pressure must be SURFACE_PRESSURE_TAIT or _NORMAL_STRESS");
+            params.free_surface_pressure = free_surface_pressure;
             if (!thermal.is_none()) {  // {heat: Gs4First, surface_h, ambient_T, flip, tol, max_iter, viscous_heating}
               const nb::dict t = nb::cast<nb::dict>(thermal);
               params.thermal = true;
@@ -246,9 +252,10 @@ void bind_mpm(nb::module_& root) {
               params.heat_max_iter = nb::cast<int>(t["max_iter"]);
               params.viscous_heating = nb::cast<bool>(t["viscous_heating"]);
             }
-            if (!implicit.is_none()) {  // {tol, max_iter, preconditioner}: the semi-implicit schemes
+            if (!implicit.is_none()) {  // {tol, max_iter, preconditioner[, partitioned]}: the implicit schemes
               const nb::dict s = nb::cast<nb::dict>(implicit);
-              params.scheme = kSchemeSemiImplicit;
+              params.scheme = s.contains("partitioned") && nb::cast<bool>(s["partitioned"]) ? kSchemePartitioned
+                                                                                             : kSchemeSemiImplicit;
               params.linear_tol = nb::cast<Real>(s["tol"]);
               params.linear_max_iter = nb::cast<int>(s["max_iter"]);
               params.linear_preconditioner = nb::cast<int>(s["preconditioner"]);
@@ -262,7 +269,8 @@ void bind_mpm(nb::module_& root) {
           nb::arg("origin"), nb::arg("size"), nb::arg("dx"), nb::arg("dynamics"), nb::arg("stress"),
           nb::arg("flip"), nb::arg("gravity"), nb::arg("density_mode"), nb::arg("materials"),
           nb::arg("boundaries"), nb::arg("thermal") = nb::none(), nb::arg("implicit") = nb::none(),
-          nb::arg("transfer") = int(kTransferPicFlip), nb::arg("smooth_pressure") = false, nb::arg("wall_ghosts") = false)
+          nb::arg("transfer") = int(kTransferPicFlip), nb::arg("smooth_pressure") = false, nb::arg("wall_ghosts") = false,
+          nb::arg("free_surface_pressure") = int(kSurfacePressureTait))
       .def("add_collider", [](Solver& s, const nb::dict& d) { return s.add_collider(collider_from_dict(d)); },
            nb::arg("collider"), "Add a rigid collider (see collider_from_dict); returns its index.")
       .def("set_collider_pose",

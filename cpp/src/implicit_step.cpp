@@ -34,23 +34,6 @@ namespace rheompm {
 namespace {
 constexpr int kBlock = 4;  // nodes per block edge, as in mpm_solver.cpp
 
-struct ScopedSeconds {
-  double& acc;
-  double t0;
-  explicit ScopedSeconds(double& a) : acc(a), t0(omp_get_wtime()) {}
-  ~ScopedSeconds() { acc += omp_get_wtime() - t0; }
-};
-
-// Projection onto the free components of an unknown.
-inline void project(uint8_t fix, const Real* n, Real* u) {
-  if (fix == 2) {
-    u[0] = u[1] = u[2] = 0;
-  } else if (fix == 1) {
-    const Real un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
-    for (int a = 0; a < 3; ++a) u[a] -= un * n[a];
-  }
-}
-
 // Inverse of a symmetric positive definite 3x3 matrix (xx, yy, zz, xy, xz, yz).
 inline void invert_sym3(const Real m[6], Real out[6]) {
   const Real xx = m[0], yy = m[1], zz = m[2], xy = m[3], xz = m[4], yz = m[5];
@@ -67,8 +50,9 @@ inline void invert_sym3(const Real m[6], Real out[6]) {
 }  // namespace
 
 // ---- phase: per-particle coefficients of the linearized algorithmic stress -------------------
-// Returns false (and fills report) when a non-local stress rate cannot be evaluated.
-bool Solver::implicit_coefficients(Real dt, StepReport& report) {
+// Returns false (and fills report) when a non-local stress rate cannot be evaluated. Without the
+// pressure (the partitioned scheme, whose pressure comes from its Poisson solve) bulk = p0 = 0.
+bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& report) {
   ImplicitWork& w = implicit_;
   const size_t np = particles.size();
   w.vol.resize(np);
@@ -133,8 +117,8 @@ bool Solver::implicit_coefficients(Real dt, StepReport& report) {
       rho_a = rho_e * (1 + gamma * div_pred);
       beta = rho_e * gamma;
     }
-    const Real c = tait_sound_speed(mat.eos, rho_e);
-    const Real p0 = tait_pressure(mat.eos, rho_e) + c * c * (rho_a - rho_e);
+    const Real c = with_pressure ? tait_sound_speed(mat.eos, rho_e) : Real(0);
+    const Real p0 = with_pressure ? tait_pressure(mat.eos, rho_e) + c * c * (rho_a - rho_e) : Real(0);
     const Sym3 D = sym_part(Lpred);
     ViscosityParams visc = mat.viscosity;
     if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
@@ -252,35 +236,57 @@ void Solver::implicit_unknowns(Real dt) {
     const int b = constrained_[i];
     const int c = colliders_.empty() ? 0 : collider_of_[i];
     if (!b && !c) continue;
-    // The collider (checked after the wall in apply_boundaries) decides where both act.
-    int type;
+    // The collider (checked after the wall in apply_boundaries) decides where both act; where walls
+    // meet, every wall of the node's set acts (as in apply_boundaries): a sticky one fixes all, two
+    // slip (or closing separate) walls leave their common tangent, three fix all.
+    int type = kContactSlip;
     Real normal[3], vs[3] = {0, 0, 0};
+    uint8_t fix = 0;
+    const auto closing = [&](const Real* nv) {  // separate contacts act only where v~ moves into the solid
+      return (n.v_pred[0] - vs[0]) * nv[0] + (n.v_pred[1] - vs[1]) * nv[1] + (n.v_pred[2] - vs[2]) * nv[2] < 0;
+    };
     if (c) {
       const Collider& col = colliders_[c - 1];
       const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
       col.sdf(xi, Real(0.5) * grid_.dx, normal);
       col.velocity_at(xi, vs);
       type = col.type;
+      if (type != kContactSeparate || closing(normal)) fix = type == kContactSticky ? 2 : 1;
     } else {
-      const Boundary& wall = boundaries_[b - 1];
-      for (int a = 0; a < 3; ++a) normal[a] = wall.normal[a];
-      type = wall.type;
+      const uint16_t set = wall_set_of_[i];
+      for (uint32_t q = wall_set_start_[set]; q < wall_set_start_[set + 1] && fix != 2; ++q) {
+        const Boundary& wall = boundaries_[wall_set_walls_[q]];
+        if (wall.type == kContactSeparate && !closing(wall.normal)) continue;
+        if (wall.type == kContactSticky) {
+          fix = 2;
+        } else if (fix == 0) {
+          fix = 1;
+          for (int a = 0; a < 3; ++a) normal[a] = wall.normal[a];
+        } else if (fix == 3) {  // normal holds the free tangent: a wall across it fixes all
+          const Real* m = wall.normal;
+          if (std::abs(normal[0] * m[0] + normal[1] * m[1] + normal[2] * m[2]) > Real(1e-6)) fix = 2;
+        } else {
+          const Real* m = wall.normal;  // a second normal: the free direction is along both walls
+          const Real t[3] = {normal[1] * m[2] - normal[2] * m[1], normal[2] * m[0] - normal[0] * m[2],
+                             normal[0] * m[1] - normal[1] * m[0]};
+          const Real len = std::sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]);
+          if (len < Real(1e-6)) continue;  // parallel walls: the same constraint
+          fix = 3;
+          for (int a = 0; a < 3; ++a) normal[a] = t[a] / len;
+        }
+      }
     }
-    const Real moving_in = (n.v_pred[0] - vs[0]) * normal[0] + (n.v_pred[1] - vs[1]) * normal[1] +
-                           (n.v_pred[2] - vs[2]) * normal[2];
-    if (type == kContactSeparate && moving_in >= 0) continue;  // leaving: free (apply_boundaries decides)
-    w.fix[d] = type == kContactSticky ? 2 : 1;
+    if (!fix) continue;
+    w.fix[d] = fix;
     Real* wf = &w.wfix[3 * d];
     for (int a = 0; a < 3; ++a) {
-      w.normal[3 * d + a] = normal[a];
+      w.normal[3 * d + a] = fix == 2 ? Real(0) : normal[a];
       wf[a] = n.v_pred[a] + ratio * (vs[a] - n.v[a] - g.l4 * dt * n.a[a]);
     }
-    if (w.fix[d] == 1) {  // keep the prescribed normal part, the prediction's tangential part
-      const Real dn = (wf[0] - x[0]) * normal[0] + (wf[1] - x[1]) * normal[1] + (wf[2] - x[2]) * normal[2];
-      for (int a = 0; a < 3; ++a) x[a] += dn * normal[a];
-    } else {
-      for (int a = 0; a < 3; ++a) x[a] = wf[a];
-    }
+    // The prescribed components from wf, the free ones from the prediction.
+    Real t[3] = {x[0] - wf[0], x[1] - wf[1], x[2] - wf[2]};
+    project(fix, &w.normal[3 * d], t);
+    for (int a = 0; a < 3; ++a) x[a] = wf[a] + t[a];
   }
   // Right-hand side c_m m v~ + m (g - a) - sum_p V s0 grad w, and the preconditioner's blocks
   // c_m m I + sum_p V (mu |grad w|^2 I + (mu + bulk) grad w grad w^T).
@@ -324,18 +330,20 @@ void Solver::implicit_unknowns(Real dt) {
       std::copy(I, I + 6, B);
       continue;
     }
-    if (w.fix[d] == 1) {  // P B P + n n^T, P = I - n n^T: the block of the constrained operator
+    if (w.fix[d] == 1 || w.fix[d] == 3) {  // P B P + I - P: the block of the constrained operator
       const Real* nv = &w.normal[3 * d];
-      Real M[3][3] = {{B[0], B[3], B[4]}, {B[3], B[1], B[5]}, {B[4], B[5], B[2]}}, PM[3][3], Q[3][3];
+      Real M[3][3] = {{B[0], B[3], B[4]}, {B[3], B[1], B[5]}, {B[4], B[5], B[2]}}, Pm[3][3], PM[3][3], Q[3][3];
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) Pm[r][c] = w.fix[d] == 1 ? (r == c) - nv[r] * nv[c] : nv[r] * nv[c];
       for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) {
           PM[r][c] = 0;
-          for (int k = 0; k < 3; ++k) PM[r][c] += ((r == k) - nv[r] * nv[k]) * M[k][c];
+          for (int k = 0; k < 3; ++k) PM[r][c] += Pm[r][k] * M[k][c];
         }
       for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) {
-          Q[r][c] = nv[r] * nv[c];
-          for (int k = 0; k < 3; ++k) Q[r][c] += PM[r][k] * ((k == c) - nv[k] * nv[c]);
+          Q[r][c] = (r == c) - Pm[r][c];
+          for (int k = 0; k < 3; ++k) Q[r][c] += PM[r][k] * Pm[k][c];
         }
       const Real sym[6] = {Q[0][0], Q[1][1], Q[2][2], Q[0][1], Q[0][2], Q[1][2]};
       std::copy(sym, sym + 6, B);
@@ -422,7 +430,7 @@ void Solver::implicit_smoothing_defect(const std::vector<Real>& abar, std::vecto
 }
 
 // ---- phase: after the solve, abar on the nodes; stresses, density and outputs on the particles --
-void Solver::implicit_finish(Real dt) {
+void Solver::implicit_finish(Real dt, bool update_density) {
   ImplicitWork& w = implicit_;
   const Gs4Second& g = params.dynamics;
   const Gs4First& gs = params.stress;
@@ -448,7 +456,8 @@ void Solver::implicit_finish(Real dt) {
         }
     const Sym3 D = sym_part(L);
     const Real div = trace(D);
-    if (!density_from_J) continuity_update(gs, particles.density[p], particles.density_rate[p], div, dt);
+    if (!density_from_J && update_density)
+      continuity_update(gs, particles.density[p], particles.density_rate[p], div, dt);
     particles.pressure[p] = w.p0[p] - w.bulk[p] * div;
     Sym3 snl_alg = zero_sym();
     if (w.ds_gain[p] != 0) {
@@ -492,7 +501,12 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
   static const size_t stress_phase =
       size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
   ScopedSeconds timer(phase_seconds_[stress_phase]);
-  if (!implicit_coefficients(dt, report)) return;
+  if (!implicit_coefficients(dt, true, report)) return;
+  if (implicit_velocity_solve(dt, report)) implicit_finish(dt, true);
+}
+
+// ---- phase: the unknowns and the two PCG solves for w (false, with report filled, on failure) ----
+bool Solver::implicit_velocity_solve(Real dt, StepReport& report) {
   implicit_unknowns(dt);
   ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
@@ -556,7 +570,10 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
                                Real(1e-13) * bnorm, w.krylov);
   report.linear_iterations = first.iterations;
   report.linear_residual = first.residual;
-  if (!first.converged) return fail(first);
+  if (!first.converged) {
+    fail(first);
+    return false;
+  }
   const Real c_m = params.dynamics.W1L6 / (params.dynamics.W2L5 * dt);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
@@ -579,8 +596,11 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
   report.linear_residual = first.initial > 0 ? final_residual / first.initial : Real(0);
   bool finite = true;
   for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
-  if (!second.converged || !finite) return fail(second);
-  implicit_finish(dt);
+  if (!second.converged || !finite) {
+    fail(second);
+    return false;
+  }
+  return true;
 }
 
 }  // namespace rheompm

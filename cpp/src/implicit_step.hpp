@@ -1,6 +1,9 @@
-// Scratch of the semi-implicit MPM stepper (cpp/src/implicit_step.cpp): per-particle coefficients of
-// the linearized stresses, the nodal unknowns with their constraints, and the Krylov vectors.
+// Scratch of the semi-implicit MPM steppers (cpp/src/implicit_step.cpp): per-particle coefficients of
+// the linearized stresses, the nodal unknowns with their constraints, and the Krylov vectors; and of
+// the partitioned scheme's pressure Poisson solve (cpp/src/partitioned_step.cpp).
 #pragma once
+#include <omp.h>
+
 #include <cstdint>
 #include <vector>
 
@@ -9,7 +12,9 @@
 
 namespace rheompm {
 
-enum Scheme : int { kSchemeExplicit = 0, kSchemeSemiImplicit = 1 };
+enum Scheme : int { kSchemeExplicit = 0, kSchemeSemiImplicit = 1, kSchemePartitioned = 2 };
+// The pressure of free-surface particles in the explicit scheme: the EOS, or eq. (29) (sec. 5.4).
+enum FreeSurfacePressure : int { kSurfacePressureTait = 0, kSurfacePressureNormalStress = 1 };
 enum LinearPreconditioner : int { kPrecondJacobi = 0, kPrecondBlockJacobi = 1 };
 
 struct ImplicitWork {
@@ -24,7 +29,7 @@ struct ImplicitWork {
   // Per grid node: index of its unknown (-1: no mass); per unknown: its node, constraint and data.
   std::vector<int32_t> dof_of;
   std::vector<uint32_t> node_of;
-  std::vector<uint8_t> fix;             // 0 free, 1 normal component prescribed, 2 all prescribed
+  std::vector<uint8_t> fix;             // as project(): 0 free, 1 normal prescribed, 2 all, 3 tangent free
   std::vector<Real> normal, wfix;       // 3 per unknown
   std::vector<Real> mass;               // c_m m_i: the mass term of the operator
   std::vector<Real> block;              // 6 per unknown: the inverse of the preconditioner's block
@@ -32,5 +37,38 @@ struct ImplicitWork {
   std::vector<Real> correction;           // 3 per unknown: M (S - I) abar0 (implicit_smoothing_defect)
   KrylovWork krylov;
 };
+
+// The partitioned scheme's pressure: one unknown per grid cell holding particles (P0); a particle's
+// pressure is its cell's.
+struct PressureWork {
+  std::vector<int32_t> dof_of;          // per grid node: index of the unknown of the cell it is the base of
+  std::vector<uint32_t> node_of;        // per unknown: its cell's base node
+  std::vector<uint8_t> pinned;          // per unknown: 1 where q = 0 is prescribed (no free surface)
+  std::vector<Real> diag_inv;           // Jacobi: 1 / L_jj
+  std::vector<Real> rhs, q, tmp;        // per unknown
+  std::vector<Real> ubar, force;        // 3 per velocity unknown: end velocity without pressure; A q
+  std::vector<uint32_t> cell_start, cell_order, cell_of, cell_next;  // particles by trilinear cell (Jacobi)
+  KrylovWork krylov;
+};
+
+// Adds the seconds of its scope to a phase timer (the steppers' phases are timed as the explicit ones).
+struct ScopedSeconds {
+  double& acc;
+  double t0;
+  explicit ScopedSeconds(double& a) : acc(a), t0(omp_get_wtime()) {}
+  ~ScopedSeconds() { acc += omp_get_wtime() - t0; }
+};
+
+// Projection of a nodal vector onto the free components of a velocity unknown (fix 0: all free,
+// 1: the component along n prescribed, 2: all prescribed, 3: only the component along n free, where
+// two slip walls meet and n is their common tangent).
+inline void project(uint8_t fix, const Real* n, Real* u) {
+  if (fix == 2) {
+    u[0] = u[1] = u[2] = 0;
+  } else if (fix == 1 || fix == 3) {
+    const Real un = u[0] * n[0] + u[1] * n[1] + u[2] * n[2];
+    for (int a = 0; a < 3; ++a) u[a] = fix == 1 ? u[a] - un * n[a] : un * n[a];
+  }
+}
 
 }  // namespace rheompm

@@ -621,6 +621,8 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     for (int e = 0; e < 9; ++e) F.m[e] = particles.F[9 * p + e];
     return F;
   };
+  const bool surface_pressure = params.free_surface_pressure == kSurfacePressureNormalStress;
+  if (surface_pressure) mark_free_surface_nodes();
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     const Material& mat = materials_[particles.material[p]];
@@ -672,7 +674,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
       rho_pred = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
     }
-    const Real pressure = params.smooth_pressure ? pressure_smooth_[p] : tait_pressure(mat.eos, rho_pred);
+    Real pressure = params.smooth_pressure ? pressure_smooth_[p] : tait_pressure(mat.eos, rho_pred);
     const Sym3 D = sym_part(Lpred);
     ViscosityParams visc = mat.viscosity;
     if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
@@ -715,6 +717,8 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     // that acts (for the outputs).
     const Sym3 dev = solid ? neo_hookean_deviatoric(matmul(identity3() + dF, F_of(p)), mat.thermal.shear_modulus)
                            : sl;
+    Real normal[3];  // sec. 5.4: a free-surface particle's pressure from the zero normal traction
+    if (surface_pressure && !solid && surface_normal(s, normal)) pressure = normal_stress_pressure(sl + snl, normal);
     for (int c = 0; c < 6; ++c) particles.sigma_l[6 * p + c] = dev.s[c];
     particles.pressure[p] = pressure;
     // Force f_i = -sum_p V_p sigma grad w with V_p = m_p / rho~_p.
@@ -744,6 +748,33 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     report.particle = bad;
     report.quantity = bad_what;
   }
+}
+
+// Part of the stress phase with free_surface_pressure = "normal-stress": nodes with mass next to an empty
+// node that is not in a wall or collider (on_free_surface).
+void Solver::mark_free_surface_nodes() {
+  surface_node_.resize(nodes_.size());
+  for_each_active_node([&](size_t i, Node& n) {
+    surface_node_[i] = n.m > 0 && on_free_surface(i, [&](size_t nb) { return nodes_[nb].m > 0; });
+  });
+}
+
+// A particle whose stencil holds a free-surface node is on the free surface; its normal is the gradient
+// of the nodal mass there, sum_i m_i grad w_ip (inward; eq. 29 is even in n).
+bool Solver::surface_normal(const Stencil& s, Real normal[3]) const {
+  bool surface = false;
+  normal[0] = normal[1] = normal[2] = 0;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k) {
+        const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+        const Real m = nodes_[idx].m;
+        surface = surface || surface_node_[idx];
+        normal[0] += m * s.dw[0][i] * s.w[1][j] * s.w[2][k];
+        normal[1] += m * s.w[0][i] * s.dw[1][j] * s.w[2][k];
+        normal[2] += m * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+      }
+  return surface;
 }
 
 // ---- phase: the acceleration the algorithmic equation asks for (eq. 36) ------------------------
@@ -1357,9 +1388,12 @@ StepReport Solver::advance(Real dt) {
   if (params.smooth_pressure) smooth_pressures(dt);
   mark_collider_nodes();
   if (params.wall_ghosts) constrain_collider_state(dt);
-  const bool semi_implicit = params.scheme == kSchemeSemiImplicit;  // implicit_step.cpp: abar from a solve
-  if (semi_implicit)
+  // implicit_step.cpp, partitioned_step.cpp: abar from their solves
+  const bool semi_implicit = params.scheme != kSchemeExplicit;
+  if (params.scheme == kSchemeSemiImplicit)
     implicit_stress_and_force(dt, report);
+  else if (params.scheme == kSchemePartitioned)
+    partitioned_stress_and_force(dt, report);
   else
     stress_and_force(dt, report);
   if (!report.ok) return report;

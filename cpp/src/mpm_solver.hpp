@@ -119,6 +119,7 @@ struct SolverParams {
   Real linear_tol = Real(1e-4);
   int linear_max_iter = 500;
   int linear_preconditioner = kPrecondBlockJacobi;
+  int free_surface_pressure = kSurfacePressureTait;  // explicit scheme: surface particles' pressure
 };
 
 // What one step measured; failure fields are set when ok == false.
@@ -132,8 +133,11 @@ struct StepReport {
   int64_t clamped = 0;
   int heat_iterations = 0;  // PCG iterations of the heat solve (thermal scenes)
   int64_t pushed = 0;       // particles moved out of a collider by the collide phase
-  int linear_iterations = 0;  // CG iterations of the semi-implicit velocity solves (both)
-  Real linear_residual = 0;   // final residual relative to the first solve's initial one
+  int linear_iterations = 0;  // CG iterations of the semi-implicit velocity solves (both; partitioned:
+                              // and of the pressure Poisson solve)
+  Real linear_residual = 0;   // final residual relative to the first solve's initial one (partitioned:
+                              // the larger of it and the Poisson solve's)
+  int pressure_iterations = 0;  // partitioned: CG iterations of the pressure Poisson solve
 };
 
 class Solver {
@@ -186,6 +190,9 @@ class Solver {
   void p2g();
   void normalize_grid(Real dt);
   void stress_and_force(Real dt, StepReport& report);
+  void mark_free_surface_nodes();                            // free_surface_pressure = normal-stress
+  bool surface_normal(const Stencil& s, Real normal[3]) const;  // on the surface? and its normal
+  std::vector<uint8_t> surface_node_;
   void grid_update(Real dt);
   void mark_collider_nodes();
   void apply_boundaries(Real dt);
@@ -214,12 +221,37 @@ class Solver {
   // and a second one with the consistent-mass defect, then abar on the nodes and the stress/density
   // updates on the particles.
   void implicit_stress_and_force(Real dt, StepReport& report);
-  bool implicit_coefficients(Real dt, StepReport& report);
+  // with_pressure = false leaves the Tait pressure out (the partitioned scheme's viscous solve).
+  bool implicit_coefficients(Real dt, bool with_pressure, StepReport& report);
   void implicit_unknowns(Real dt);
+  bool implicit_velocity_solve(Real dt, StepReport& report);  // both PCG solves for w
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
-  void implicit_finish(Real dt);
+  void implicit_finish(Real dt, bool update_density);
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
   ImplicitWork implicit_;
+  // The partitioned GS4 scheme (partitioned_step.cpp), in place of stress_and_force + grid_update:
+  // the viscous/polymer GS4 solve above without the pressure, then a pressure Poisson solve that
+  // makes the end velocity divergence free (one pressure per cell; the free surface natural).
+  void partitioned_stress_and_force(Real dt, StepReport& report);
+  void pressure_unknowns();
+  void pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f);    // f = A q
+  void pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r);  // r = A^T u
+  void pressure_jacobi_diagonal();
+  bool pressure_solve(Real dt, StepReport& report);
+  void pressure_finish(Real dt);
+  PressureStencil pressure_stencil(size_t p) const {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    return cell_stencil(X);
+  }
+  // Free-surface nodes: occupied (occupied(node)) with a face neighbour that is neither occupied nor
+  // a step into a wall or collider. Shared by the partitioned pressure and the explicit eq. (29) option.
+  template <class Occupied>
+  bool on_free_surface(size_t node, Occupied&& occupied) const;
+  // Does the step from node to its neighbour nb enter a solid: a wall's half-space (towards the wall;
+  // a step along a wall plane does not) or a collider?
+  bool enters_solid(size_t node, size_t nb) const;
+  PressureWork pressure_;
 
   template <class Body>
   void for_each_block_colored(Body&& body);
@@ -327,6 +359,19 @@ inline void Solver::for_each_block_colored(Body&& body) {
       for (uint32_t q = block_start_[b]; q < block_start_[b + 1]; ++q) body(order_[q]);
     }
   }
+}
+
+template <class Occupied>
+inline bool Solver::on_free_surface(size_t node, Occupied&& occupied) const {
+  const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+  const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
+  for (int a = 0; a < 3; ++a)
+    for (int side = -1; side <= 1; side += 2) {
+      if (c[a] + side < 0 || c[a] + side >= n_[a]) continue;  // the padding: beyond every wall
+      const size_t nb = size_t(int64_t(node) + side * stride[a]);
+      if (!occupied(nb) && !enters_solid(node, nb)) return true;
+    }
+  return false;
 }
 
 }  // namespace rheompm

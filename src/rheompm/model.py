@@ -14,8 +14,9 @@ from .timestep import MaterialRates, StepLimits
 MODEL_CODES = {"newtonian": 0, "oldroyd-b": 1, "ucm": 2, "xpp": 3}
 WALL_CODES = {"sticky": _mpm.STICKY, "slip": _mpm.SLIP, "separate": _mpm.SEPARATE}
 DENSITY_CODES = {"J": _mpm.DENSITY_FROM_J, "continuity": _mpm.DENSITY_CONTINUITY}
-IMPLICIT_SCHEMES = ("semi-implicit-be", "semi-implicit-gs4")
+IMPLICIT_SCHEMES = ("semi-implicit-be", "semi-implicit-gs4", "partitioned-gs4")
 PRECONDITIONER_CODES = {"jacobi": _mpm.PRECOND_JACOBI, "block-jacobi": _mpm.PRECOND_BLOCK_JACOBI}
+SURFACE_PRESSURE_CODES = {"tait": _mpm.SURFACE_PRESSURE_TAIT, "normal-stress": _mpm.SURFACE_PRESSURE_NORMAL_STRESS}
 
 
 @dataclass(frozen=True)
@@ -88,11 +89,13 @@ class Model:
 
     @property
     def implicit(self) -> bool:
-        """A semi-implicit scheme (viscous stresses and pressure in one linear solve per step)."""
+        """An implicit scheme: semi-implicit (viscous stresses and pressure in one linear solve per step) or
+        partitioned (a viscous solve, then a pressure Poisson solve)."""
         return self.scheme in IMPLICIT_SCHEMES
     transfer: str = "pic-flip"  # or "apic"
     smooth_pressure: bool = False
     wall_ghosts: bool = False
+    free_surface_pressure: str = "tait"  # explicit schemes: or "normal-stress" (eq. 29 on surface particles)
 
     @property
     def num_frames(self) -> int:
@@ -127,7 +130,8 @@ class Model:
         if not self.implicit:
             return None
         return dict(tol=float(self.linear["tol"]), max_iter=int(self.linear["max_iter"]),
-                    preconditioner=PRECONDITIONER_CODES[self.linear["preconditioner"]])
+                    preconditioner=PRECONDITIONER_CODES[self.linear["preconditioner"]],
+                    partitioned=self.scheme == "partitioned-gs4")
 
     def wall_boundaries(self) -> list[dict]:
         return list(self.boundaries)

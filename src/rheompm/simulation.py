@@ -15,7 +15,7 @@ import numpy as np
 
 from ._core import mpm as _mpm
 from .errors import InputError, SimulationError
-from .model import DENSITY_CODES, Model
+from .model import DENSITY_CODES, SURFACE_PRESSURE_CODES, Model
 from .sampling import sample_body
 from .timestep import implicit_dt, stable_dt
 
@@ -77,6 +77,7 @@ class Simulation:
             DENSITY_CODES[model.density_mode], [m.core_dict() for m in model.materials], model.wall_boundaries(),
             model.thermal_params(), model.implicit_params(), transfer=TRANSFER_CODES[model.transfer],
             smooth_pressure=model.smooth_pressure, wall_ghosts=model.wall_ghosts,
+            free_surface_pressure=SURFACE_PRESSURE_CODES[model.free_surface_pressure],
         )
         for collider in model.colliders:
             self.solver.add_collider(collider.core)

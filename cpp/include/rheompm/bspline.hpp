@@ -30,4 +30,21 @@ RHEOMPM_HD Stencil quadratic_stencil(const Real X[3], Real inv_dx) {
   return s;
 }
 
+// The pressure stencil of the partitioned scheme (cell-constant, P0): the cell holding X, named by its
+// base node, with weight 1; the layout (2 weights per axis) leaves room for higher-order pressures.
+struct PressureStencil {
+  int base[3];
+  Real w[3][2];
+};
+
+RHEOMPM_HD PressureStencil cell_stencil(const Real X[3]) {
+  PressureStencil s;
+  for (int a = 0; a < 3; ++a) {
+    s.base[a] = static_cast<int>(std::floor(X[a]));
+    s.w[a][0] = 1;
+    s.w[a][1] = 0;
+  }
+  return s;
+}
+
 }  // namespace rheompm

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "rheompm/gs4.hpp"
+#include "rheompm/mat3.hpp"
 
 namespace rheompm {
 
@@ -40,6 +41,18 @@ RHEOMPM_HD void continuity_update(const Gs4First& p, Real& rho, Real& rho_rate, 
   const Real rho_pred = gs4_predict(p, rho, rho_rate, dt);
   const Real d = gs4_rate_increment(p, -rho_pred * div_v, rho_rate);
   gs4_update(p, rho, rho_rate, d, dt);
+}
+
+// The free-surface pressure of paper sec. 5.4: the zero normal traction n . (-p I + sigma_v) . n = 0
+// (eq. 28) for a unit normal n gives p = n . sigma_v . n = sum_ij sigma_v,ij n_i n_j, i.e.
+// s_xx nx^2 + s_yy ny^2 + s_zz nz^2 + 2 (s_xy nx ny + s_xz nx nz + s_yz ny nz). The printed eq. (29)
+// counts each s_ii n_i^2 twice (docs/derivations.md, "Partitioned GS4"). n need not be normalized.
+RHEOMPM_HD Real normal_stress_pressure(const Sym3& sigma_v, const Real n[3]) {
+  const Real nn = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+  if (!(nn > 0)) return 0;
+  const Real q = sigma_v.s[0] * n[0] * n[0] + sigma_v.s[1] * n[1] * n[1] + sigma_v.s[2] * n[2] * n[2] +
+                 2 * (sigma_v.s[3] * n[0] * n[1] + sigma_v.s[4] * n[0] * n[2] + sigma_v.s[5] * n[1] * n[2]);
+  return q / nn;
 }
 
 }  // namespace rheompm

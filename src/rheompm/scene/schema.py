@@ -75,7 +75,8 @@ class Time(Section):
 
 
 class Solver(Section):
-    scheme: Literal["explicit-gs4", "symplectic-euler", "semi-implicit-be", "semi-implicit-gs4"] = "explicit-gs4"
+    scheme: Literal["explicit-gs4", "symplectic-euler", "semi-implicit-be", "semi-implicit-gs4",
+                    "partitioned-gs4"] = "explicit-gs4"
     rho_inf: Annotated[float, Field(ge=0, le=1)] = 0.5
     rho_inf_s: Annotated[float, Field(ge=0, le=1)] = 0.5
     gs4_design: Literal["designed", "paper"] = "designed"
@@ -97,11 +98,23 @@ class Solver(Section):
     linear_tolerance: Annotated[float, Field(gt=0, lt=1)] = 1e-4
     linear_max_iterations: Annotated[int, Field(ge=1)] = 500
     linear_preconditioner: Literal["block-jacobi", "jacobi"] = "block-jacobi"
+    # The explicit schemes' pressure of free-surface particles: the EOS (Tait), or the zero normal traction
+    # n . (-p I + sigma_v) . n = 0 of sec. 5.4 (eq. 29 as derived in docs/derivations.md).
+    free_surface_pressure: Literal["tait", "normal-stress"] = "tait"
 
     @model_validator(mode="after")
     def _smoothing_needs_continuity(self) -> Solver:
         if self.smooth_pressure and self.density != "continuity":
             raise ValueError('smooth_pressure = true needs density = "continuity" (the default)')
+        return self
+
+    @model_validator(mode="after")
+    def _surface_pressure_is_explicit(self) -> Solver:
+        if self.free_surface_pressure != "tait" and self.scheme not in ("explicit-gs4", "symplectic-euler"):
+            raise ValueError(
+                f'free_surface_pressure = "{self.free_surface_pressure}" applies to the explicit schemes; '
+                f'scheme "{self.scheme}" takes its pressure from its own solve (partitioned-gs4 already holds '
+                'the free surface at the normal-stress pressure): remove the key or use scheme = "explicit-gs4"')
         return self
 
     @model_validator(mode="after")

@@ -15,7 +15,7 @@ STUDIES = {
     "efficiency": "efficiency",
     "rheology": "rheology",
 }
-SCHEMES = ("explicit-gs4", "symplectic-euler", "semi-implicit-be", "semi-implicit-gs4")
+SCHEMES = ("explicit-gs4", "symplectic-euler", "semi-implicit-be", "semi-implicit-gs4", "partitioned-gs4")
 
 
 def study_module(name: str):

@@ -1,0 +1,344 @@
+// The partitioned GS4 MPM scheme (paper sec. 5.3, eqs. 22-26, and the free surface of sec. 5.4;
+// derivation and deviations in docs/derivations.md, "Partitioned GS4"). It replaces the
+// explicit stress and grid-update phases, like the semi-implicit schemes, with two solves:
+//
+//   viscous     the GS4 solve of implicit_step.cpp for the viscous and polymer stresses, without the
+//               Tait pressure: (c_m M + K_visc) w = ..., its nodal abar_v = g + f_visc(w) / m
+//   unknowns    one pressure q_c per grid cell holding particles, p_p = q of the particle's cell (P0;
+//               trilinear nodal pressures admit a divergence-free checkerboard velocity with the
+//               quadratic B-splines: docs/derivations.md); the free surface is the natural boundary
+//               of the weak form, where n . sigma . n = 0 (eq. 28) holds weakly
+//   poisson     the end velocity v^{n+1} = u* + k P M^-1 A q (k = l5 dt / W1L6, u* the end velocity of
+//               abar_v, P the wall/collider projection, A q = sum_p V_p p_p grad w_ip the pressure
+//               force) is divergence free in the weak sense A^T v^{n+1} = 0:
+//                   A^T P M^-1 P A q = -A^T u* / k              (eq. 26, discrete)
+//               SPD with a free surface; matrix free, CG with the (exact) Jacobi preconditioner
+//   finish      abar = abar_v + P A q / m on the nodes (boundaries, G2P and positions run unchanged);
+//               the particles' pressure p_p and density (continuity with the final algorithmic velocity)
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "mpm_solver.hpp"
+#include "rheompm/bspline.hpp"
+#include "rheompm/eos.hpp"
+
+namespace rheompm {
+
+namespace {
+// The weight of corner (i, j, k) of a pressure stencil.
+inline Real corner_weight(const PressureStencil& s, int i, int j, int k) { return s.w[0][i] * s.w[1][j] * s.w[2][k]; }
+}  // namespace
+
+bool Solver::enters_solid(size_t node, size_t nb) const {
+  const Real xi[3] = {node_position(nb, 0), node_position(nb, 1), node_position(nb, 2)};
+  const Real x0[3] = {node_position(node, 0), node_position(node, 1), node_position(node, 2)};
+  for (const Boundary& b : boundaries_) {
+    const Real d = (xi[0] - b.point[0]) * b.normal[0] + (xi[1] - b.point[1]) * b.normal[1] + (xi[2] - b.point[2]) * b.normal[2];
+    const Real d0 = (x0[0] - b.point[0]) * b.normal[0] + (x0[1] - b.point[1]) * b.normal[1] + (x0[2] - b.point[2]) * b.normal[2];
+    if (d <= Real(1e-9) * grid_.dx && d < d0 - Real(1e-9) * grid_.dx) return true;
+  }
+  for (const Collider& col : colliders_) {
+    const Real r2 = (xi[0] - col.t[0]) * (xi[0] - col.t[0]) + (xi[1] - col.t[1]) * (xi[1] - col.t[1]) +
+                    (xi[2] - col.t[2]) * (xi[2] - col.t[2]);
+    if (r2 > (col.bound_radius + grid_.dx) * (col.bound_radius + grid_.dx)) continue;
+    if (col.sdf(xi, 0) <= 0) return true;
+  }
+  return false;
+}
+
+// ---- phase: pressure unknowns (one per cell holding particles) ---------------------------------
+void Solver::pressure_unknowns() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  if (P.dof_of.size() != nodes_.size()) P.dof_of.assign(nodes_.size(), -1);
+  for (const uint32_t i : P.node_of) P.dof_of[i] = -1;
+  P.node_of.clear();
+  constexpr int32_t kReached = -2;
+  for_each_block_colored([&](uint32_t p) {
+    const PressureStencil s = pressure_stencil(p);
+    for (int i = 0; i < 2; ++i)
+      for (int j = 0; j < 2; ++j)
+        for (int k = 0; k < 2; ++k)
+          if (corner_weight(s, i, j, k) > 0) P.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] = kReached;
+  });
+  // A node within a cell of a particle has mass, so the velocity unknowns' order (serial, by block)
+  // numbers the pressure unknowns too: the same for any thread count.
+  for (const uint32_t i : w.node_of)
+    if (P.dof_of[i] == kReached) {
+      P.dof_of[i] = int32_t(P.node_of.size());
+      P.node_of.push_back(i);
+    }
+  const int64_t nq = int64_t(P.node_of.size());
+  // The free surface is the weak form's natural boundary: no boundary term, so the whole traction
+  // sigma . n, and with it eq. (28) n . sigma . n = 0, vanishes there in the weak sense (docs/derivations.md).
+  P.pinned.assign(nq, 0);
+  int64_t surfaces = 0;
+#pragma omp parallel for schedule(static) reduction(+ : surfaces)
+  for (int64_t d = 0; d < nq; ++d) surfaces += on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; });
+  if (surfaces == 0 && nq > 0) P.pinned[0] = 1;
+}
+
+// f = A q: the pressure force sum_p V_p p_p grad w_ip on the velocity unknowns, p_p = sum_j N_j q_j.
+void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f) {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  std::fill(f.begin(), f.end(), Real(0));
+  for_each_block_colored([&](uint32_t p) {
+    const PressureStencil ls = pressure_stencil(p);
+    Real pp = 0;
+    for (int i = 0; i < 2; ++i)
+      for (int j = 0; j < 2; ++j)
+        for (int k = 0; k < 2; ++k) {
+          const int32_t d = P.dof_of[node_index(ls.base[0] + i, ls.base[1] + j, ls.base[2] + k)];
+          if (d >= 0) pp += corner_weight(ls, i, j, k) * q[d];
+        }
+    if (pp == 0) return;
+    const Real c = w.vol[p] * pp;
+    const Stencil s = transfer_stencil(p);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          if (d < 0) continue;
+          f[3 * d] += c * s.dw[0][i] * s.w[1][j] * s.w[2][k];
+          f[3 * d + 1] += c * s.w[0][i] * s.dw[1][j] * s.w[2][k];
+          f[3 * d + 2] += c * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+        }
+  });
+}
+
+// r = A^T u: the particles' divergence of the nodal velocity, V-weighted onto the pressure cells.
+void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r) {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  std::fill(r.begin(), r.end(), Real(0));
+  for_each_block_colored([&](uint32_t p) {
+    const Stencil s = transfer_stencil(p);
+    Real div = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          if (d < 0) continue;
+          div += u[3 * d] * s.dw[0][i] * s.w[1][j] * s.w[2][k] + u[3 * d + 1] * s.w[0][i] * s.dw[1][j] * s.w[2][k] +
+                 u[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+        }
+    const Real c = w.vol[p] * div;
+    const PressureStencil ls = pressure_stencil(p);
+    for (int i = 0; i < 2; ++i)
+      for (int j = 0; j < 2; ++j)
+        for (int k = 0; k < 2; ++k) {
+          const int32_t d = P.dof_of[node_index(ls.base[0] + i, ls.base[1] + j, ls.base[2] + k)];
+          if (d >= 0) r[d] += corner_weight(ls, i, j, k) * c;
+        }
+  });
+}
+
+// The exact diagonal L_jj = sum_i |P_i (A e_j)_i|^2 / m_i of the Poisson operator: per pressure node,
+// the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of its 8 cells, accumulated on
+// the 5^3 velocity nodes it reaches (about eight operator applications, once per step).
+void Solver::pressure_jacobi_diagonal() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const size_t np = particles.size();
+  // Particles by the cell of their trilinear stencil (its base node): a serial counting sort.
+  P.cell_start.assign(nodes_.size() + 1, 0);
+  P.cell_order.resize(np);
+  P.cell_of.resize(np);
+  for (size_t p = 0; p < np; ++p) {
+    const PressureStencil s = pressure_stencil(p);
+    P.cell_of[p] = uint32_t(node_index(s.base[0], s.base[1], s.base[2]));
+    ++P.cell_start[P.cell_of[p] + 1];
+  }
+  for (size_t c = 0; c < nodes_.size(); ++c) P.cell_start[c + 1] += P.cell_start[c];
+  P.cell_next.assign(P.cell_start.begin(), P.cell_start.end() - 1);
+  for (size_t p = 0; p < np; ++p) P.cell_order[P.cell_next[P.cell_of[p]]++] = uint32_t(p);
+  const int64_t nq = int64_t(P.node_of.size());
+  P.diag_inv.resize(nq);
+#pragma omp parallel for schedule(dynamic, 64)
+  for (int64_t d = 0; d < nq; ++d) {
+    if (P.pinned[d]) {
+      P.diag_inv[d] = 1;
+      continue;
+    }
+    const size_t node = P.node_of[d];
+    const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+    Real col[5][5][5][3] = {};
+    for (int ci = c[0] - 1; ci <= c[0]; ++ci)
+      for (int cj = c[1] - 1; cj <= c[1]; ++cj)
+        for (int ck = c[2] - 1; ck <= c[2]; ++ck) {
+          if (ci < 0 || cj < 0 || ck < 0) continue;
+          const size_t cell_index = node_index(ci, cj, ck);
+          for (uint32_t t = P.cell_start[cell_index]; t < P.cell_start[cell_index + 1]; ++t) {
+            const uint32_t p = P.cell_order[t];
+            const PressureStencil ls = pressure_stencil(p);
+            const Real N = corner_weight(ls, c[0] - ls.base[0], c[1] - ls.base[1], c[2] - ls.base[2]);
+            if (N == 0) continue;
+            const Real VN = w.vol[p] * N;
+            const Stencil s = transfer_stencil(p);
+            for (int i = 0; i < 3; ++i)
+              for (int j = 0; j < 3; ++j)
+                for (int k = 0; k < 3; ++k) {
+                  Real* g = col[s.base[0] + i - c[0] + 2][s.base[1] + j - c[1] + 2][s.base[2] + k - c[2] + 2];
+                  g[0] += VN * s.dw[0][i] * s.w[1][j] * s.w[2][k];
+                  g[1] += VN * s.w[0][i] * s.dw[1][j] * s.w[2][k];
+                  g[2] += VN * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+                }
+          }
+        }
+    Real diag = 0;
+    for (int i = 0; i < 5; ++i)
+      for (int j = 0; j < 5; ++j)
+        for (int k = 0; k < 5; ++k) {
+          const int at[3] = {c[0] + i - 2, c[1] + j - 2, c[2] + k - 2};
+          if (std::min({at[0], at[1], at[2]}) < 0 || at[0] >= n_[0] || at[1] >= n_[1] || at[2] >= n_[2]) continue;
+          const int32_t v = w.dof_of[node_index(at[0], at[1], at[2])];
+          if (v < 0) continue;
+          Real* g = col[i][j][k];
+          project(w.fix[v], &w.normal[3 * v], g);
+          diag += (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) / nodes_[w.node_of[v]].m;
+        }
+    P.diag_inv[d] = diag > 0 ? 1 / diag : Real(1);
+  }
+}
+
+// ---- phase: the pressure Poisson solve (false, with report filled, when it does not converge) ---
+bool Solver::pressure_solve(Real dt, StepReport& report) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
+  const Real k = g.l5 * dt / g.W1L6;  // v^{n+1} per unit abar
+  const Real ratio = g.l5 / g.W2L5;   // v^{n+1} per unit w beyond v~ (implicit_unknowns' w prescriptions)
+  // u*: the end velocity of abar_v; its prescribed components are the walls' and colliders' velocities.
+  P.ubar.resize(3 * nd);
+  P.force.resize(3 * nd);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Node& n = nodes_[w.node_of[d]];
+    Real* u = &P.ubar[3 * d];
+    Real t[3];
+    for (int a = 0; a < 3; ++a) {
+      const Real v_end = n.v[a] + g.l4 * dt * n.a[a];
+      u[a] = v_end + k * (n.abar[a] - n.a[a]);
+      t[a] = u[a] - (v_end + ratio * (w.wfix[3 * d + a] - n.v[a] - g.W1L4 * dt * n.a[a]));
+    }
+    if (!w.fix[d]) continue;
+    Real free_part[3] = {t[0], t[1], t[2]};
+    project(w.fix[d], &w.normal[3 * d], free_part);
+    for (int a = 0; a < 3; ++a) u[a] -= t[a] - free_part[a];
+  }
+  P.rhs.resize(nq);
+  P.tmp.resize(nq);
+  pressure_apply_divergence(P.ubar, P.rhs);
+  // L x = A^T P M^-1 P A x; an identity row for a pinned unknown.
+  const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.tmp[d] = P.pinned[d] ? Real(0) : x[d];
+    pressure_apply_gradient(P.tmp, P.force);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nd; ++d) {
+      Real* f = &P.force[3 * d];
+      project(w.fix[d], &w.normal[3 * d], f);
+      const Real inv_m = 1 / nodes_[w.node_of[d]].m;
+      for (int a = 0; a < 3; ++a) f[a] *= inv_m;
+    }
+    pressure_apply_divergence(P.force, y);
+  };
+  const auto constrained_apply = [&](const std::vector<Real>& x, std::vector<Real>& y) {
+    apply_L(x, y);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d)
+      if (P.pinned[d]) y[d] = x[d];
+  };
+  // b = -A^T u* / k; the pinned unknown (a container without free surface) keeps q = 0.
+  P.q.assign(nq, 0);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = P.pinned[d] ? Real(0) : -P.rhs[d] / k;
+  pressure_jacobi_diagonal();
+  const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) z[d] = P.diag_inv[d] * r[d];
+  };
+  const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
+  const KrylovInfo info = pcg(constrained_apply, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
+                              Real(1e-13) * bnorm, P.krylov);
+  report.pressure_iterations = info.iterations;
+  report.linear_iterations += info.iterations;
+  report.linear_residual = std::max(report.linear_residual, info.residual);
+  bool finite = true;
+  for (int64_t d = 0; d < nq && finite; ++d) finite = std::isfinite(P.q[d]);
+  if (!info.converged || !finite) {
+    report.ok = false;
+    report.quantity = "p (the pressure Poisson solve did not converge: " + std::to_string(info.iterations) +
+                      " iterations, relative residual " + std::to_string(info.residual) +
+                      "; raise solver.linear_max_iterations or lower the step)";
+    return false;
+  }
+  return true;
+}
+
+// ---- phase: the pressure force into abar; the particles' pressure and density -------------------
+void Solver::pressure_finish(Real dt) {
+  PressureWork& P = pressure_;
+  ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  const Gs4First& gs = params.stress;
+  const int64_t nd = int64_t(w.node_of.size());
+  pressure_apply_gradient(P.q, P.force);
+  // The algorithmic velocity moves with abar by W2L5 dt / W1L6: w + that times the pressure's P A q / m.
+  const Real c_w = g.W2L5 * dt / g.W1L6;
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    Node& n = nodes_[w.node_of[d]];
+    Real* f = &P.force[3 * d];
+    project(w.fix[d], &w.normal[3 * d], f);
+    for (int a = 0; a < 3; ++a) {
+      n.abar[a] += f[a] / n.m;
+      w.x[3 * d + a] += c_w * f[a] / n.m;
+    }
+  }
+  const bool density_from_J = params.density_mode == kDensityFromJ;
+  const int64_t np = int64_t(particles.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < np; ++p) {
+    const PressureStencil ls = pressure_stencil(p);
+    Real pp = 0;
+    for (int i = 0; i < 2; ++i)
+      for (int j = 0; j < 2; ++j)
+        for (int k = 0; k < 2; ++k) {
+          const int32_t d = P.dof_of[node_index(ls.base[0] + i, ls.base[1] + j, ls.base[2] + k)];
+          if (d >= 0) pp += corner_weight(ls, i, j, k) * P.q[d];
+        }
+    particles.pressure[p] = pp;
+    if (density_from_J) continue;
+    const Stencil s = transfer_stencil(p);
+    Real div = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          if (d < 0) continue;
+          div += w.x[3 * d] * s.dw[0][i] * s.w[1][j] * s.w[2][k] + w.x[3 * d + 1] * s.w[0][i] * s.dw[1][j] * s.w[2][k] +
+                 w.x[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+        }
+    continuity_update(gs, particles.density[p], particles.density_rate[p], div, dt);
+  }
+}
+
+void Solver::partitioned_stress_and_force(Real dt, StepReport& report) {
+  static const size_t stress_phase =
+      size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
+  ScopedSeconds timer(phase_seconds_[stress_phase]);
+  if (!implicit_coefficients(dt, false, report)) return;
+  if (!implicit_velocity_solve(dt, report)) return;
+  implicit_finish(dt, false);
+  pressure_unknowns();
+  if (!pressure_solve(dt, report)) return;
+  pressure_finish(dt);
+}
+
+}  // namespace rheompm
