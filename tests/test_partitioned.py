@@ -9,10 +9,12 @@ import warnings
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from rheompm.errors import InputError
 from rheompm.scene import scene_from_dict
 from rheompm.simulation import Simulation
+from rheompm.studies.time_order import convergence
 
 RHO, G = 1000.0, 9.81
 
@@ -91,3 +93,74 @@ def test_normal_stress_surface_pressure_zeroes_the_resting_surface_layer():
         runs[option] = p[x[:, 1] > x[:, 1].max() - 0.25 / 16]
     assert np.abs(runs["normal-stress"]).max() < 0.05 * np.abs(runs["tait"]).max() + 1.0
     assert np.abs(runs["tait"]).max() > 10.0  # the EOS's noise the option removes
+
+
+def shear_slab(rho_inf: float, cells: int, dt: float) -> Simulation:
+    """A slab 1 m thick on a sticky floor, free on top, 3 m long with free ends, one cell thick between slip
+    walls, mu / rho = 1 m^2/s, in the shear mode u_x = U sin(pi y / 2H), which decays at lam = nu (pi/2H)^2."""
+    H, L, mu = 1.0, 3.0, 1000.0
+    dx = H / cells
+    d = {"domain": {"size": [L + 8 * dx, H + 4 * dx, dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
+         "time": {"end": 100.0, "fps": 1.0},
+         "solver": {"scheme": "partitioned-gs4", "dt": dt, "flip": 1.0, "rho_inf": rho_inf, "rho_inf_s": rho_inf,
+                    "linear_tolerance": 1e-9},
+         "materials": [{"name": "l", "model": "newtonian", "mu": mu, "density": RHO, "sound_speed": 1.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [4 * dx + L / 2, H / 2, dx / 2], "size": [L, H, dx],
+                     "particles_per_cell": 8}],
+         "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    sim.particles["v"][:, 0] = 1e-3 * np.sin(math.pi * sim.particles["x"][:, 1] / (2 * H))
+    sim.solver.initialize_rates()
+    return sim
+
+
+def mode_ratio(rho_inf: float, lam_dt: float, steps: int = 2, cells: int = 8) -> float:
+    """The amplitude ratio of the slab's slowest discrete mode over ``steps`` steps of lam dt = lam_dt. The
+    sin profile is first relaxed for 1/lam in 16 small steps, so that the faster discrete modes (which CN,
+    unlike the exact solution, does not damp) are gone and the state is one mode of the discrete operator."""
+    lam = (math.pi / 2) ** 2  # nu = 1, H = 1
+    sim = shear_slab(rho_inf, cells, 1.0 / lam / 16)
+    for _ in range(16):
+        sim.step(1.0 / lam / 16)
+    x = sim.particles["x"]
+    middle = np.abs(x[:, 0] - x[:, 0].mean()) < 0.5
+    ref = sim.particles["v"][middle, 0].copy()
+    for _ in range(steps):
+        sim.step(lam_dt / lam)
+    return float(np.dot(sim.particles["v"][middle, 0], ref) / np.dot(ref, ref))
+
+
+def crank_nicolson(h: float, steps: int = 2) -> float:
+    return ((1 - h / 2) / (1 + h / 2)) ** steps
+
+
+def cn_prediction(rho_inf: float):
+    """The discrete mode's rate lam_h from two steps of lam dt = 1/4 (where CN and exp(-h) nearly agree),
+    then two steps of lam dt = 1: (measured, CN, exact exp(-2 h)) at h = lam_h dt ~ 0.78."""
+    small = mode_ratio(rho_inf, 0.25)
+    c = brentq(lambda c: crank_nicolson(0.25 * c) - small, 0.1, 2.0)  # lam_h / lam
+    return mode_ratio(rho_inf, 1.0), crank_nicolson(c), math.exp(-2 * c)
+
+
+def test_rho_inf_one_recovers_crank_nicolson_on_a_viscous_mode():
+    """With rho_inf = rho_inf_s = 1 each step multiplies the mode by the CN factor (1 - h/2) / (1 + h/2),
+    not by exp(-h) (measured 0.1917 against CN 0.1920 and exp(-2h) 0.208 at h = 0.78; docs/derivations.md)."""
+    ratio, cn, exact = cn_prediction(1.0)
+    print("ratio", ratio, "CN", cn, "exact", exact)
+    assert abs(ratio - cn) < 0.1 * abs(exact - cn), (ratio, cn, exact)
+
+
+@pytest.mark.long
+def test_damped_gs4_is_not_crank_nicolson():
+    """The contrast: at rho_inf = 0.5 the same runs depart from CN (by half the CN-exact gap)."""
+    ratio, cn, exact = cn_prediction(0.5)
+    print("ratio", ratio, "CN", cn, "exact", exact)
+    assert abs(ratio - cn) > 0.25 * abs(exact - cn), (ratio, cn, exact)
+
+
+@pytest.mark.long
+def test_time_order_of_the_partitioned_scheme():
+    r = convergence("partitioned-gs4", steps=(8, 16, 32), reference_steps=256)
+    print(r["slope_x"], r["slope_v"], r["error_x"], r["error_v"])
+    assert 1.8 < r["slope_x"] < 2.5 and 1.8 < r["slope_v"] < 2.5, r

@@ -1257,6 +1257,10 @@ StepReport Solver::initialize_rates() {
     }
     for (int a = 0; a < 3; ++a) n.abar[a] = acc[a];
   });
+  if (params.scheme == kSchemePartitioned) {  // partitioned_step.cpp: the pressure's part of v_0 and a_0
+    partitioned_initial_projection(report);
+    if (!report.ok) return report;
+  }
   if (!ghosts_.empty())
     for_each_active_node([&](size_t i, Node& n) {
       if (!ghost_of_[i] || n.m <= 0) return;

@@ -238,6 +238,8 @@ class Solver {
   void pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r);  // r = A^T u
   void pressure_jacobi_diagonal();
   bool pressure_solve(Real dt, StepReport& report);
+  bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);
+  void partitioned_initial_projection(StepReport& report);
   void pressure_finish(Real dt);
   PressureStencil pressure_stencil(size_t p) const {
     Real X[3];

@@ -215,7 +215,6 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
   const Real ratio = g.l5 / g.W2L5;   // v^{n+1} per unit w beyond v~ (implicit_unknowns' w prescriptions)
   // u*: the end velocity of abar_v; its prescribed components are the walls' and colliders' velocities.
   P.ubar.resize(3 * nd);
-  P.force.resize(3 * nd);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     const Node& n = nodes_[w.node_of[d]];
@@ -231,9 +230,19 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
     project(w.fix[d], &w.normal[3 * d], free_part);
     for (int a = 0; a < 3; ++a) u[a] -= t[a] - free_part[a];
   }
+  return pressure_project(P.ubar, k, report);
+}
+
+// Solves A^T P M^-1 P A q = -A^T u / k for pressure.q: the nodal velocity u + k P M^-1 A q is then
+// divergence free in the weak sense. False (report filled) when CG does not converge.
+bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& report) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
+  P.force.resize(3 * nd);
   P.rhs.resize(nq);
   P.tmp.resize(nq);
-  pressure_apply_divergence(P.ubar, P.rhs);
+  pressure_apply_divergence(u, P.rhs);
   // L x = A^T P M^-1 P A x; an identity row for a pinned unknown.
   const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
 #pragma omp parallel for schedule(static)
@@ -254,7 +263,7 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
     for (int64_t d = 0; d < nq; ++d)
       if (P.pinned[d]) y[d] = x[d];
   };
-  // b = -A^T u* / k; the pinned unknown (a container without free surface) keeps q = 0.
+  // b = -A^T u / k; the pinned unknown (a container without free surface) keeps q = 0.
   P.q.assign(nq, 0);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nq; ++d) P.rhs[d] = P.pinned[d] ? Real(0) : -P.rhs[d] / k;
@@ -326,6 +335,51 @@ void Solver::pressure_finish(Real dt) {
                  w.x[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
         }
     continuity_update(gs, particles.density[p], particles.density_rate[p], div, dt);
+  }
+}
+
+// Part of initialize_rates: a pressure-consistent start. The initial velocity is projected (its
+// divergence, which the first step would otherwise remove in one dt-dependent impulse, removed at t = 0:
+// a particle takes the G2P of its node's correction), and the rest state's acceleration abar = f/m + g
+// gets the pressure that keeps it divergence free (eq. 26 at dt -> 0), so that a_0 holds the pressure's part.
+void Solver::partitioned_initial_projection(StepReport& report) {
+  if (!implicit_coefficients(0, false, report)) return;
+  implicit_unknowns(1);  // only the numbering and the constraints are used, which do not depend on dt
+  pressure_unknowns();
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  std::vector<Real> u(3 * nd), dv(3 * nd);
+  for (int pass = 0; pass < 2; ++pass) {  // 0: the velocity, 1: the acceleration
+    for (int64_t d = 0; d < nd; ++d)
+      for (int a = 0; a < 3; ++a) u[3 * d + a] = pass == 0 ? nodes_[w.node_of[d]].v[a] : nodes_[w.node_of[d]].abar[a];
+    if (!pressure_project(u, 1, report)) return;
+    pressure_apply_gradient(P.q, P.force);
+    for (int64_t d = 0; d < nd; ++d) {
+      Node& n = nodes_[w.node_of[d]];
+      Real* f = &P.force[3 * d];
+      project(w.fix[d], &w.normal[3 * d], f);
+      for (int a = 0; a < 3; ++a) {
+        if (pass == 0) dv[3 * d + a] = f[a] / n.m;
+        else n.abar[a] += f[a] / n.m;
+      }
+    }
+  }
+  const int64_t np = int64_t(particles.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < np; ++p) {
+    const Stencil s = transfer_stencil(p);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          if (d < 0) continue;
+          const Real wt = s.w[0][i] * s.w[1][j] * s.w[2][k];
+          for (int a = 0; a < 3; ++a) particles.v[3 * p + a] += wt * dv[3 * d + a];
+        }
+    const PressureStencil ls = pressure_stencil(p);
+    const int32_t c = P.dof_of[node_index(ls.base[0], ls.base[1], ls.base[2])];
+    particles.pressure[p] = c >= 0 ? P.q[c] : Real(0);
   }
 }
 
