@@ -210,6 +210,8 @@ void bind_mpm(nb::module_& root) {
   m.attr("TRANSFER_PIC_FLIP") = int(kTransferPicFlip);
   m.attr("TRANSFER_APIC") = int(kTransferApic);
   m.attr("SURFACE_PRESSURE_TAIT") = int(kSurfacePressureTait);
+  m.attr("PRESSURE_CELL") = int(kPressureCell);
+  m.attr("PRESSURE_COARSE_LINEAR") = int(kPressureCoarseLinear);
   m.attr("SURFACE_PRESSURE_NORMAL_STRESS") = int(kSurfacePressureNormalStress);
 
   nb::class_<Solver>(m, "Solver")
@@ -259,6 +261,9 @@ void bind_mpm(nb::module_& root) {
               params.linear_tol = nb::cast<Real>(s["tol"]);
               params.linear_max_iter = nb::cast<int>(s["max_iter"]);
               params.linear_preconditioner = nb::cast<int>(s["preconditioner"]);
+              if (s.contains("pressure_space")) params.pressure_space = nb::cast<int>(s["pressure_space"]);
+              if (params.pressure_space != kPressureCell && params.pressure_space != kPressureCoarseLinear)
+                throw std::invalid_argument("pressure_space must be PRESSURE_CELL or PRESSURE_COARSE_LINEAR");
             }
             std::vector<Material> mats;
             for (nb::handle h : materials) mats.push_back(material_from_dict(nb::cast<nb::dict>(h)));

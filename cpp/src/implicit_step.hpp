@@ -16,6 +16,8 @@ enum Scheme : int { kSchemeExplicit = 0, kSchemeSemiImplicit = 1, kSchemePartiti
 // The pressure of free-surface particles in the explicit scheme: the EOS, or eq. (29) (sec. 5.4).
 enum FreeSurfacePressure : int { kSurfacePressureTait = 0, kSurfacePressureNormalStress = 1 };
 enum LinearPreconditioner : int { kPrecondJacobi = 0, kPrecondBlockJacobi = 1 };
+// The partitioned scheme's pressure space: one value per cell, or trilinear on every second node.
+enum PressureSpace : int { kPressureCell = 0, kPressureCoarseLinear = 1 };
 
 struct ImplicitWork {
   // Per particle: the stress at the algorithmic state is affine in the algorithmic velocity w,

@@ -119,6 +119,7 @@ struct SolverParams {
   Real linear_tol = Real(1e-4);
   int linear_max_iter = 500;
   int linear_preconditioner = kPrecondBlockJacobi;
+  int pressure_space = kPressureCell;  // partitioned scheme
   int free_surface_pressure = kSurfacePressureTait;  // explicit scheme: surface particles' pressure
 };
 
@@ -238,18 +239,27 @@ class Solver {
   void pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r);  // r = A^T u
   void pressure_jacobi_diagonal();
   bool pressure_solve(Real dt, StepReport& report);
+  Real pressure_at(size_t p, const std::vector<Real>& q) const;  // p_p = sum N q
   bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);
   void partitioned_initial_projection(StepReport& report);
   void pressure_finish(Real dt);
+  size_t corner_node(const Stencil& s, int i, int j, int k) const {
+    return node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+  }
+  size_t corner_node(const PressureStencil& s, int i, int j, int k) const {
+    return node_index(s.base[0] + s.step * i, s.base[1] + s.step * j, s.base[2] + s.step * k);
+  }
   PressureStencil pressure_stencil(size_t p) const {
     Real X[3];
     for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
-    return cell_stencil(X);
+    return params.pressure_space == kPressureCell ? cell_stencil(X) : coarse_linear_stencil(X);
   }
+  int pressure_step() const { return params.pressure_space == kPressureCell ? 1 : 2; }
+  int pressure_corners() const { return params.pressure_space == kPressureCell ? 1 : 2; }
   // Free-surface nodes: occupied (occupied(node)) with a face neighbour that is neither occupied nor
   // a step into a wall or collider. Shared by the partitioned pressure and the explicit eq. (29) option.
   template <class Occupied>
-  bool on_free_surface(size_t node, Occupied&& occupied) const;
+  bool on_free_surface(size_t node, Occupied&& occupied, int step = 1) const;  // step: the neighbours' distance
   // Does the step from node to its neighbour nb enter a solid: a wall's half-space (towards the wall;
   // a step along a wall plane does not) or a collider?
   bool enters_solid(size_t node, size_t nb) const;
@@ -364,13 +374,13 @@ inline void Solver::for_each_block_colored(Body&& body) {
 }
 
 template <class Occupied>
-inline bool Solver::on_free_surface(size_t node, Occupied&& occupied) const {
+inline bool Solver::on_free_surface(size_t node, Occupied&& occupied, int step) const {
   const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
   const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
   for (int a = 0; a < 3; ++a)
     for (int side = -1; side <= 1; side += 2) {
-      if (c[a] + side < 0 || c[a] + side >= n_[a]) continue;  // the padding: beyond every wall
-      const size_t nb = size_t(int64_t(node) + side * stride[a]);
+      if (c[a] + side * step < 0 || c[a] + side * step >= n_[a]) continue;  // the padding: beyond every wall
+      const size_t nb = size_t(int64_t(node) + side * step * stride[a]);
       if (!occupied(nb) && !enters_solid(node, nb)) return true;
     }
   return false;

@@ -59,10 +59,10 @@ void Solver::pressure_unknowns() {
   constexpr int32_t kReached = -2;
   for_each_block_colored([&](uint32_t p) {
     const PressureStencil s = pressure_stencil(p);
-    for (int i = 0; i < 2; ++i)
-      for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k)
-          if (corner_weight(s, i, j, k) > 0) P.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] = kReached;
+    for (int i = 0; i < s.corners; ++i)
+      for (int j = 0; j < s.corners; ++j)
+        for (int k = 0; k < s.corners; ++k)
+          if (corner_weight(s, i, j, k) > 0) P.dof_of[corner_node(s, i, j, k)] = kReached;
   });
   // A node within a cell of a particle has mass, so the velocity unknowns' order (serial, by block)
   // numbers the pressure unknowns too: the same for any thread count.
@@ -77,8 +77,20 @@ void Solver::pressure_unknowns() {
   P.pinned.assign(nq, 0);
   int64_t surfaces = 0;
 #pragma omp parallel for schedule(static) reduction(+ : surfaces)
-  for (int64_t d = 0; d < nq; ++d) surfaces += on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; });
+  for (int64_t d = 0; d < nq; ++d) surfaces += on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; }, pressure_step());
   if (surfaces == 0 && nq > 0) P.pinned[0] = 1;
+}
+
+Real Solver::pressure_at(size_t p, const std::vector<Real>& q) const {
+  const PressureStencil ls = pressure_stencil(p);
+  Real pp = 0;
+  for (int i = 0; i < ls.corners; ++i)
+    for (int j = 0; j < ls.corners; ++j)
+      for (int k = 0; k < ls.corners; ++k) {
+        const int32_t d = pressure_.dof_of[corner_node(ls, i, j, k)];
+        if (d >= 0) pp += corner_weight(ls, i, j, k) * q[d];
+      }
+  return pp;
 }
 
 // f = A q: the pressure force sum_p V_p p_p grad w_ip on the velocity unknowns, p_p = sum_j N_j q_j.
@@ -87,21 +99,14 @@ void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Rea
   const ImplicitWork& w = implicit_;
   std::fill(f.begin(), f.end(), Real(0));
   for_each_block_colored([&](uint32_t p) {
-    const PressureStencil ls = pressure_stencil(p);
-    Real pp = 0;
-    for (int i = 0; i < 2; ++i)
-      for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) {
-          const int32_t d = P.dof_of[node_index(ls.base[0] + i, ls.base[1] + j, ls.base[2] + k)];
-          if (d >= 0) pp += corner_weight(ls, i, j, k) * q[d];
-        }
+    const Real pp = pressure_at(p, q);
     if (pp == 0) return;
     const Real c = w.vol[p] * pp;
     const Stencil s = transfer_stencil(p);
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
           if (d < 0) continue;
           f[3 * d] += c * s.dw[0][i] * s.w[1][j] * s.w[2][k];
           f[3 * d + 1] += c * s.w[0][i] * s.dw[1][j] * s.w[2][k];
@@ -121,17 +126,17 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
           if (d < 0) continue;
           div += u[3 * d] * s.dw[0][i] * s.w[1][j] * s.w[2][k] + u[3 * d + 1] * s.w[0][i] * s.dw[1][j] * s.w[2][k] +
                  u[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
         }
     const Real c = w.vol[p] * div;
     const PressureStencil ls = pressure_stencil(p);
-    for (int i = 0; i < 2; ++i)
-      for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) {
-          const int32_t d = P.dof_of[node_index(ls.base[0] + i, ls.base[1] + j, ls.base[2] + k)];
+    for (int i = 0; i < ls.corners; ++i)
+      for (int j = 0; j < ls.corners; ++j)
+        for (int k = 0; k < ls.corners; ++k) {
+          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
           if (d >= 0) r[d] += corner_weight(ls, i, j, k) * c;
         }
   });
@@ -158,6 +163,7 @@ void Solver::pressure_jacobi_diagonal() {
   for (size_t p = 0; p < np; ++p) P.cell_order[P.cell_next[P.cell_of[p]]++] = uint32_t(p);
   const int64_t nq = int64_t(P.node_of.size());
   P.diag_inv.resize(nq);
+  constexpr int kHalf = 5, kWindow = 2 * kHalf + 1;  // velocity nodes within reach of a pressure node
 #pragma omp parallel for schedule(dynamic, 64)
   for (int64_t d = 0; d < nq; ++d) {
     if (P.pinned[d]) {
@@ -166,23 +172,27 @@ void Solver::pressure_jacobi_diagonal() {
     }
     const size_t node = P.node_of[d];
     const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
-    Real col[5][5][5][3] = {};
-    for (int ci = c[0] - 1; ci <= c[0]; ++ci)
-      for (int cj = c[1] - 1; cj <= c[1]; ++cj)
-        for (int ck = c[2] - 1; ck <= c[2]; ++ck) {
-          if (ci < 0 || cj < 0 || ck < 0) continue;
-          const size_t cell_index = node_index(ci, cj, ck);
+    std::vector<Real> col_store(kWindow * kWindow * kWindow * 3, Real(0));
+    const auto col = [&](int i, int j, int k) { return &col_store[3 * ((i * kWindow + j) * kWindow + k)]; };
+    const int corners = pressure_corners();
+    const int step = pressure_step();
+    for (int ci = 0; ci < corners; ++ci)  // the stencil bases of which the node is corner (ci, cj, ck)
+      for (int cj = 0; cj < corners; ++cj)
+        for (int ck = 0; ck < corners; ++ck) {
+          const int b[3] = {c[0] - step * ci, c[1] - step * cj, c[2] - step * ck};
+          if (b[0] < 0 || b[1] < 0 || b[2] < 0) continue;
+          const size_t cell_index = node_index(b[0], b[1], b[2]);
           for (uint32_t t = P.cell_start[cell_index]; t < P.cell_start[cell_index + 1]; ++t) {
             const uint32_t p = P.cell_order[t];
             const PressureStencil ls = pressure_stencil(p);
-            const Real N = corner_weight(ls, c[0] - ls.base[0], c[1] - ls.base[1], c[2] - ls.base[2]);
+            const Real N = corner_weight(ls, ci, cj, ck);
             if (N == 0) continue;
             const Real VN = w.vol[p] * N;
             const Stencil s = transfer_stencil(p);
             for (int i = 0; i < 3; ++i)
               for (int j = 0; j < 3; ++j)
                 for (int k = 0; k < 3; ++k) {
-                  Real* g = col[s.base[0] + i - c[0] + 2][s.base[1] + j - c[1] + 2][s.base[2] + k - c[2] + 2];
+                  Real* g = col(s.base[0] + i - c[0] + kHalf, s.base[1] + j - c[1] + kHalf, s.base[2] + k - c[2] + kHalf);
                   g[0] += VN * s.dw[0][i] * s.w[1][j] * s.w[2][k];
                   g[1] += VN * s.w[0][i] * s.dw[1][j] * s.w[2][k];
                   g[2] += VN * s.w[0][i] * s.w[1][j] * s.dw[2][k];
@@ -190,14 +200,14 @@ void Solver::pressure_jacobi_diagonal() {
           }
         }
     Real diag = 0;
-    for (int i = 0; i < 5; ++i)
-      for (int j = 0; j < 5; ++j)
-        for (int k = 0; k < 5; ++k) {
-          const int at[3] = {c[0] + i - 2, c[1] + j - 2, c[2] + k - 2};
+    for (int i = 0; i < kWindow; ++i)
+      for (int j = 0; j < kWindow; ++j)
+        for (int k = 0; k < kWindow; ++k) {
+          const int at[3] = {c[0] + i - kHalf, c[1] + j - kHalf, c[2] + k - kHalf};
           if (std::min({at[0], at[1], at[2]}) < 0 || at[0] >= n_[0] || at[1] >= n_[1] || at[2] >= n_[2]) continue;
           const int32_t v = w.dof_of[node_index(at[0], at[1], at[2])];
           if (v < 0) continue;
-          Real* g = col[i][j][k];
+          Real* g = col(i, j, k);
           project(w.fix[v], &w.normal[3 * v], g);
           diag += (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) / nodes_[w.node_of[v]].m;
         }
@@ -314,22 +324,14 @@ void Solver::pressure_finish(Real dt) {
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) {
-    const PressureStencil ls = pressure_stencil(p);
-    Real pp = 0;
-    for (int i = 0; i < 2; ++i)
-      for (int j = 0; j < 2; ++j)
-        for (int k = 0; k < 2; ++k) {
-          const int32_t d = P.dof_of[node_index(ls.base[0] + i, ls.base[1] + j, ls.base[2] + k)];
-          if (d >= 0) pp += corner_weight(ls, i, j, k) * P.q[d];
-        }
-    particles.pressure[p] = pp;
+    particles.pressure[p] = pressure_at(p, P.q);
     if (density_from_J) continue;
     const Stencil s = transfer_stencil(p);
     Real div = 0;
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
           if (d < 0) continue;
           div += w.x[3 * d] * s.dw[0][i] * s.w[1][j] * s.w[2][k] + w.x[3 * d + 1] * s.w[0][i] * s.dw[1][j] * s.w[2][k] +
                  w.x[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
@@ -372,14 +374,12 @@ void Solver::partitioned_initial_projection(StepReport& report) {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
           if (d < 0) continue;
           const Real wt = s.w[0][i] * s.w[1][j] * s.w[2][k];
           for (int a = 0; a < 3; ++a) particles.v[3 * p + a] += wt * dv[3 * d + a];
         }
-    const PressureStencil ls = pressure_stencil(p);
-    const int32_t c = P.dof_of[node_index(ls.base[0], ls.base[1], ls.base[2])];
-    particles.pressure[p] = c >= 0 ? P.q[c] : Real(0);
+    particles.pressure[p] = pressure_at(p, P.q);
   }
 }
 

@@ -16,6 +16,7 @@ WALL_CODES = {"sticky": _mpm.STICKY, "slip": _mpm.SLIP, "separate": _mpm.SEPARAT
 DENSITY_CODES = {"J": _mpm.DENSITY_FROM_J, "continuity": _mpm.DENSITY_CONTINUITY}
 IMPLICIT_SCHEMES = ("semi-implicit-be", "semi-implicit-gs4", "partitioned-gs4")
 PRECONDITIONER_CODES = {"jacobi": _mpm.PRECOND_JACOBI, "block-jacobi": _mpm.PRECOND_BLOCK_JACOBI}
+PRESSURE_SPACE_CODES = {"cell": _mpm.PRESSURE_CELL, "coarse-linear": _mpm.PRESSURE_COARSE_LINEAR}
 SURFACE_PRESSURE_CODES = {"tait": _mpm.SURFACE_PRESSURE_TAIT, "normal-stress": _mpm.SURFACE_PRESSURE_NORMAL_STRESS}
 
 
@@ -85,7 +86,8 @@ class Model:
     colliders: tuple = field(default_factory=tuple)  # rheompm.colliders.ColliderModel
     emitters: tuple = ()  # rheompm.emitter.EmitterModel
     fixed_dt: float = 0.0  # > 0: every step this long (solver.dt), else the adaptive rule
-    linear: dict = field(default_factory=lambda: dict(tol=1e-4, max_iter=500, preconditioner="block-jacobi"))
+    linear: dict = field(default_factory=lambda: dict(tol=1e-4, max_iter=500, preconditioner="block-jacobi",
+                                                      pressure_space="cell"))
 
     @property
     def implicit(self) -> bool:
@@ -131,7 +133,8 @@ class Model:
             return None
         return dict(tol=float(self.linear["tol"]), max_iter=int(self.linear["max_iter"]),
                     preconditioner=PRECONDITIONER_CODES[self.linear["preconditioner"]],
-                    partitioned=self.scheme == "partitioned-gs4")
+                    partitioned=self.scheme == "partitioned-gs4",
+                    pressure_space=PRESSURE_SPACE_CODES[self.linear.get("pressure_space", "cell")])
 
     def wall_boundaries(self) -> list[dict]:
         return list(self.boundaries)

@@ -89,7 +89,7 @@ def model_from_scene(scene) -> Model:
         gravity=as_vec3(scene.gravity), scheme=s.scheme, rho_inf=s.rho_inf, rho_inf_s=s.rho_inf_s,
         design=s.gs4_design, flip=s.flip, cfl=s.cfl, max_dt=s.max_dt or 0.0, density_mode=s.density,
         fixed_dt=s.dt or 0.0, linear=dict(tol=float(s.linear_tolerance), max_iter=int(s.linear_max_iterations),
-                                          preconditioner=s.linear_preconditioner),
+                                          preconditioner=s.linear_preconditioner, pressure_space=s.pressure_space),
         frame_dt=1.0 / scene.time.fps, end_time=scene.time.end, materials=materials, bodies=tuple(bodies),
         boundaries=tuple(boundaries),
         thermal=thermal_settings(scene.thermal or Thermal()) if thermal else None,

@@ -30,15 +30,35 @@ RHEOMPM_HD Stencil quadratic_stencil(const Real X[3], Real inv_dx) {
   return s;
 }
 
-// The pressure stencil of the partitioned scheme (cell-constant, P0): the cell holding X, named by its
-// base node, with weight 1; the layout (2 weights per axis) leaves room for higher-order pressures.
+// The pressure stencils of the partitioned scheme (docs/derivations.md, "Partitioned GS4").
 struct PressureStencil {
   int base[3];
+  int step;     // corner (i, j, k) is the node base + step (i, j, k)
+  int corners;  // per axis
   Real w[3][2];
 };
 
+// Trilinear weights on the grid of every second node (spacing 2 dx): continuous in the particle's
+// position, one order and one refinement below the quadratic B-spline velocity (docs/derivations.md).
+RHEOMPM_HD PressureStencil coarse_linear_stencil(const Real X[3]) {
+  PressureStencil s;
+  s.step = 2;
+  s.corners = 2;
+  for (int a = 0; a < 3; ++a) {
+    const int b = static_cast<int>(std::floor(Real(0.5) * X[a]));
+    const Real f = Real(0.5) * X[a] - b;
+    s.base[a] = 2 * b;
+    s.w[a][0] = 1 - f;
+    s.w[a][1] = f;
+  }
+  return s;
+}
+
+// Cell-constant (P0): the cell holding X, named by its base node, with weight 1.
 RHEOMPM_HD PressureStencil cell_stencil(const Real X[3]) {
   PressureStencil s;
+  s.step = 1;
+  s.corners = 1;
   for (int a = 0; a < 3; ++a) {
     s.base[a] = static_cast<int>(std::floor(X[a]));
     s.w[a][0] = 1;

@@ -101,11 +101,20 @@ class Solver(Section):
     # The explicit schemes' pressure of free-surface particles: the EOS (Tait), or the zero normal traction
     # n . (-p I + sigma_v) . n = 0 of sec. 5.4 (eq. 29 as derived in docs/derivations.md).
     free_surface_pressure: Literal["tait", "normal-stress"] = "tait"
+    # The partitioned scheme's pressure: one per grid cell, or trilinear on every second node (docs/derivations.md).
+    pressure_space: Literal["cell", "coarse-linear"] = "cell"
 
     @model_validator(mode="after")
     def _smoothing_needs_continuity(self) -> Solver:
         if self.smooth_pressure and self.density != "continuity":
             raise ValueError('smooth_pressure = true needs density = "continuity" (the default)')
+        return self
+
+    @model_validator(mode="after")
+    def _pressure_space_is_partitioned(self) -> Solver:
+        if self.pressure_space != "cell" and self.scheme != "partitioned-gs4":
+            raise ValueError(f'pressure_space = "{self.pressure_space}" is the partitioned scheme\'s; scheme '
+                             f'"{self.scheme}" has no pressure solve: remove the key or use scheme = "partitioned-gs4"')
         return self
 
     @model_validator(mode="after")
