@@ -4,10 +4,11 @@
 //
 //   viscous     the GS4 solve of implicit_step.cpp for the viscous and polymer stresses, without the
 //               Tait pressure: (c_m M + K_visc) w = ..., its nodal abar_v = g + f_visc(w) / m
-//   unknowns    one pressure q_c per grid cell holding particles, p_p = q of the particle's cell (P0;
-//               trilinear nodal pressures admit a divergence-free checkerboard velocity with the
-//               quadratic B-splines: docs/derivations.md); the free surface is the natural boundary
-//               of the weak form, where n . sigma . n = 0 (eq. 28) holds weakly
+//   unknowns    pressures q_j, p_p = sum_j N_j(x~_p) q_j: one per grid cell holding particles (P0,
+//               pressure_space = cell) or trilinear on every second node (coarse-linear); trilinear
+//               on every node admits a divergence-free checkerboard velocity with the quadratic
+//               B-splines (docs/derivations.md); the free surface is the natural boundary of the weak
+//               form, where n . sigma . n = 0 (eq. 28) holds weakly
 //   poisson     the end velocity v^{n+1} = u* + k P M^-1 A q (k = l5 dt / W1L6, u* the end velocity of
 //               abar_v, P the wall/collider projection, A q = sum_p V_p p_p grad w_ip the pressure
 //               force) is divergence free in the weak sense A^T v^{n+1} = 0:
@@ -49,7 +50,7 @@ bool Solver::enters_solid(size_t node, size_t nb) const {
   return false;
 }
 
-// ---- phase: pressure unknowns (one per cell holding particles) ---------------------------------
+// ---- phase: pressure unknowns (the nodes that some particle's pressure stencil reaches) ----------
 void Solver::pressure_unknowns() {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
@@ -115,7 +116,7 @@ void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Rea
   });
 }
 
-// r = A^T u: the particles' divergence of the nodal velocity, V-weighted onto the pressure cells.
+// r = A^T u: the particles' divergence of the nodal velocity, N V-weighted onto the pressure unknowns.
 void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r) {
   const PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
@@ -143,13 +144,14 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
 }
 
 // The exact diagonal L_jj = sum_i |P_i (A e_j)_i|^2 / m_i of the Poisson operator: per pressure node,
-// the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of its 8 cells, accumulated on
-// the 5^3 velocity nodes it reaches (about eight operator applications, once per step).
+// the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of the stencil cells that hold it
+// as a corner, accumulated on the velocity nodes it reaches (once per step; for the cell pressure the
+// cost of about one operator application, for coarse-linear of eight).
 void Solver::pressure_jacobi_diagonal() {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const size_t np = particles.size();
-  // Particles by the cell of their trilinear stencil (its base node): a serial counting sort.
+  // Particles by the base node of their pressure stencil: a serial counting sort.
   P.cell_start.assign(nodes_.size() + 1, 0);
   P.cell_order.resize(np);
   P.cell_of.resize(np);
@@ -164,7 +166,12 @@ void Solver::pressure_jacobi_diagonal() {
   const int64_t nq = int64_t(P.node_of.size());
   P.diag_inv.resize(nq);
   constexpr int kHalf = 5, kWindow = 2 * kHalf + 1;  // velocity nodes within reach of a pressure node
-#pragma omp parallel for schedule(dynamic, 64)
+  const int corners = pressure_corners();
+#pragma omp parallel
+  {
+  std::vector<Real> col_store(kWindow * kWindow * kWindow * 3);
+  const auto col = [&](int i, int j, int k) { return &col_store[3 * ((i * kWindow + j) * kWindow + k)]; };
+#pragma omp for schedule(dynamic, 64)
   for (int64_t d = 0; d < nq; ++d) {
     if (P.pinned[d]) {
       P.diag_inv[d] = 1;
@@ -172,9 +179,7 @@ void Solver::pressure_jacobi_diagonal() {
     }
     const size_t node = P.node_of[d];
     const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
-    std::vector<Real> col_store(kWindow * kWindow * kWindow * 3, Real(0));
-    const auto col = [&](int i, int j, int k) { return &col_store[3 * ((i * kWindow + j) * kWindow + k)]; };
-    const int corners = pressure_corners();
+    std::fill(col_store.begin(), col_store.end(), Real(0));
     const int step = pressure_step();
     for (int ci = 0; ci < corners; ++ci)  // the stencil bases of which the node is corner (ci, cj, ck)
       for (int cj = 0; cj < corners; ++cj)
@@ -212,6 +217,7 @@ void Solver::pressure_jacobi_diagonal() {
           diag += (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) / nodes_[w.node_of[v]].m;
         }
     P.diag_inv[d] = diag > 0 ? 1 / diag : Real(1);
+  }
   }
 }
 
