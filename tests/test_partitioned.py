@@ -187,3 +187,27 @@ def test_coarse_linear_pressure_is_hydrostatic():
     assert abs(x[:, 1].mean() - 0.25) < 1e-3
     with pytest.raises(InputError, match="pressure_space"):
         column(scheme="semi-implicit-gs4", extra_solver={"pressure_space": "coarse-linear"})
+
+
+@pytest.mark.parametrize("space", ["cell", "coarse-linear"])
+def test_moving_sticky_collider_carries_a_viscous_block(space):
+    """The semi-implicit schemes' collider test (tests/test_implicit.py): a block of mu = 500 Pa s on a moving
+    sticky plate rides along at steps far above the explicit viscous limit."""
+    plate = {"shape": "box", "center": [-0.2, 0.05, 0.0], "size": [0.3, 0.1, 0.3], "type": "sticky",
+             "keyframes": [{"t": 0.0}, {"t": 1.0, "center": [0.3, 0.05, 0.0]}]}
+    d = {"domain": {"size": [1.0, 0.4, 0.4], "origin": [-0.5, 0.0, -0.2], "cells": 20}, "gravity": [0, -9.81, 0],
+         "time": {"end": 1.0, "fps": 20}, "solver": {"scheme": "partitioned-gs4", "pressure_space": space},
+         "materials": [{"name": "w", "model": "newtonian", "mu": 500.0, "density": 1000.0, "sound_speed": 20.0}],
+         "bodies": [{"shape": "box", "material": "w", "center": [-0.2, 0.15, 0.0], "size": [0.1, 0.1, 0.1]}],
+         "colliders": [plate], "output": {"preview": False}}
+    sim = make_sim(d)
+    x0 = sim.particles["x"][:, 0].mean()
+    steps = sum(sim.advance_frame().substeps for _ in range(10))  # 0.5 s at 0.5 m/s
+    p = sim.particles
+    explicit_limit = 1000.0 * sim.model.dx**2 / (2 * 500.0)
+    print(space, steps, p["v"][:, 0].mean(), p["x"][:, 0].mean() - x0, p["density"].min(), p["density"].max())
+    assert 0.5 / steps > 10 * explicit_limit, steps
+    assert p["v"][:, 0].mean() == pytest.approx(0.5, rel=0.05)
+    assert p["x"][:, 0].mean() - x0 == pytest.approx(0.25, rel=0.1)
+    assert p["x"][:, 1].min() > 0.1 - 0.25 * sim.model.dx  # not into the plate
+    assert np.all(p["density"] == 1000.0)  # incompressible: the density is not integrated

@@ -242,7 +242,7 @@ class Solver {
   Real pressure_at(size_t p, const std::vector<Real>& q) const;  // p_p = sum N q
   bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);
   void partitioned_initial_projection(StepReport& report);
-  void pressure_finish(Real dt);
+  void pressure_finish();
   size_t corner_node(const Stencil& s, int i, int j, int k) const {
     return node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
   }

@@ -15,7 +15,7 @@
 //                   A^T P M^-1 P A q = -A^T u* / k              (eq. 26, discrete)
 //               SPD with a free surface; matrix free, CG with the (exact) Jacobi preconditioner
 //   finish      abar = abar_v + P A q / m on the nodes (boundaries, G2P and positions run unchanged);
-//               the particles' pressure p_p and density (continuity with the final algorithmic velocity)
+//               the particles' pressure p_p; the density stays (incompressible)
 #include <omp.h>
 
 #include <algorithm>
@@ -306,44 +306,25 @@ bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& re
   return true;
 }
 
-// ---- phase: the pressure force into abar; the particles' pressure and density -------------------
-void Solver::pressure_finish(Real dt) {
+// ---- phase: the pressure force into abar; the particles' pressure -------------------------------
+// The density is not integrated: the liquid is incompressible, and the continuity equation with the
+// particle divergence (which the solve holds at zero only in the weak, cell-summed sense) would drift
+// by tens of percent at free surfaces and walls, taking the quadrature volumes V = m / rho with it.
+void Solver::pressure_finish() {
   PressureWork& P = pressure_;
-  ImplicitWork& w = implicit_;
-  const Gs4Second& g = params.dynamics;
-  const Gs4First& gs = params.stress;
+  const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   pressure_apply_gradient(P.q, P.force);
-  // The algorithmic velocity moves with abar by W2L5 dt / W1L6: w + that times the pressure's P A q / m.
-  const Real c_w = g.W2L5 * dt / g.W1L6;
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     Node& n = nodes_[w.node_of[d]];
     Real* f = &P.force[3 * d];
     project(w.fix[d], &w.normal[3 * d], f);
-    for (int a = 0; a < 3; ++a) {
-      n.abar[a] += f[a] / n.m;
-      w.x[3 * d + a] += c_w * f[a] / n.m;
-    }
+    for (int a = 0; a < 3; ++a) n.abar[a] += f[a] / n.m;
   }
-  const bool density_from_J = params.density_mode == kDensityFromJ;
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
-  for (int64_t p = 0; p < np; ++p) {
-    particles.pressure[p] = pressure_at(p, P.q);
-    if (density_from_J) continue;
-    const Stencil s = transfer_stencil(p);
-    Real div = 0;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
-          if (d < 0) continue;
-          div += w.x[3 * d] * s.dw[0][i] * s.w[1][j] * s.w[2][k] + w.x[3 * d + 1] * s.w[0][i] * s.dw[1][j] * s.w[2][k] +
-                 w.x[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
-        }
-    continuity_update(gs, particles.density[p], particles.density_rate[p], div, dt);
-  }
+  for (int64_t p = 0; p < np; ++p) particles.pressure[p] = pressure_at(p, P.q);
 }
 
 // Part of initialize_rates: a pressure-consistent start. The initial velocity is projected (its
@@ -386,6 +367,7 @@ void Solver::partitioned_initial_projection(StepReport& report) {
           for (int a = 0; a < 3; ++a) particles.v[3 * p + a] += wt * dv[3 * d + a];
         }
     particles.pressure[p] = pressure_at(p, P.q);
+    particles.density_rate[p] = 0;  // incompressible (pressure_finish)
   }
 }
 
@@ -398,7 +380,7 @@ void Solver::partitioned_stress_and_force(Real dt, StepReport& report) {
   implicit_finish(dt, false);
   pressure_unknowns();
   if (!pressure_solve(dt, report)) return;
-  pressure_finish(dt);
+  pressure_finish();
 }
 
 }  // namespace rheompm
