@@ -77,7 +77,7 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = transfer_stencil(p);
     const Material& mat = materials_[particles.material[p]];
-    const Real T_pred = heat_ ? heat_predict(heat_coeffs, particles.T[p], particles.T_rate[p]) : Real(0);
+    const Real T_pred = predicted_temperature(p, heat_coeffs);
     const bool solid = heat_ && is_solid(mat.thermal, T_pred);
     const bool need_dF = density_from_J || solid;
     Mat3 Lpred = zero3(), dF = zero3();
@@ -93,14 +93,7 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
               if (need_dF) dF(r, c) += (c_x1 * n.v[r] + c_x2 * n.a[r]) * gw[c];
             }
         }
-    if (carries_q_) {  // as in stress_and_force: the explicit upper-convected part of q_NL
-      Real qp[3];
-      for (int a = 0; a < 3; ++a)
-        qp[a] = heat_predict(heat_coeffs, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
-      for (int r = 0; r < 3; ++r)
-        q_convect_[3 * p + r] =
-            mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
-    }
+    if (carries_q_) store_heat_flux_convection(p, mat, Lpred, heat_coeffs);
     // Density at the algorithmic state, linear in div w: rho~ = rho_a - beta div w, about the
     // prediction rho_e (within O(dt^2) of rho~, so V = m / rho_e and the EOS is expanded there).
     const Real div_pred = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);

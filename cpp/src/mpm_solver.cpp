@@ -627,7 +627,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     const Stencil s = transfer_stencil(p);
     const Material& mat = materials_[particles.material[p]];
     // The temperature at t_{n+W1} (eq. 30) decides the phase and the viscosity.
-    const Real T_pred = heat_ ? heat_predict(heat_coeffs, particles.T[p], particles.T_rate[p]) : Real(0);
+    const Real T_pred = predicted_temperature(p, heat_coeffs);
     const bool solid = heat_ && is_solid(mat.thermal, T_pred);
     // Velocity gradient at t_{n+W1} (of v~_i = v_i + W1L4 dt a_i) and, when the density comes from
     // J or the particle is solid, the gradient of the displacement to x~ (W1L1 dt v_i + W2L2 dt^2 a_i).
@@ -653,15 +653,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
           }
         }
       }
-    if (carries_q_) {
-      // The upper-convected part of tau (Dq/Dt - L q) + q = -k (1 - F_T) grad T, explicit: L~ q^p.
-      Real qp[3];
-      for (int a = 0; a < 3; ++a)
-        qp[a] = heat_predict(heat_coeffs, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
-      for (int r = 0; r < 3; ++r)
-        q_convect_[3 * p + r] =
-            mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
-    }
+    if (carries_q_) store_heat_flux_convection(p, mat, Lpred, heat_coeffs);
     Real rho_pred;
     if (!density_from_J) {
       const Real div_v = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);

@@ -217,6 +217,18 @@ class Solver {
     return quadratic_stencil(X, inv_dx_);
   }
   void p2g_heat_source();  // the particles' viscous power to the nodes' source (per unit volume)
+  // The predicted particle state shared by the stress phases of every scheme: T at t_{n+W1} (eq. 30;
+  // 0 without heat), and q_convect_ = L~ q^p, the explicit upper-convected part of
+  // tau (Dq/Dt - L q) + q = -k (1 - F_T) grad T (carries_q_ only).
+  Real predicted_temperature(size_t p, const HeatStepCoeffs& c) const {
+    return heat_ ? heat_predict(c, particles.T[p], particles.T_rate[p]) : Real(0);
+  }
+  void store_heat_flux_convection(size_t p, const Material& mat, const Mat3& Lpred, const HeatStepCoeffs& c) {
+    Real qp[3];
+    for (int a = 0; a < 3; ++a) qp[a] = heat_predict(c, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
+    for (int r = 0; r < 3; ++r)
+      q_convect_[3 * p + r] = mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
+  }
   // The semi-implicit schemes (implicit_step.cpp), in place of stress_and_force + grid_update:
   // linearized stresses per particle, the nodal unknowns, a PCG solve for the algorithmic velocity
   // and a second one with the consistent-mass defect, then abar on the nodes and the stress/density
