@@ -211,3 +211,13 @@ def test_moving_sticky_collider_carries_a_viscous_block(space):
     assert p["x"][:, 0].mean() - x0 == pytest.approx(0.25, rel=0.1)
     assert p["x"][:, 1].min() > 0.1 - 0.25 * sim.model.dx  # not into the plate
     assert np.all(p["density"] == 1000.0)  # incompressible: the density is not integrated
+
+
+def test_nonconverging_pressure_solve_is_a_clear_error():
+    """An inviscid column: its viscous system is the mass matrix (one iteration), the pressure solve needs
+    more than the one allowed. The start's projection (initialize_rates) already fails, naming the solve, its
+    residual and the setting to change; a failing step is undone and retried at half the step like the other
+    implicit schemes' (Solver::step, advance_frame)."""
+    from rheompm.errors import SimulationError
+    with pytest.raises(SimulationError, match="pressure Poisson solve did not converge.*linear_max_iterations"):
+        column(extra_solver={"linear_max_iterations": 1}, extra_material={"mu": 0.0})
