@@ -56,10 +56,11 @@ def test_resting_column_is_hydrostatic_and_keeps_its_volume():
 
 def test_explicit_column_at_the_same_sound_speed_compresses():
     """The contrast that makes the test above able to fail: the weakly compressible explicit scheme at
-    c0 = 10 m/s settles by rho g H / (rho c0^2) of its height, ~5 %."""
+    c0 = 10 m/s compresses by about g H / (2 c0^2) of its height (2.5 %, 6 mm of mean height) and rings."""
     sim = column(scheme="explicit-gs4")
     y0 = sim.particles["x"][:, 1].mean()
-    sim.run_for(0.3) if hasattr(sim, "run_for") else [sim.step(sim.stable_dt()) for _ in range(200)]
+    for _ in range(200):
+        sim.step(sim.stable_dt())
     assert y0 - sim.particles["x"][:, 1].mean() > 2e-3
 
 
