@@ -119,6 +119,8 @@ struct SolverParams {
   Real linear_tol = Real(1e-4);
   int linear_max_iter = 500;
   int linear_preconditioner = kPrecondBlockJacobi;
+  int pressure_space = kPressureCell;  // partitioned scheme
+  int free_surface_pressure = kSurfacePressureTait;  // explicit scheme: surface particles' pressure
 };
 
 // What one step measured; failure fields are set when ok == false.
@@ -132,8 +134,11 @@ struct StepReport {
   int64_t clamped = 0;
   int heat_iterations = 0;  // PCG iterations of the heat solve (thermal scenes)
   int64_t pushed = 0;       // particles moved out of a collider by the collide phase
-  int linear_iterations = 0;  // CG iterations of the semi-implicit velocity solves (both)
-  Real linear_residual = 0;   // final residual relative to the first solve's initial one
+  int linear_iterations = 0;  // CG iterations of the semi-implicit velocity solves (both; partitioned:
+                              // and of the pressure Poisson solve)
+  Real linear_residual = 0;   // final residual relative to the first solve's initial one (partitioned:
+                              // the larger of it and the Poisson solve's)
+  int pressure_iterations = 0;  // partitioned: CG iterations of the pressure Poisson solve
 };
 
 class Solver {
@@ -186,6 +191,9 @@ class Solver {
   void p2g();
   void normalize_grid(Real dt);
   void stress_and_force(Real dt, StepReport& report);
+  void mark_free_surface_nodes();                            // free_surface_pressure = normal-stress
+  bool surface_normal(const Stencil& s, Real normal[3]) const;  // on the surface? and its normal
+  std::vector<uint8_t> surface_node_;
   void grid_update(Real dt);
   void mark_collider_nodes();
   void apply_boundaries(Real dt);
@@ -209,17 +217,65 @@ class Solver {
     return quadratic_stencil(X, inv_dx_);
   }
   void p2g_heat_source();  // the particles' viscous power to the nodes' source (per unit volume)
+  // The predicted particle state shared by the stress phases of every scheme: T at t_{n+W1} (eq. 30;
+  // 0 without heat), and q_convect_ = L~ q^p, the explicit upper-convected part of
+  // tau (Dq/Dt - L q) + q = -k (1 - F_T) grad T (carries_q_ only).
+  Real predicted_temperature(size_t p, const HeatStepCoeffs& c) const {
+    return heat_ ? heat_predict(c, particles.T[p], particles.T_rate[p]) : Real(0);
+  }
+  void store_heat_flux_convection(size_t p, const Material& mat, const Mat3& Lpred, const HeatStepCoeffs& c) {
+    Real qp[3];
+    for (int a = 0; a < 3; ++a) qp[a] = heat_predict(c, particles.q_nl[3 * p + a], particles.q_nl_rate[3 * p + a]);
+    for (int r = 0; r < 3; ++r)
+      q_convect_[3 * p + r] = mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
+  }
   // The semi-implicit schemes (implicit_step.cpp), in place of stress_and_force + grid_update:
   // linearized stresses per particle, the nodal unknowns, a PCG solve for the algorithmic velocity
   // and a second one with the consistent-mass defect, then abar on the nodes and the stress/density
   // updates on the particles.
   void implicit_stress_and_force(Real dt, StepReport& report);
-  bool implicit_coefficients(Real dt, StepReport& report);
+  // with_pressure = false leaves the Tait pressure out (the partitioned scheme's viscous solve).
+  bool implicit_coefficients(Real dt, bool with_pressure, StepReport& report);
   void implicit_unknowns(Real dt);
+  bool implicit_velocity_solve(Real dt, StepReport& report);  // both PCG solves for w
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
-  void implicit_finish(Real dt);
+  void implicit_finish(Real dt, bool update_density);
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
   ImplicitWork implicit_;
+  // The partitioned GS4 scheme (partitioned_step.cpp), in place of stress_and_force + grid_update:
+  // the viscous/polymer GS4 solve above without the pressure, then a pressure Poisson solve that
+  // makes the end velocity divergence free (one pressure per cell; the free surface natural).
+  void partitioned_stress_and_force(Real dt, StepReport& report);
+  void pressure_unknowns();
+  void pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f);    // f = A q
+  void pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r);  // r = A^T u
+  void pressure_jacobi_diagonal();
+  bool pressure_solve(Real dt, StepReport& report);
+  Real pressure_at(size_t p, const std::vector<Real>& q) const;  // p_p = sum N q
+  bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);
+  void partitioned_initial_projection(StepReport& report);
+  void pressure_finish();
+  size_t corner_node(const Stencil& s, int i, int j, int k) const {
+    return node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+  }
+  size_t corner_node(const PressureStencil& s, int i, int j, int k) const {
+    return node_index(s.base[0] + s.step * i, s.base[1] + s.step * j, s.base[2] + s.step * k);
+  }
+  PressureStencil pressure_stencil(size_t p) const {
+    Real X[3];
+    for (int a = 0; a < 3; ++a) X[a] = (x_pred_[3 * p + a] - grid_origin_[a]) * inv_dx_;
+    return params.pressure_space == kPressureCell ? cell_stencil(X) : coarse_linear_stencil(X);
+  }
+  int pressure_step() const { return params.pressure_space == kPressureCell ? 1 : 2; }
+  int pressure_corners() const { return params.pressure_space == kPressureCell ? 1 : 2; }
+  // Free-surface nodes: occupied (occupied(node)) with a face neighbour that is neither occupied nor
+  // a step into a wall or collider. Shared by the partitioned pressure and the explicit eq. (29) option.
+  template <class Occupied>
+  bool on_free_surface(size_t node, Occupied&& occupied, int step = 1) const;  // step: the neighbours' distance
+  // Does the step from node to its neighbour nb enter a solid: a wall's half-space (towards the wall;
+  // a step along a wall plane does not) or a collider?
+  bool enters_solid(size_t node, size_t nb) const;
+  PressureWork pressure_;
 
   template <class Body>
   void for_each_block_colored(Body&& body);
@@ -327,6 +383,19 @@ inline void Solver::for_each_block_colored(Body&& body) {
       for (uint32_t q = block_start_[b]; q < block_start_[b + 1]; ++q) body(order_[q]);
     }
   }
+}
+
+template <class Occupied>
+inline bool Solver::on_free_surface(size_t node, Occupied&& occupied, int step) const {
+  const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+  const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
+  for (int a = 0; a < 3; ++a)
+    for (int side = -1; side <= 1; side += 2) {
+      if (c[a] + side * step < 0 || c[a] + side * step >= n_[a]) continue;  // the padding: beyond every wall
+      const size_t nb = size_t(int64_t(node) + side * step * stride[a]);
+      if (!occupied(nb) && !enters_solid(node, nb)) return true;
+    }
+  return false;
 }
 
 }  // namespace rheompm

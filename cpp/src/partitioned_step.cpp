@@ -1,0 +1,386 @@
+// The partitioned GS4 MPM scheme (paper sec. 5.3, eqs. 22-26, and the free surface of sec. 5.4;
+// derivation and deviations in docs/derivations.md, "Partitioned GS4"). It replaces the
+// explicit stress and grid-update phases, like the semi-implicit schemes, with two solves:
+//
+//   viscous     the GS4 solve of implicit_step.cpp for the viscous and polymer stresses, without the
+//               Tait pressure: (c_m M + K_visc) w = ..., its nodal abar_v = g + f_visc(w) / m
+//   unknowns    pressures q_j, p_p = sum_j N_j(x~_p) q_j: one per grid cell holding particles (P0,
+//               pressure_space = cell) or trilinear on every second node (coarse-linear); trilinear
+//               on every node admits a divergence-free checkerboard velocity with the quadratic
+//               B-splines (docs/derivations.md); the free surface is the natural boundary of the weak
+//               form, where n . sigma . n = 0 (eq. 28) holds weakly
+//   poisson     the end velocity v^{n+1} = u* + k P M^-1 A q (k = l5 dt / W1L6, u* the end velocity of
+//               abar_v, P the wall/collider projection, A q = sum_p V_p p_p grad w_ip the pressure
+//               force) is divergence free in the weak sense A^T v^{n+1} = 0:
+//                   A^T P M^-1 P A q = -A^T u* / k              (eq. 26, discrete)
+//               SPD with a free surface; matrix free, CG with the (exact) Jacobi preconditioner
+//   finish      abar = abar_v + P A q / m on the nodes (boundaries, G2P and positions run unchanged);
+//               the particles' pressure p_p; the density stays (incompressible)
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "mpm_solver.hpp"
+#include "rheompm/bspline.hpp"
+#include "rheompm/eos.hpp"
+
+namespace rheompm {
+
+namespace {
+// The weight of corner (i, j, k) of a pressure stencil.
+inline Real corner_weight(const PressureStencil& s, int i, int j, int k) { return s.w[0][i] * s.w[1][j] * s.w[2][k]; }
+}  // namespace
+
+bool Solver::enters_solid(size_t node, size_t nb) const {
+  const Real xi[3] = {node_position(nb, 0), node_position(nb, 1), node_position(nb, 2)};
+  const Real x0[3] = {node_position(node, 0), node_position(node, 1), node_position(node, 2)};
+  for (const Boundary& b : boundaries_) {
+    const Real d = (xi[0] - b.point[0]) * b.normal[0] + (xi[1] - b.point[1]) * b.normal[1] + (xi[2] - b.point[2]) * b.normal[2];
+    const Real d0 = (x0[0] - b.point[0]) * b.normal[0] + (x0[1] - b.point[1]) * b.normal[1] + (x0[2] - b.point[2]) * b.normal[2];
+    if (d <= Real(1e-9) * grid_.dx && d < d0 - Real(1e-9) * grid_.dx) return true;
+  }
+  for (const Collider& col : colliders_) {
+    const Real r2 = (xi[0] - col.t[0]) * (xi[0] - col.t[0]) + (xi[1] - col.t[1]) * (xi[1] - col.t[1]) +
+                    (xi[2] - col.t[2]) * (xi[2] - col.t[2]);
+    if (r2 > (col.bound_radius + grid_.dx) * (col.bound_radius + grid_.dx)) continue;
+    if (col.sdf(xi, 0) <= 0) return true;
+  }
+  return false;
+}
+
+// ---- phase: pressure unknowns (the nodes that some particle's pressure stencil reaches) ----------
+void Solver::pressure_unknowns() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  if (P.dof_of.size() != nodes_.size()) P.dof_of.assign(nodes_.size(), -1);
+  for (const uint32_t i : P.node_of) P.dof_of[i] = -1;
+  P.node_of.clear();
+  constexpr int32_t kReached = -2;
+  for_each_block_colored([&](uint32_t p) {
+    const PressureStencil s = pressure_stencil(p);
+    for (int i = 0; i < s.corners; ++i)
+      for (int j = 0; j < s.corners; ++j)
+        for (int k = 0; k < s.corners; ++k)
+          if (corner_weight(s, i, j, k) > 0) P.dof_of[corner_node(s, i, j, k)] = kReached;
+  });
+  // A node within a cell of a particle has mass, so the velocity unknowns' order (serial, by block)
+  // numbers the pressure unknowns too: the same for any thread count.
+  for (const uint32_t i : w.node_of)
+    if (P.dof_of[i] == kReached) {
+      P.dof_of[i] = int32_t(P.node_of.size());
+      P.node_of.push_back(i);
+    }
+  const int64_t nq = int64_t(P.node_of.size());
+  // The free surface is the weak form's natural boundary: no boundary term, so the whole traction
+  // sigma . n, and with it eq. (28) n . sigma . n = 0, vanishes there in the weak sense (docs/derivations.md).
+  P.pinned.assign(nq, 0);
+  int64_t surfaces = 0;
+#pragma omp parallel for schedule(static) reduction(+ : surfaces)
+  for (int64_t d = 0; d < nq; ++d) surfaces += on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; }, pressure_step());
+  if (surfaces == 0 && nq > 0) P.pinned[0] = 1;
+}
+
+Real Solver::pressure_at(size_t p, const std::vector<Real>& q) const {
+  const PressureStencil ls = pressure_stencil(p);
+  Real pp = 0;
+  for (int i = 0; i < ls.corners; ++i)
+    for (int j = 0; j < ls.corners; ++j)
+      for (int k = 0; k < ls.corners; ++k) {
+        const int32_t d = pressure_.dof_of[corner_node(ls, i, j, k)];
+        if (d >= 0) pp += corner_weight(ls, i, j, k) * q[d];
+      }
+  return pp;
+}
+
+// f = A q: the pressure force sum_p V_p p_p grad w_ip on the velocity unknowns, p_p = sum_j N_j q_j.
+void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f) {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  std::fill(f.begin(), f.end(), Real(0));
+  for_each_block_colored([&](uint32_t p) {
+    const Real pp = pressure_at(p, q);
+    if (pp == 0) return;
+    const Real c = w.vol[p] * pp;
+    const Stencil s = transfer_stencil(p);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
+          if (d < 0) continue;
+          f[3 * d] += c * s.dw[0][i] * s.w[1][j] * s.w[2][k];
+          f[3 * d + 1] += c * s.w[0][i] * s.dw[1][j] * s.w[2][k];
+          f[3 * d + 2] += c * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+        }
+  });
+}
+
+// r = A^T u: the particles' divergence of the nodal velocity, N V-weighted onto the pressure unknowns.
+void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r) {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  std::fill(r.begin(), r.end(), Real(0));
+  for_each_block_colored([&](uint32_t p) {
+    const Stencil s = transfer_stencil(p);
+    Real div = 0;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
+          if (d < 0) continue;
+          div += u[3 * d] * s.dw[0][i] * s.w[1][j] * s.w[2][k] + u[3 * d + 1] * s.w[0][i] * s.dw[1][j] * s.w[2][k] +
+                 u[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+        }
+    const Real c = w.vol[p] * div;
+    const PressureStencil ls = pressure_stencil(p);
+    for (int i = 0; i < ls.corners; ++i)
+      for (int j = 0; j < ls.corners; ++j)
+        for (int k = 0; k < ls.corners; ++k) {
+          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
+          if (d >= 0) r[d] += corner_weight(ls, i, j, k) * c;
+        }
+  });
+}
+
+// The exact diagonal L_jj = sum_i |P_i (A e_j)_i|^2 / m_i of the Poisson operator: per pressure node,
+// the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of the stencil cells that hold it
+// as a corner, accumulated on the velocity nodes it reaches (once per step; for the cell pressure the
+// cost of about one operator application, for coarse-linear of eight).
+void Solver::pressure_jacobi_diagonal() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const size_t np = particles.size();
+  // Particles by the base node of their pressure stencil: a serial counting sort.
+  P.cell_start.assign(nodes_.size() + 1, 0);
+  P.cell_order.resize(np);
+  P.cell_of.resize(np);
+  for (size_t p = 0; p < np; ++p) {
+    const PressureStencil s = pressure_stencil(p);
+    P.cell_of[p] = uint32_t(node_index(s.base[0], s.base[1], s.base[2]));
+    ++P.cell_start[P.cell_of[p] + 1];
+  }
+  for (size_t c = 0; c < nodes_.size(); ++c) P.cell_start[c + 1] += P.cell_start[c];
+  P.cell_next.assign(P.cell_start.begin(), P.cell_start.end() - 1);
+  for (size_t p = 0; p < np; ++p) P.cell_order[P.cell_next[P.cell_of[p]]++] = uint32_t(p);
+  const int64_t nq = int64_t(P.node_of.size());
+  P.diag_inv.resize(nq);
+  constexpr int kHalf = 5, kWindow = 2 * kHalf + 1;  // velocity nodes within reach of a pressure node
+  const int corners = pressure_corners();
+#pragma omp parallel
+  {
+  std::vector<Real> col_store(kWindow * kWindow * kWindow * 3);
+  const auto col = [&](int i, int j, int k) { return &col_store[3 * ((i * kWindow + j) * kWindow + k)]; };
+#pragma omp for schedule(dynamic, 64)
+  for (int64_t d = 0; d < nq; ++d) {
+    if (P.pinned[d]) {
+      P.diag_inv[d] = 1;
+      continue;
+    }
+    const size_t node = P.node_of[d];
+    const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+    std::fill(col_store.begin(), col_store.end(), Real(0));
+    const int step = pressure_step();
+    for (int ci = 0; ci < corners; ++ci)  // the stencil bases of which the node is corner (ci, cj, ck)
+      for (int cj = 0; cj < corners; ++cj)
+        for (int ck = 0; ck < corners; ++ck) {
+          const int b[3] = {c[0] - step * ci, c[1] - step * cj, c[2] - step * ck};
+          if (b[0] < 0 || b[1] < 0 || b[2] < 0) continue;
+          const size_t cell_index = node_index(b[0], b[1], b[2]);
+          for (uint32_t t = P.cell_start[cell_index]; t < P.cell_start[cell_index + 1]; ++t) {
+            const uint32_t p = P.cell_order[t];
+            const PressureStencil ls = pressure_stencil(p);
+            const Real N = corner_weight(ls, ci, cj, ck);
+            if (N == 0) continue;
+            const Real VN = w.vol[p] * N;
+            const Stencil s = transfer_stencil(p);
+            for (int i = 0; i < 3; ++i)
+              for (int j = 0; j < 3; ++j)
+                for (int k = 0; k < 3; ++k) {
+                  Real* g = col(s.base[0] + i - c[0] + kHalf, s.base[1] + j - c[1] + kHalf, s.base[2] + k - c[2] + kHalf);
+                  g[0] += VN * s.dw[0][i] * s.w[1][j] * s.w[2][k];
+                  g[1] += VN * s.w[0][i] * s.dw[1][j] * s.w[2][k];
+                  g[2] += VN * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+                }
+          }
+        }
+    Real diag = 0;
+    for (int i = 0; i < kWindow; ++i)
+      for (int j = 0; j < kWindow; ++j)
+        for (int k = 0; k < kWindow; ++k) {
+          const int at[3] = {c[0] + i - kHalf, c[1] + j - kHalf, c[2] + k - kHalf};
+          if (std::min({at[0], at[1], at[2]}) < 0 || at[0] >= n_[0] || at[1] >= n_[1] || at[2] >= n_[2]) continue;
+          const int32_t v = w.dof_of[node_index(at[0], at[1], at[2])];
+          if (v < 0) continue;
+          Real* g = col(i, j, k);
+          project(w.fix[v], &w.normal[3 * v], g);
+          diag += (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) / nodes_[w.node_of[v]].m;
+        }
+    P.diag_inv[d] = diag > 0 ? 1 / diag : Real(1);
+  }
+  }
+}
+
+// ---- phase: the pressure Poisson solve (false, with report filled, when it does not converge) ---
+bool Solver::pressure_solve(Real dt, StepReport& report) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
+  const Real k = g.l5 * dt / g.W1L6;  // v^{n+1} per unit abar
+  const Real ratio = g.l5 / g.W2L5;   // v^{n+1} per unit w beyond v~ (implicit_unknowns' w prescriptions)
+  // u*: the end velocity of abar_v; its prescribed components are the walls' and colliders' velocities.
+  P.ubar.resize(3 * nd);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Node& n = nodes_[w.node_of[d]];
+    Real* u = &P.ubar[3 * d];
+    Real t[3];
+    for (int a = 0; a < 3; ++a) {
+      const Real v_end = n.v[a] + g.l4 * dt * n.a[a];
+      u[a] = v_end + k * (n.abar[a] - n.a[a]);
+      t[a] = u[a] - (v_end + ratio * (w.wfix[3 * d + a] - n.v[a] - g.W1L4 * dt * n.a[a]));
+    }
+    if (!w.fix[d]) continue;
+    Real free_part[3] = {t[0], t[1], t[2]};
+    project(w.fix[d], &w.normal[3 * d], free_part);
+    for (int a = 0; a < 3; ++a) u[a] -= t[a] - free_part[a];
+  }
+  return pressure_project(P.ubar, k, report);
+}
+
+// Solves A^T P M^-1 P A q = -A^T u / k for pressure.q: the nodal velocity u + k P M^-1 A q is then
+// divergence free in the weak sense. False (report filled) when CG does not converge.
+bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& report) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
+  P.force.resize(3 * nd);
+  P.rhs.resize(nq);
+  P.tmp.resize(nq);
+  pressure_apply_divergence(u, P.rhs);
+  // L x = A^T P M^-1 P A x; an identity row for a pinned unknown.
+  const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.tmp[d] = P.pinned[d] ? Real(0) : x[d];
+    pressure_apply_gradient(P.tmp, P.force);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nd; ++d) {
+      Real* f = &P.force[3 * d];
+      project(w.fix[d], &w.normal[3 * d], f);
+      const Real inv_m = 1 / nodes_[w.node_of[d]].m;
+      for (int a = 0; a < 3; ++a) f[a] *= inv_m;
+    }
+    pressure_apply_divergence(P.force, y);
+  };
+  const auto constrained_apply = [&](const std::vector<Real>& x, std::vector<Real>& y) {
+    apply_L(x, y);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d)
+      if (P.pinned[d]) y[d] = x[d];
+  };
+  // b = -A^T u / k; the pinned unknown (a container without free surface) keeps q = 0.
+  P.q.assign(nq, 0);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = P.pinned[d] ? Real(0) : -P.rhs[d] / k;
+  pressure_jacobi_diagonal();
+  const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) z[d] = P.diag_inv[d] * r[d];
+  };
+  const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
+  const KrylovInfo info = pcg(constrained_apply, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
+                              Real(1e-13) * bnorm, P.krylov);
+  report.pressure_iterations = info.iterations;
+  report.linear_iterations += info.iterations;
+  report.linear_residual = std::max(report.linear_residual, info.residual);
+  bool finite = true;
+  for (int64_t d = 0; d < nq && finite; ++d) finite = std::isfinite(P.q[d]);
+  if (!info.converged || !finite) {
+    report.ok = false;
+    report.quantity = "p (the pressure Poisson solve did not converge: " + std::to_string(info.iterations) +
+                      " iterations, relative residual " + std::to_string(info.residual) +
+                      "; raise solver.linear_max_iterations or lower the step)";
+    return false;
+  }
+  return true;
+}
+
+// ---- phase: the pressure force into abar; the particles' pressure -------------------------------
+// The density is not integrated: the liquid is incompressible, and the continuity equation with the
+// particle divergence (which the solve holds at zero only in the weak, cell-summed sense) would drift
+// by tens of percent at free surfaces and walls, taking the quadrature volumes V = m / rho with it.
+void Solver::pressure_finish() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  pressure_apply_gradient(P.q, P.force);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    Node& n = nodes_[w.node_of[d]];
+    Real* f = &P.force[3 * d];
+    project(w.fix[d], &w.normal[3 * d], f);
+    for (int a = 0; a < 3; ++a) n.abar[a] += f[a] / n.m;
+  }
+  const int64_t np = int64_t(particles.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < np; ++p) particles.pressure[p] = pressure_at(p, P.q);
+}
+
+// Part of initialize_rates: a pressure-consistent start. The initial velocity is projected (its
+// divergence, which the first step would otherwise remove in one dt-dependent impulse, removed at t = 0:
+// a particle takes the G2P of its node's correction), and the rest state's acceleration abar = f/m + g
+// gets the pressure that keeps it divergence free (eq. 26 at dt -> 0), so that a_0 holds the pressure's part.
+void Solver::partitioned_initial_projection(StepReport& report) {
+  if (!implicit_coefficients(0, false, report)) return;
+  implicit_unknowns(1);  // only the numbering and the constraints are used, which do not depend on dt
+  pressure_unknowns();
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  std::vector<Real> u(3 * nd), dv(3 * nd);
+  for (int pass = 0; pass < 2; ++pass) {  // 0: the velocity, 1: the acceleration
+    for (int64_t d = 0; d < nd; ++d)
+      for (int a = 0; a < 3; ++a) u[3 * d + a] = pass == 0 ? nodes_[w.node_of[d]].v[a] : nodes_[w.node_of[d]].abar[a];
+    if (!pressure_project(u, 1, report)) return;
+    pressure_apply_gradient(P.q, P.force);
+    for (int64_t d = 0; d < nd; ++d) {
+      Node& n = nodes_[w.node_of[d]];
+      Real* f = &P.force[3 * d];
+      project(w.fix[d], &w.normal[3 * d], f);
+      for (int a = 0; a < 3; ++a) {
+        if (pass == 0) dv[3 * d + a] = f[a] / n.m;
+        else n.abar[a] += f[a] / n.m;
+      }
+    }
+  }
+  const int64_t np = int64_t(particles.size());
+#pragma omp parallel for schedule(static)
+  for (int64_t p = 0; p < np; ++p) {
+    const Stencil s = transfer_stencil(p);
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
+          if (d < 0) continue;
+          const Real wt = s.w[0][i] * s.w[1][j] * s.w[2][k];
+          for (int a = 0; a < 3; ++a) particles.v[3 * p + a] += wt * dv[3 * d + a];
+        }
+    particles.pressure[p] = pressure_at(p, P.q);
+    particles.density_rate[p] = 0;  // incompressible (pressure_finish)
+  }
+}
+
+void Solver::partitioned_stress_and_force(Real dt, StepReport& report) {
+  static const size_t stress_phase =
+      size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
+  ScopedSeconds timer(phase_seconds_[stress_phase]);
+  if (!implicit_coefficients(dt, false, report)) return;
+  if (!implicit_velocity_solve(dt, report)) return;
+  implicit_finish(dt, false);
+  pressure_unknowns();
+  if (!pressure_solve(dt, report)) return;
+  pressure_finish();
+}
+
+}  // namespace rheompm

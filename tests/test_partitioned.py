@@ -1,0 +1,224 @@
+"""The partitioned GS4 scheme (solver.scheme = "partitioned-gs4"; docs/derivations.md, "Partitioned GS4"):
+a resting column holds its hydrostatic pressure and its volume, a viscous shear mode decays at rho_inf = 1 by
+the Crank-Nicolson factor per step, and every viscosity model runs; the explicit schemes' free-surface pressure
+option (eq. 29) is validated."""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from rheompm.errors import InputError
+from rheompm.scene import scene_from_dict
+from rheompm.simulation import Simulation
+from rheompm.studies.time_order import convergence
+
+RHO, G = 1000.0, 9.81
+
+
+def make_sim(d: dict) -> Simulation:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Simulation.from_scene(scene_from_dict(d))
+
+
+def column(scheme="partitioned-gs4", cells=16, model="newtonian", extra_solver=None, extra_material=None):
+    """A column 0.5 m of liquid resting in a 1 m box (slip walls), one cell thick."""
+    dx = 1.0 / cells
+    mat = {"name": "l", "model": model, "mu": 1.0, "density": RHO, "sound_speed": 10.0, **(extra_material or {})}
+    d = {"domain": {"size": [1.0, 1.0, dx], "dx": dx}, "gravity": [0.0, -G, 0.0], "time": {"end": 1.0, "fps": 10.0},
+         "solver": {"scheme": scheme, **(extra_solver or {})}, "materials": [mat],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.5, 0.25, dx / 2], "size": [1.0, 0.5, dx],
+                     "particles_per_cell": 8}],
+         "boundaries": {n: {"type": "slip"} for n in ("x_min", "x_max", "y_min", "z_min", "z_max")},
+         "output": {"preview": False}}
+    return make_sim(d)
+
+
+def test_resting_column_is_hydrostatic_and_keeps_its_volume():
+    sim = column()
+    y0 = sim.particles["x"][:, 1].copy()
+    reports = [sim.step(0.01) for _ in range(5)]
+    x, v, p = sim.particles["x"], sim.particles["v"], sim.particles["pressure"]
+    depth = 0.5 - x[:, 1]
+    slope, _ = np.polyfit(depth, p, 1)
+    print("slope", slope / (RHO * G), "max |v|", np.abs(v).max(), [r["pressure_iterations"] for r in reports])
+    assert abs(slope / (RHO * G) - 1) < 0.15  # measured 1.10: the floor cell carries more (docs)
+    # Free fall would reach g t = 0.49 m/s; what moves is spurious surface motion (docs/derivations.md).
+    print("mean |vy|", np.abs(v[:, 1]).mean(), "drift", x[:, 1].mean() - y0.mean())
+    assert np.abs(v[:, 1]).mean() < 0.05 * G * 0.05
+    assert abs(x[:, 1].mean() - y0.mean()) < 1e-3  # no settling: the volume is held
+    assert all(r["pressure_iterations"] > 0 for r in reports)
+
+
+def test_explicit_column_at_the_same_sound_speed_compresses():
+    """The contrast that makes the test above able to fail: the weakly compressible explicit scheme at
+    c0 = 10 m/s compresses by about g H / (2 c0^2) of its height (2.5 %, 6 mm of mean height) and rings."""
+    sim = column(scheme="explicit-gs4")
+    y0 = sim.particles["x"][:, 1].mean()
+    for _ in range(200):
+        sim.step(sim.stable_dt())
+    assert y0 - sim.particles["x"][:, 1].mean() > 2e-3
+
+
+@pytest.mark.parametrize("model,extra", [("oldroyd-b", {"fv": 0.5, "lambda_b": 0.02}), ("ucm", {"lambda_b": 0.02}),
+                                         ("xpp", {"fv": 0.5, "lambda_b": 0.02, "lambda_0s": 0.01, "alpha": 0.1, "q": 2})])
+def test_every_viscoelastic_model_rests_hydrostatically(model, extra):
+    sim = column(model=model, extra_material=extra)
+    for _ in range(3):
+        sim.step(0.01)
+    p, x, v = sim.particles["pressure"], sim.particles["x"], sim.particles["v"]
+    slope, _ = np.polyfit(0.5 - x[:, 1], p, 1)
+    assert np.all(np.isfinite(p)) and abs(slope / (RHO * G) - 1) < 0.15, slope
+    assert np.abs(v[:, 1]).mean() < 0.05 * G * 0.03
+
+
+def test_free_surface_pressure_option_is_for_the_explicit_schemes():
+    with pytest.raises(InputError, match="free_surface_pressure"):
+        column(extra_solver={"free_surface_pressure": "normal-stress"})
+    with pytest.raises(InputError, match="free_surface_pressure"):
+        column(scheme="explicit-gs4", extra_solver={"free_surface_pressure": "bernoulli"})
+
+
+def test_normal_stress_surface_pressure_zeroes_the_resting_surface_layer():
+    """At rest sigma_v = 0, so eq. (29) gives p = 0 on the surface particles, whatever their density."""
+    runs = {}
+    for option in ("tait", "normal-stress"):
+        sim = column(scheme="explicit-gs4", extra_solver={"free_surface_pressure": option})
+        for _ in range(20):
+            sim.step(sim.stable_dt())
+        x, p = sim.particles["x"], sim.particles["pressure"]
+        runs[option] = p[x[:, 1] > x[:, 1].max() - 0.25 / 16]
+    assert np.abs(runs["normal-stress"]).max() < 0.05 * np.abs(runs["tait"]).max() + 1.0
+    assert np.abs(runs["tait"]).max() > 10.0  # the EOS's noise the option removes
+
+
+def shear_slab(rho_inf: float, cells: int, dt: float) -> Simulation:
+    """A slab 1 m thick on a sticky floor, free on top, 3 m long with free ends, one cell thick between slip
+    walls, mu / rho = 1 m^2/s, in the shear mode u_x = U sin(pi y / 2H), which decays at lam = nu (pi/2H)^2."""
+    H, L, mu = 1.0, 3.0, 1000.0
+    dx = H / cells
+    d = {"domain": {"size": [L + 8 * dx, H + 4 * dx, dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0],
+         "time": {"end": 100.0, "fps": 1.0},
+         "solver": {"scheme": "partitioned-gs4", "dt": dt, "flip": 1.0, "rho_inf": rho_inf, "rho_inf_s": rho_inf,
+                    "linear_tolerance": 1e-9},
+         "materials": [{"name": "l", "model": "newtonian", "mu": mu, "density": RHO, "sound_speed": 1.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [4 * dx + L / 2, H / 2, dx / 2], "size": [L, H, dx],
+                     "particles_per_cell": 8}],
+         "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    sim.particles["v"][:, 0] = 1e-3 * np.sin(math.pi * sim.particles["x"][:, 1] / (2 * H))
+    sim.solver.initialize_rates()
+    return sim
+
+
+def mode_ratio(rho_inf: float, lam_dt: float, steps: int = 2, cells: int = 8) -> float:
+    """The amplitude ratio of the slab's slowest discrete mode over ``steps`` steps of lam dt = lam_dt. The
+    sin profile is first relaxed for 1/lam in 16 small steps, so that the faster discrete modes (which CN,
+    unlike the exact solution, does not damp) are gone and the state is one mode of the discrete operator."""
+    lam = (math.pi / 2) ** 2  # nu = 1, H = 1
+    sim = shear_slab(rho_inf, cells, 1.0 / lam / 16)
+    for _ in range(16):
+        sim.step(1.0 / lam / 16)
+    x = sim.particles["x"]
+    middle = np.abs(x[:, 0] - x[:, 0].mean()) < 0.5
+    ref = sim.particles["v"][middle, 0].copy()
+    for _ in range(steps):
+        sim.step(lam_dt / lam)
+    return float(np.dot(sim.particles["v"][middle, 0], ref) / np.dot(ref, ref))
+
+
+def crank_nicolson(h: float, steps: int = 2) -> float:
+    return ((1 - h / 2) / (1 + h / 2)) ** steps
+
+
+def cn_prediction(rho_inf: float):
+    """The discrete mode's rate lam_h from two steps of lam dt = 1/4 (where CN and exp(-h) nearly agree),
+    then two steps of lam dt = 1: (measured, CN, exact exp(-2 h)) at h = lam_h dt ~ 0.78."""
+    small = mode_ratio(rho_inf, 0.25)
+    c = brentq(lambda c: crank_nicolson(0.25 * c) - small, 0.1, 2.0)  # lam_h / lam
+    return mode_ratio(rho_inf, 1.0), crank_nicolson(c), math.exp(-2 * c)
+
+
+def test_rho_inf_one_recovers_crank_nicolson_on_a_viscous_mode():
+    """With rho_inf = rho_inf_s = 1 each step multiplies the mode by the CN factor (1 - h/2) / (1 + h/2),
+    not by exp(-h) (measured 0.1917 against CN 0.1920 and exp(-2h) 0.208 at h = 0.78; docs/derivations.md)."""
+    ratio, cn, exact = cn_prediction(1.0)
+    print("ratio", ratio, "CN", cn, "exact", exact)
+    assert abs(ratio - cn) < 0.1 * abs(exact - cn), (ratio, cn, exact)
+
+
+@pytest.mark.long
+def test_damped_gs4_is_not_crank_nicolson():
+    """The contrast: at rho_inf = 0.5 the same runs depart from CN (by half the CN-exact gap)."""
+    ratio, cn, exact = cn_prediction(0.5)
+    print("ratio", ratio, "CN", cn, "exact", exact)
+    assert abs(ratio - cn) > 0.25 * abs(exact - cn), (ratio, cn, exact)
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("space,low_x,low_v", [("cell", 0.3, 0.4), ("coarse-linear", 0.7, 1.2)])
+def test_time_order_of_the_partitioned_scheme(space, low_x, low_v):
+    """Errors against a T/256 run fall with dt, but below second order (measured slopes: cell 0.38 / 0.48,
+    coarse-linear 0.84 / 1.38 for positions / velocities; docs/derivations.md, "Partitioned GS4"): these
+    bounds guard what is reached, not what the issue asks."""
+    r = convergence("partitioned-gs4", steps=(8, 16, 32), reference_steps=256, solver={"pressure_space": space})
+    print(space, r["slope_x"], r["slope_v"], r["error_x"], r["error_v"])
+    assert r["slope_x"] > low_x and r["slope_v"] > low_v, r
+    assert r["error_x"][-1] < r["error_x"][0] and r["error_v"][-1] < r["error_v"][0], r
+
+
+def test_coarse_linear_pressure_is_hydrostatic():
+    sim = column(extra_solver={"pressure_space": "coarse-linear"})
+    for _ in range(5):
+        sim.step(0.01)
+    x, p = sim.particles["x"], sim.particles["pressure"]
+    # Above the floor's cells (whose stencils reach the wall nodes) the pressure is hydrostatic within 2 %
+    # of rho g H in every half cell (the cell pressure is constant per cell: rho g dx / 2 steps).
+    errors = []
+    for lo in np.arange(0.125, 0.5, 1 / 32):
+        m = (x[:, 1] >= lo) & (x[:, 1] < lo + 1 / 32)
+        errors.append(abs(p[m].mean() - RHO * G * (0.5 - x[m, 1].mean())) / (RHO * G * 0.5))
+    print("layer errors", np.round(errors, 4))
+    assert max(errors) < 0.02
+    assert abs(x[:, 1].mean() - 0.25) < 1e-3
+    with pytest.raises(InputError, match="pressure_space"):
+        column(scheme="semi-implicit-gs4", extra_solver={"pressure_space": "coarse-linear"})
+
+
+@pytest.mark.parametrize("space", ["cell", "coarse-linear"])
+def test_moving_sticky_collider_carries_a_viscous_block(space):
+    """The semi-implicit schemes' collider test (tests/test_implicit.py): a block of mu = 500 Pa s on a moving
+    sticky plate rides along at steps far above the explicit viscous limit."""
+    plate = {"shape": "box", "center": [-0.2, 0.05, 0.0], "size": [0.3, 0.1, 0.3], "type": "sticky",
+             "keyframes": [{"t": 0.0}, {"t": 1.0, "center": [0.3, 0.05, 0.0]}]}
+    d = {"domain": {"size": [1.0, 0.4, 0.4], "origin": [-0.5, 0.0, -0.2], "cells": 20}, "gravity": [0, -9.81, 0],
+         "time": {"end": 1.0, "fps": 20}, "solver": {"scheme": "partitioned-gs4", "pressure_space": space},
+         "materials": [{"name": "w", "model": "newtonian", "mu": 500.0, "density": 1000.0, "sound_speed": 20.0}],
+         "bodies": [{"shape": "box", "material": "w", "center": [-0.2, 0.15, 0.0], "size": [0.1, 0.1, 0.1]}],
+         "colliders": [plate], "output": {"preview": False}}
+    sim = make_sim(d)
+    x0 = sim.particles["x"][:, 0].mean()
+    steps = sum(sim.advance_frame().substeps for _ in range(10))  # 0.5 s at 0.5 m/s
+    p = sim.particles
+    explicit_limit = 1000.0 * sim.model.dx**2 / (2 * 500.0)
+    print(space, steps, p["v"][:, 0].mean(), p["x"][:, 0].mean() - x0, p["density"].min(), p["density"].max())
+    assert 0.5 / steps > 10 * explicit_limit, steps
+    assert p["v"][:, 0].mean() == pytest.approx(0.5, rel=0.05)
+    assert p["x"][:, 0].mean() - x0 == pytest.approx(0.25, rel=0.1)
+    assert p["x"][:, 1].min() > 0.1 - 0.25 * sim.model.dx  # not into the plate
+    assert np.all(p["density"] == 1000.0)  # incompressible: the density is not integrated
+
+
+def test_nonconverging_pressure_solve_is_a_clear_error():
+    """An inviscid column: its viscous system is the mass matrix (one iteration), the pressure solve needs
+    more than the one allowed. The start's projection (initialize_rates) already fails, naming the solve, its
+    residual and the setting to change; a failing step is undone and retried at half the step like the other
+    implicit schemes' (Solver::step, advance_frame)."""
+    from rheompm.errors import SimulationError
+    with pytest.raises(SimulationError, match="pressure Poisson solve did not converge.*linear_max_iterations"):
+        column(extra_solver={"linear_max_iterations": 1}, extra_material={"mu": 0.0})
