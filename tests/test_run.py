@@ -151,6 +151,27 @@ def test_bench_json(capsys):
     assert set(result["phases"]) >= {"p2g", "stress", "g2p", "grid_update"}
 
 
+def test_bench_scene(tmp_path, capsys):
+    """`bench --scene` steps the scene as `run` does: its particles, its grid at --grid, --set applied; the
+    phases and the time outside them add up to the measured time per step."""
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE)
+    assert main(["bench", "--scene", str(scene), "--grid", "8", "--steps", "2", "--warmup", "1", "--threads", "1",
+                 "--set", "solver.cfl=0.25", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    from rheompm.scene import load_scene
+    from rheompm.simulation import Simulation
+
+    sim = Simulation.from_scene(load_scene(scene, {"domain.cells": 8, "solver.cfl": 0.25}))
+    assert result["particles"] == sim.num_particles and result["grid_nodes"] == (8 + 5) ** 3
+    assert math.isclose(result["dt"], sim.stable_dt(), rel_tol=0.2)  # cfl 0.25 at speeds near the initial 1 m/s
+    per_step = result["seconds"] / result["steps"]
+    assert math.isclose(sum(result["phases"].values()) + result["outside_core"], per_step, rel_tol=1e-6)
+    assert 0 < result["occupied_nodes"] <= result["active_block_nodes"] <= result["grid_nodes"]
+    assert main(["bench", "--grid", "8"]) == 2
+    assert "--scene only" in capsys.readouterr().err
+
+
 def test_demo_runs_from_the_packaged_scene(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "--frames", "2", "--quiet"]) == 0

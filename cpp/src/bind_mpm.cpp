@@ -308,6 +308,8 @@ void bind_mpm(nb::module_& root) {
       .def("grid_mass_and_volume", &Solver::grid_mass_and_volume,
            "(sum m_i, sum m_i / rho_i) on the grid from the current particle positions")
       .def("occupied_nodes", &Solver::occupied_nodes)
+      .def("active_blocks", [](const Solver& s) { return s.active_block_count(); },
+           "blocks of 4^3 nodes the last step's grid loops visited")
       .def("phase_seconds",
            [](const Solver& s) {
              nb::dict d;

@@ -31,7 +31,7 @@ struct PhaseTimer {
   PhaseTimer(std::vector<double>& a, int p) : acc(a), phase(p), t0(omp_get_wtime()) {}
   ~PhaseTimer() { acc[phase] += omp_get_wtime() - t0; }
 };
-enum Phase { kPredict, kSort, kP2G, kNormalize, kStress, kHeat, kGridUpdate, kBoundaries, kG2P, kCollide, kNumPhases };
+enum Phase { kBackup, kPredict, kSort, kP2G, kNormalize, kStress, kHeat, kGridUpdate, kBoundaries, kG2P, kCollide, kNumPhases };
 }  // namespace
 
 void Particles::resize(size_t n) {
@@ -94,7 +94,7 @@ void Particles::permute(const std::vector<uint32_t>& order) {
 }
 
 const std::vector<std::string>& Solver::phase_names() {
-  static const std::vector<std::string> names = {"predict", "sort", "p2g", "normalize", "stress",
+  static const std::vector<std::string> names = {"backup", "predict", "sort", "p2g", "normalize", "stress",
                                                  "heat_solve", "grid_update", "boundaries", "g2p", "collide"};
   return names;
 }
@@ -1311,7 +1311,7 @@ StepReport Solver::step(Real dt) {
   if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("time step must be positive and finite");
   if (particles.size() == 0) return StepReport{};
   {
-    PhaseTimer timer(phase_seconds_, kPredict);
+    PhaseTimer timer(phase_seconds_, kBackup);
     copy_state(backup_, particles);
   }
   const int64_t steps_before = steps;

@@ -176,6 +176,8 @@ class Solver {
   std::array<Real, 2> grid_mass_and_volume();
   // Nodes that received mass in the last step.
   int64_t occupied_nodes() const;
+  // Blocks (4^3 nodes) some particle stencil reached in the last step: the grid loops visit only these.
+  size_t active_block_count() const { return active_blocks_.size(); }
 
  private:
   void predict(Real dt);

@@ -68,26 +68,66 @@ def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: in
     sim = Simulation.from_model(bench_model(model_name, particles, scheme))
     # The implicit schemes' adaptive step follows the flow (their first step, from rest, is far above the
     # impact's), so they take it every step; the explicit schemes' stays at the stable limit.
-    adaptive = sim.model.implicit
-    dt = sim.stable_dt()
+    result = time_steps(sim, steps, warmup, fixed_dt=None if sim.model.implicit else sim.stable_dt())
+    return dict(model=model_name, scheme=scheme, threads=used, **result, **_memory(sim, before))
+
+
+def run_scene_bench(scene_path, overrides: dict | None = None, steps: int = 20, threads: int | None = None,
+                    warmup: int = 3, allow_large_memory: bool = False) -> dict:
+    """Time a scene as `rheompm run` steps it (the stable step of each step, emitters, colliders; no
+    output files): ``warmup`` steps from its start, then ``steps`` timed ones."""
+    from .memory import check_fits, estimate_scene
+    from .scene import load_scene
+    from .scene_model import model_from_scene
+
+    scene = load_scene(scene_path, overrides)
+    check_fits(estimate_scene(scene), allow_large_memory)
+    used = set_threads(threads)
+    before = resident_bytes()
+    sim = Simulation.from_model(model_from_scene(scene))
+    result = time_steps(sim, steps, warmup)
+    return dict(scene=str(scene_path), scheme=scene.solver.scheme, threads=used, **result, **_memory(sim, before))
+
+
+def time_steps(sim: Simulation, steps: int, warmup: int, fixed_dt: float | None = None) -> dict:
+    """Step ``warmup`` times, then time ``steps`` steps (of ``fixed_dt``, else each its stable step).
+    ``outside_core`` is the time per step spent outside the core's phases: Python between steps (the
+    step size, colliders' poses, emitters, the step report)."""
     for _ in range(warmup):
-        sim.step(sim.stable_dt() if adaptive else dt)
+        sim.step(fixed_dt or sim.stable_dt())
     sim.solver.reset_timers()
-    t0 = time.perf_counter()
-    iterations = 0
+    n0 = sim.num_particles
+    iterations, dt_sum = 0, 0.0
+    t0, cpu0 = time.perf_counter(), _cpu_seconds()
     for _ in range(steps):
-        iterations += int(sim.step(sim.stable_dt() if adaptive else dt)["linear_iterations"])
-    seconds = time.perf_counter() - t0
+        dt = fixed_dt or sim.stable_dt()
+        iterations += int(sim.step(dt)["linear_iterations"])
+        dt_sum += dt
+    seconds, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
     n = sim.num_particles
+    phases = {k: v / steps for k, v in sim.solver.phase_seconds().items()}
+    nodes = sim.solver.nodes
+    return dict(
+        particles=n, steps=steps, seconds=seconds, linear_iterations_per_step=iterations / steps,
+        # Emitters add particles while it runs: the mean count over the timed steps.
+        particle_steps_per_s=0.5 * (n0 + n) * steps / seconds,
+        # CPU time of all threads: on a loaded machine it varies less than the wall time (threads that wait
+        # sleep: OMP_WAIT_POLICY=PASSIVE, rheompm.cpus).
+        cpu_seconds=cpu,
+        phases=phases, outside_core=max(0.0, seconds / steps - sum(phases.values())),
+        grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), occupied_nodes=int(sim.solver.occupied_nodes()),
+        active_block_nodes=64 * int(sim.solver.active_blocks()),
+        dt=dt_sum / steps,
+    )
+
+
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _memory(sim: Simulation, before: int) -> dict:
     # Measured, not counted: what building the model and stepping it added to the process's peak RSS
     # (particles, the grid, scratch), per particle. Meaningful in a fresh process, as `rheompm bench` is.
     grown = max(0, peak_resident_bytes() - before)
-    nodes = sim.solver.nodes
-    return dict(
-        model=model_name, scheme=scheme, particles=n, steps=steps, seconds=seconds, threads=used,
-        linear_iterations_per_step=iterations / steps,
-        particle_steps_per_s=n * steps / seconds,
-        phases={k: v / steps for k, v in sim.solver.phase_seconds().items()},
-        peak_rss_bytes=grown, peak_rss_bytes_per_particle=round(grown / max(n, 1)),
-        grid_nodes=int(nodes[0] * nodes[1] * nodes[2]), dt=dt,
-    )
+    return dict(peak_rss_bytes=grown, peak_rss_bytes_per_particle=round(grown / max(sim.num_particles, 1)))
