@@ -76,3 +76,12 @@ def test_views_stay_valid_across_the_periodic_reorder():
         sim.step(0.002)
     np.testing.assert_array_equal(x, sim.particles["x"])
     assert np.shares_memory(x, sim.particles["x"])
+
+
+def test_body_geometry_counts_the_cells_holding_particles():
+    """occupied_volume: a box of 4^3 whole cells fills 64 cells; moving one particle to an empty cell adds one."""
+    sim = Simulation.from_scene(tiny_scene(0.01, 10.0))  # a 0.1 m box on the 0.025 m cells
+    dx = sim.model.dx
+    assert sim.body_geometry()["occupied_volume"] == pytest.approx(64 * dx**3)
+    sim.particles["x"][0] = [0.01, 0.19, 0.01]
+    assert sim.body_geometry()["occupied_volume"] == pytest.approx(65 * dx**3)

@@ -354,7 +354,13 @@ class Simulation:
             return dict(occupied_volume=0.0, top_height=0.0)
         dx = self.model.dx
         cells = np.floor((x - np.asarray(self.model.origin)) / dx).astype(np.int64)
-        occupied = len(np.unique(cells, axis=0))
+        # One flag per cell of the particles' bounding box (at most the grid's cells, a byte each): np.unique
+        # of the rows took 2.4 s per frame at 524K particles (docs/performance.md), this takes milliseconds.
+        cells -= cells.min(axis=0)
+        span = cells.max(axis=0) + 1
+        filled = np.zeros(int(np.prod(span)), dtype=bool)
+        filled[(cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]] = True
+        occupied = int(np.count_nonzero(filled))
         return dict(occupied_volume=float(occupied * dx**3), top_height=float(np.percentile(x[:, 1], 99.5)))
 
     def diagnostics(self) -> dict:
