@@ -149,6 +149,13 @@ def test_bench_json(capsys):
     assert result["steps"] == 3 and result["particles"] >= 3000
     assert math.isclose(result["particle_steps_per_s"], result["particles"] * 3 / result["seconds"])
     assert set(result["phases"]) >= {"p2g", "stress", "g2p", "grid_update"}
+    model = result["bandwidth"]
+    assert 1e8 < model["triad_bytes_per_s"] < 1e13  # 0.1 GB/s .. 10 TB/s: a measured rate, not a placeholder
+    assert set(model["phases"]) <= set(result["phases"]) and "heat_solve" not in model["phases"]
+    for ph in model["phases"].values():
+        moved = ph["bytes_per_particle"] * result["particles"] + ph["bytes_per_node"] * result["active_block_nodes"]
+        assert math.isclose(ph["bytes"], moved, rel_tol=1e-3)
+        assert math.isclose(ph["limit_s"], ph["bytes"] / model["triad_bytes_per_s"])
 
 
 def test_bench_scene(tmp_path, capsys):

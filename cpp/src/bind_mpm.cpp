@@ -210,6 +210,7 @@ void bind_mpm(nb::module_& root) {
   m.attr("TRANSFER_APIC") = int(kTransferApic);
 
   nb::class_<Solver>(m, "Solver")
+      .def_ro_static("REORDER_INTERVAL", &Solver::kReorderInterval, "steps between reorders of the particle arrays")
       .def(
           "__init__",
           [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,

@@ -8,6 +8,7 @@ void bind_viscosity(nb::module_& m);
 void bind_mpm(nb::module_& m);
 void bind_heat(nb::module_& m);
 void bind_geometry(nb::module_& m);
+void bind_bandwidth(nb::module_& m);
 
 NB_MODULE(_core, m) {
   m.doc() = "rheompm C++ core";
@@ -17,4 +18,5 @@ NB_MODULE(_core, m) {
   bind_mpm(m);
   bind_heat(m);
   bind_geometry(m);
+  bind_bandwidth(m);
 }

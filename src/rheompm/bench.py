@@ -7,6 +7,7 @@ import resource
 import sys
 import time
 
+from ._core import triad_bytes_per_s
 from .model import Model, box_walls
 from .scene_model import material_model
 from .simulation import Simulation, set_threads
@@ -69,7 +70,8 @@ def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: in
     # The implicit schemes' adaptive step follows the flow (their first step, from rest, is far above the
     # impact's), so they take it every step; the explicit schemes' stays at the stable limit.
     result = time_steps(sim, steps, warmup, fixed_dt=None if sim.model.implicit else sim.stable_dt())
-    return dict(model=model_name, scheme=scheme, threads=used, **result, **_memory(sim, before))
+    memory = _memory(sim, before)  # before the triad's arrays raise the peak
+    return dict(model=model_name, scheme=scheme, threads=used, **result, **memory, bandwidth=bandwidth_model(sim, result))
 
 
 def run_scene_bench(scene_path, overrides: dict | None = None, steps: int = 20, threads: int | None = None,
@@ -86,7 +88,9 @@ def run_scene_bench(scene_path, overrides: dict | None = None, steps: int = 20, 
     before = resident_bytes()
     sim = Simulation.from_model(model_from_scene(scene))
     result = time_steps(sim, steps, warmup)
-    return dict(scene=str(scene_path), scheme=scene.solver.scheme, threads=used, **result, **_memory(sim, before))
+    memory = _memory(sim, before)  # before the triad's arrays raise the peak
+    return dict(scene=str(scene_path), scheme=scene.solver.scheme, threads=used, **result, **memory,
+                bandwidth=bandwidth_model(sim, result))
 
 
 def time_steps(sim: Simulation, steps: int, warmup: int, fixed_dt: float | None = None) -> dict:
@@ -131,3 +135,54 @@ def _memory(sim: Simulation, before: int) -> dict:
     # (particles, the grid, scratch), per particle. Meaningful in a fresh process, as `rheompm bench` is.
     grown = max(0, peak_resident_bytes() - before)
     return dict(peak_rss_bytes=grown, peak_rss_bytes_per_particle=round(grown / max(sim.num_particles, 1)))
+
+
+#: The triad's arrays: 3 x 64 MiB, far beyond any cache of the machines this runs on.
+TRIAD_DOUBLES = 1 << 23
+LINE = 64  # a grid node is two cache lines: m, v, a, p_m; then f and v~ (later abar)
+
+
+def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
+    """The memory traffic of each phase of the explicit step, as (bytes per particle, bytes per node of the
+    blocks the step visits): every array element a phase reads and every one it writes counted once, as the
+    triad counts its arrays (cpp/src/mpm_solver.cpp has the loops). It is the traffic of a phase that
+    streams its data once; a phase can only be slower (caches missed more than once, or arithmetic). Not
+    modelled: the heat solve, the semi-implicit solves, colliders' fields, the wall nodes' own work."""
+    m = sim.model
+    n = max(sim.num_particles, 1)
+    state = sum(a.nbytes for a in sim.particles.values()) / n  # every particle array
+    r = 8  # bytes of a Real
+    nonlocal_stress = any(mm.model != "newtonian" and mm.fv < 1 for mm in m.materials)
+    apic = m.transfer == "apic"
+    from_j = m.density_mode == "J"
+    smooth = 2 * r if m.smooth_pressure else 0
+    order, x_pred, vec, mat, sym = 4, 3 * r, 3 * r, 9 * r, 6 * r
+    density = r if from_j else 4 * r  # J read; or rho, rho' read and written
+    reorder = (4 * state + 4 * x_pred + order) / sim.solver.REORDER_INTERVAL  # gather to scratch, copy back
+    return {
+        "backup": (2 * state, 0),  # every particle array read and copied
+        "predict": (3 * vec + x_pred + 4 + smooth, 0),  # x, v, a -> x~, block index
+        "sort": (3 * order + reorder, 0),  # counting sort; every 16 steps the arrays are permuted
+        "p2g": (order + x_pred + r + 2 * vec + (mat if apic else 0) + smooth / 2, 2 * LINE + 2 * LINE),  # clear, then sum
+        "normalize": (0, 2 * LINE + LINE),  # line 1 read and written, v~ written
+        "stress": (order + x_pred + 4 + r + density + sym + r + (4 * sym if nonlocal_stress else 0),
+                   2 * LINE + (LINE if from_j else 0)),  # v~ read, f summed
+        "grid_update": (0, 3 * LINE + 4 * LINE),  # abar = f/m + g; then the G2P values
+        "boundaries": (0, 2 + 4 + (1 if m.colliders else 0)),  # wall set, ghost and collider flags
+        "g2p": (x_pred + 2 * 3 * vec + 2 * mat + 2 * r + 4 + (mat if apic else 0), 2 * LINE),
+        "collide": (2 * vec + vec + (vec if m.colliders else 0), 0),  # clamp: x read and written, v read
+    }
+
+
+def bandwidth_model(sim: Simulation, result: dict) -> dict:
+    """Each modelled phase's traffic (phase_traffic) over the triad rate measured now with the bench's
+    threads: the time the phase would take at the memory bandwidth, next to the measured time."""
+    triad = triad_bytes_per_s(TRIAD_DOUBLES, 5)
+    nodes = result["active_block_nodes"]
+    phases = {}
+    for name, (per_particle, per_node) in phase_traffic(sim).items():
+        moved = per_particle * result["particles"] + per_node * nodes
+        phases[name] = dict(bytes_per_particle=round(per_particle, 1), bytes_per_node=per_node,
+                            bytes=moved, limit_s=moved / triad)
+    return dict(triad_bytes_per_s=triad, triad=f"core OpenMP triad, 3 x {TRIAD_DOUBLES * 8 >> 20} MiB, best of 5",
+                phases=phases)

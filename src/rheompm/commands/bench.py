@@ -73,7 +73,19 @@ def main(args) -> int:
           f"{result['occupied_nodes']} with mass")
     if result["linear_iterations_per_step"]:
         print(f"  {result['linear_iterations_per_step']:.1f} CG iterations per step")
+    model = result["bandwidth"]
+    print(f"  memory bandwidth: {model['triad_bytes_per_s'] / 1e9:.1f} GB/s ({model['triad']}); per phase, "
+          "measured time and the time its memory traffic takes at that rate:")
     for name, sec in result["phases"].items():
-        print(f"  {name:12s} {sec * 1e3:8.2f} ms")
-    print(f"  {'outside':12s} {result['outside_core'] * 1e3:8.2f} ms  (Python between steps)")
+        line = f"  {name:12s} {sec * 1e3:8.2f} ms"
+        if name in model["phases"]:
+            ph = model["phases"][name]
+            ratio = f"{sec / ph['limit_s']:6.1f}x" if ph["limit_s"] > 0 else ""
+            line += (f"   limit {ph['limit_s'] * 1e3:7.2f} ms {ratio}  ({ph['bytes_per_particle']:.0f} B/particle + "
+                     f"{ph['bytes_per_node']:.0f} B/node)")
+        print(line)
+    print(f"  {'outside':12s} {result['outside_core'] * 1e3:8.2f} ms   (Python between steps)")
+    limit = sum(ph["limit_s"] for ph in model["phases"].values())
+    print(f"  the step: {result['seconds'] / result['steps'] * 1e3:.1f} ms, its memory traffic at "
+          f"{model['triad_bytes_per_s'] / 1e9:.1f} GB/s: {limit * 1e3:.1f} ms")
     return 0
