@@ -23,6 +23,12 @@ namespace rheompm {
 namespace {
 constexpr int kBlock = 4;  // cells per block edge; >= 2 keeps same-colour stencils disjoint
 constexpr int kPad = 2;    // grid cells outside each wall
+// The step's loops hand out work in chunks as threads ask for it (dynamic schedule), not in one share per
+// thread: a thread descheduled by another process on its core delays the others by at most a chunk at
+// the phase's barrier. Each iteration writes only its own particle or block, and the reductions are min,
+// max and integer sums, so the results do not depend on which thread takes which chunk.
+constexpr int kParticleChunk = 2048;
+constexpr int kBlockChunk = 8;  // blocks of 4^3 nodes
 
 struct PhaseTimer {
   std::vector<double>& acc;
@@ -175,7 +181,7 @@ void Solver::predict(Real dt) {
   const Gs4Second& g = params.dynamics;
   const bool smooth = params.smooth_pressure;
   if (smooth) pressure_smooth_.resize(np);
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(dynamic, kParticleChunk)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     Real xp[3];
     for (int a = 0; a < 3; ++a)
@@ -194,7 +200,7 @@ void Solver::predict(Real dt) {
 // noise of the weakly compressible liquid does not reach the forces (docs/validation.md, pressure).
 void Solver::smooth_pressures(Real) {
   const int64_t np = int64_t(particles.size());
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(dynamic, kParticleChunk)
   for (int64_t p = 0; p < np; ++p) {
     const Stencil s = transfer_stencil(p);
     Real sum = 0;
@@ -277,7 +283,7 @@ void Solver::for_each_node_of_block(uint32_t b, Body&& body) const {
 template <class Body>
 void Solver::for_each_active_node(Body&& body) {
   const int64_t count = int64_t(active_blocks_.size());
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(dynamic, kBlockChunk)
   for (int64_t t = 0; t < count; ++t) {
     for_each_node_of_block(active_blocks_[t], [&](size_t idx) { body(idx, nodes_[idx]); });
   }
@@ -971,7 +977,7 @@ void Solver::g2p(Real dt, StepReport& report) {
   const size_t np = particles.size();
   Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0;
   int64_t bad = std::numeric_limits<int64_t>::max();
-#pragma omp parallel for schedule(static) reduction(max : max_speed2, max_c) reduction(min : min_J, bad)
+#pragma omp parallel for schedule(dynamic, kParticleChunk) reduction(max : max_speed2, max_c) reduction(min : min_J, bad)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = transfer_stencil(p);
     Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, gabar[3] = {0, 0, 0}, gu[3] = {0, 0, 0};
@@ -1146,7 +1152,7 @@ void Solver::clamp_to_domain(StepReport& report) {
   PhaseTimer timer(phase_seconds_, kCollide);
   const size_t np = particles.size();
   int64_t clamped = 0;
-#pragma omp parallel for schedule(static) reduction(+ : clamped)
+#pragma omp parallel for schedule(dynamic, kParticleChunk) reduction(+ : clamped)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     bool moved = false;
     for (int a = 0; a < 3; ++a) {
@@ -1171,7 +1177,7 @@ int64_t Solver::push_out_of_colliders() {
   PhaseTimer timer(phase_seconds_, kCollide);
   const int64_t np = int64_t(particles.size());
   int64_t pushed = 0;
-#pragma omp parallel for schedule(static) reduction(+ : pushed)
+#pragma omp parallel for schedule(dynamic, kParticleChunk) reduction(+ : pushed)
   for (int64_t p = 0; p < np; ++p) {
     Real* x = &particles.x[3 * p];
     for (const Collider& col : colliders_) {
