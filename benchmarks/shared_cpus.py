@@ -5,7 +5,9 @@ K` per choice, while a busy loop keeps one core occupied (and, for comparison, w
 
 Choices: --threads 1; --threads N (all usable CPUs) with OpenMP's own waiting (GOMP_SPINCOUNT=300000,
 libgomp's default when no policy is set: spin, then sleep) and with passive waiting (what rheompm sets
-unless the user chose); the default (no --threads: the CPUs other processes leave idle, passive)."""
+unless the user chose); the default (no --threads: the CPUs other processes leave idle, passive). With
+--baseline DIR also --threads N and the default with the rheompm package in DIR (another build, e.g. the
+parent commit's, to measure a change of the core under the same load)."""
 from __future__ import annotations
 
 import argparse
@@ -35,6 +37,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--no-idle", action="store_true", help="only the busy-core measurements")
     parser.add_argument("--no-spin", action="store_true", help="leave out OpenMP's default waiting (slow)")
+    parser.add_argument("--baseline", metavar="DIR", help="also time the rheompm package in DIR (PYTHONPATH=DIR)")
     args = parser.parse_args()
     n = usable_cpus()
     base = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_NUM_THREADS")}
@@ -42,6 +45,9 @@ def main() -> None:
                (f"--threads {n}, passive waiting", n, base), ("default (no --threads)", None, base)]
     if args.no_spin:
         choices = [c for c in choices if "OpenMP default" not in c[0]]
+    if args.baseline:
+        other = dict(base, PYTHONPATH=args.baseline)
+        choices += [(f"--threads {n}, baseline build", n, other), ("default, baseline build", None, other)]
     for busy in ([True] if args.no_idle else [False, True]):
         loop = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
         try:
