@@ -146,7 +146,8 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     """The memory traffic of each phase of the explicit step, as (bytes per particle, bytes per node of the
     blocks the step visits): every array element a phase reads and every one it writes counted once, as the
     triad counts its arrays (cpp/src/mpm_solver.cpp has the loops). It is the traffic of a phase that
-    streams its data once; a phase can only be slower (caches missed more than once, or arithmetic). Not
+    streams its data once; with data beyond the caches a phase can only be slower (caches missed more than
+    once, or arithmetic). Not
     modelled: the heat solve, the semi-implicit solves, colliders' fields, the wall nodes' own work."""
     m = sim.model
     n = max(sim.num_particles, 1)
@@ -159,7 +160,7 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     order, x_pred, vec, mat, sym = 4, 3 * r, 3 * r, 9 * r, 6 * r
     density = r if from_j else 4 * r  # J read; or rho, rho' read and written
     reorder = (4 * state + 4 * x_pred + order) / sim.solver.REORDER_INTERVAL  # gather to scratch, copy back
-    return {
+    traffic = {
         "backup": (2 * state, 0),  # every particle array read and copied
         "predict": (3 * vec + x_pred + 4 + smooth, 0),  # x, v, a -> x~, block index
         "sort": (3 * order + reorder, 0),  # counting sort; every 16 steps the arrays are permuted
@@ -172,6 +173,9 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
         "g2p": (x_pred + 2 * 3 * vec + 2 * mat + 2 * r + 4 + (mat if apic else 0), 2 * LINE),
         "collide": (2 * vec + vec + (vec if m.colliders else 0), 0),  # clamp: x read and written, v read
     }
+    if m.implicit:  # the semi-implicit solves replace these phases' work (their traffic is not modelled)
+        del traffic["stress"], traffic["grid_update"]
+    return traffic
 
 
 def bandwidth_model(sim: Simulation, result: dict) -> dict:
