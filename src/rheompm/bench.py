@@ -147,8 +147,8 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     blocks the step visits): every array element a phase reads and every one it writes counted once, as the
     triad counts its arrays (cpp/src/mpm_solver.cpp has the loops). It is the traffic of a phase that
     streams its data once; with data beyond the caches a phase can only be slower (caches missed more than
-    once, or arithmetic). Not
-    modelled: the heat solve, the semi-implicit solves, colliders' fields, the wall nodes' own work."""
+    once, or arithmetic). Not modelled: the heat solve, the semi-implicit solves, colliders' fields, the
+    wall nodes' own work."""
     m = sim.model
     n = max(sim.num_particles, 1)
     state = sum(a.nbytes for a in sim.particles.values()) / n  # every particle array
