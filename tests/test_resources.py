@@ -65,6 +65,30 @@ def test_threads_are_capped_at_the_usable_cpus_and_must_be_positive():
         cpus.choose_threads(0)
 
 
+def test_cgroup_cpu_quota_v1_and_v2_the_tightest_ancestor(tmp_path, monkeypatch):
+    def tree(files: dict, membership: str):
+        root = tmp_path / f"t{len(list(tmp_path.iterdir()))}"
+        root.mkdir()
+        for rel, text in files.items():
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+            (root / rel).write_text(text)
+        (root / "self_cgroup").write_text(membership)
+        return cpus.cgroup_cpu_quota(str(root), str(root / "self_cgroup"))
+
+    # v2: the parent's 1.5 CPUs bind although the process's own cgroup is unlimited
+    assert tree({"a/b/cpu.max": "max 100000\n", "a/cpu.max": "150000 100000\n"}, "0::/a/b\n") == 1.5
+    # v2 inside a container: its cgroup is the visible root
+    assert tree({"cpu.max": "200000 100000\n"}, "0::/\n") == 2.0
+    # v1 (cpu,cpuacct hierarchy): 2.5 CPUs; -1 above it is no limit
+    assert tree({"cpu,cpuacct/docker/x/cpu.cfs_quota_us": "250000\n", "cpu,cpuacct/docker/x/cpu.cfs_period_us": "100000\n",
+                 "cpu,cpuacct/cpu.cfs_quota_us": "-1\n", "cpu,cpuacct/cpu.cfs_period_us": "100000\n"},
+                "12:pids:/docker/x\n4:cpu,cpuacct:/docker/x\n0::/\n") == 2.5
+    assert tree({"cpu/cpu.cfs_quota_us": "-1\n", "cpu/cpu.cfs_period_us": "100000\n"}, "1:cpu:/\n") is None
+    assert tree({}, "0::/\n") is None
+    monkeypatch.setattr(cpus, "cgroup_cpu_quota", lambda: 1.5)
+    assert cpus.usable_cpus() == 1
+
+
 def test_the_default_leaves_out_the_cpus_other_processes_keep_busy(monkeypatch):
     assert 0.0 <= cpus.busy_elsewhere(0.05) <= len(os.sched_getaffinity(0)) + 0.01
     monkeypatch.setattr(cpus, "usable_cpus", lambda: 4)

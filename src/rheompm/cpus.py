@@ -24,13 +24,49 @@ def set_wait_policy() -> None:
 def usable_cpus() -> int:
     """CPUs this process may run on: its affinity mask, capped by a cgroup CPU quota (containers)."""
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    try:
-        quota, period = open("/sys/fs/cgroup/cpu.max").read().split()
-        if quota != "max":
-            n = min(n, max(1, math.floor(int(quota) / int(period))))
-    except (OSError, ValueError):
-        pass
+    quota = cgroup_cpu_quota()
+    if quota is not None:
+        n = min(n, max(1, math.floor(quota)))
     return max(1, n)
+
+
+def cgroup_cpu_quota(root: str = "/sys/fs/cgroup", membership: str = "/proc/self/cgroup") -> float | None:
+    """CPUs' worth of time per period the process's cgroups allow (the tightest of its cgroup and every
+    ancestor, cgroup v2 cpu.max or v1 cpu.cfs_quota_us / cpu.cfs_period_us); None when unlimited or
+    unknown. ``membership`` lines are ``ID:CONTROLLERS:PATH`` (v2: ``0::PATH``)."""
+    try:
+        with open(membership) as f:
+            lines = [line.rstrip("\n").split(":", 2) for line in f if line.count(":") >= 2]
+    except OSError:
+        lines = []
+    # Where to look: (directory of the cgroup tree, the process's path in it, v2?). The tree's own root
+    # is also read: inside a container the process's path is often not visible, its root is its cgroup.
+    places = []
+    for _, controllers, path in lines:
+        if controllers == "":
+            places += [(root, path, True), (os.path.join(root, "unified"), path, True)]
+        elif "cpu" in controllers.split(","):
+            places += [(os.path.join(root, controllers), path, False), (os.path.join(root, "cpu"), path, False)]
+    if not places:
+        places = [(root, "/", True), (os.path.join(root, "cpu"), "/", False)]
+    limits = []
+    for base, path, v2 in places:
+        parts = [p for p in path.split("/") if p]
+        for depth in range(len(parts), -1, -1):
+            directory = os.path.join(base, *parts[:depth])
+            try:
+                if v2:
+                    quota, period = open(os.path.join(directory, "cpu.max")).read().split()[:2]
+                    if quota != "max":
+                        limits.append(int(quota) / int(period))
+                else:
+                    quota = int(open(os.path.join(directory, "cpu.cfs_quota_us")).read())
+                    period = int(open(os.path.join(directory, "cpu.cfs_period_us")).read())
+                    if quota > 0 and period > 0:
+                        limits.append(quota / period)
+            except (OSError, ValueError, ZeroDivisionError):
+                continue
+    return min(limits) if limits else None
 
 
 def _cpu_times() -> dict[int, tuple[int, int]]:
