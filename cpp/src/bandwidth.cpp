@@ -14,7 +14,7 @@ namespace {
 // them: 24 bytes per element (two reads, one write; the write-allocate read is not counted).
 double triad_bytes_per_s(int64_t n, int repeats) {
   std::unique_ptr<double[]> a(new double[n]), b(new double[n]), c(new double[n]);
-  // First touch by the threads that use the pages, as the solver's arrays are (static schedule).
+  // Each thread first touches the pages it then streams (where memory is split among sockets).
 #pragma omp parallel for schedule(static)
   for (int64_t i = 0; i < n; ++i) a[i] = 0, b[i] = 1, c[i] = 2;
   double best = 0;
