@@ -4,9 +4,12 @@
 #pragma once
 #include <array>
 #include <cstdint>
+#include <cstdlib>
 #include <limits>
 #include <memory>
+#include <new>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "rheompm/eos.hpp"
@@ -81,6 +84,41 @@ struct Collider {
   // phi at a world point, and (when normal != nullptr) the unit outward normal in world axes.
   Real sdf(const Real x[3], Real h, Real* normal = nullptr) const;
   void velocity_at(const Real x[3], Real out[3]) const;
+};
+
+// Zeroed memory that becomes resident only where it is written: calloc takes large blocks as fresh pages
+// from the kernel, which maps them at the first write (reads of untouched pages see zeros), and resize()
+// leaves elements to those zeros instead of writing them. The grid's nodes live in it, so a large domain
+// costs memory only in the blocks particles reach (docs/performance.md, "Grid memory").
+template <class T>
+struct LazyZeroAllocator {
+  using value_type = T;
+  LazyZeroAllocator() = default;
+  template <class U>
+  LazyZeroAllocator(const LazyZeroAllocator<U>&) {}
+  T* allocate(size_t n) {
+    // calloc aligns to 16 bytes; T may ask for more (a node is aligned to its cache line). The block
+    // starts before the aligned address, which is stored just below it.
+    constexpr size_t align = alignof(T) > alignof(void*) ? alignof(T) : alignof(void*);
+    char* raw = static_cast<char*>(std::calloc(1, n * sizeof(T) + align + sizeof(void*)));
+    if (!raw) throw std::bad_alloc();
+    const uintptr_t start = (reinterpret_cast<uintptr_t>(raw) + sizeof(void*) + align - 1) & ~uintptr_t(align - 1);
+    reinterpret_cast<void**>(start)[-1] = raw;
+    return reinterpret_cast<T*>(start);
+  }
+  void deallocate(T* p, size_t) { std::free(reinterpret_cast<void**>(p)[-1]); }
+  template <class U>
+  void construct(U*) noexcept {  // value-initialization: calloc's zeros already are the value
+    static_assert(std::is_trivial<U>::value, "only for types whose all-zero bytes are their value-initialized state");
+  }
+  template <class U, class... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(static_cast<Args&&>(args)...);
+  }
+  template <class U>
+  bool operator==(const LazyZeroAllocator<U>&) const { return true; }
+  template <class U>
+  bool operator!=(const LazyZeroAllocator<U>&) const { return false; }
 };
 
 struct GridSpec {
@@ -251,7 +289,7 @@ class Solver {
     };
     Real pad1_[2];
   };
-  std::vector<Node> nodes_;
+  std::vector<Node, LazyZeroAllocator<Node>> nodes_;  // resident only in the blocks the steps visit
   std::vector<uint8_t> constrained_;  // per node: index+1 of the first boundary containing it, 0 if none
   // Every boundary containing a node acts on it (walls.hpp): node -> set index (0: none), each set the
   // boundary indices wall_set_walls_[wall_set_start_[s], wall_set_start_[s + 1]).
