@@ -215,6 +215,7 @@ void bind_mpm(nb::module_& root) {
   m.attr("SURFACE_PRESSURE_NORMAL_STRESS") = int(kSurfacePressureNormalStress);
 
   nb::class_<Solver>(m, "Solver")
+      .def_ro_static("REORDER_INTERVAL", &Solver::kReorderInterval, "steps between reorders of the particle arrays")
       .def(
           "__init__",
           [](Solver* self, std::array<Real, 3> origin, std::array<Real, 3> size, Real dx, const Gs4Second& dynamics,
@@ -321,6 +322,8 @@ void bind_mpm(nb::module_& root) {
       .def("grid_mass_and_volume", &Solver::grid_mass_and_volume,
            "(sum m_i, sum m_i / rho_i) on the grid from the current particle positions")
       .def("occupied_nodes", &Solver::occupied_nodes)
+      .def("active_blocks", [](const Solver& s) { return s.active_block_count(); },
+           "blocks of 4^3 nodes the last step's grid loops visited")
       .def("phase_seconds",
            [](const Solver& s) {
              nb::dict d;
