@@ -220,3 +220,28 @@ def test_moving_sticky_collider_drags_a_very_viscous_block_at_large_steps():
     assert p["v"][:, 0].mean() == pytest.approx(0.5, rel=0.05)
     assert p["x"][:, 0].mean() - x0 == pytest.approx(0.25, rel=0.1)
     assert p["x"][:, 1].min() > 0.1 - 0.25 * sim.model.dx
+
+
+# ---- APIC under the implicit schemes ------------------------------------------------------------------
+
+def test_apic_droplet_impact_stays_bounded_at_the_implicit_step():
+    """The droplet of scenes/droplet_newtonian.toml (APIC, ghost nodes, sticky plate) at 32 cells in steps of
+    2.5 ms (the implicit rule's max_dt of a 200 fps frame; about 150x its explicit viscous limit). With the
+    consistent-mass defect applied to APIC the film's free surface ran away: minimum J 0.07 and 0.56 m/s at
+    t = 0.1 s, blowing up later; without it (APIC carries v^{n+1} back exactly) the film settles: J >= 0.6,
+    0.04 m/s (docs/derivations.md, "The consistent-mass defect and APIC")."""
+    from rheompm.scene import grid_override, load_scene
+    from rheompm.scene.library import resolve_scene
+
+    overrides = {**grid_override(32), "solver.scheme": "semi-implicit-gs4", "solver.dt": 2.5e-3}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation.from_scene(load_scene(resolve_scene("droplet_newtonian"), overrides))
+    assert sim.model.transfer == "apic" and sim.model.wall_ghosts
+    min_J = 1.0
+    for _ in range(24):  # to t = 0.06 s: the runaway had set in by 0.055 s
+        report = sim.step(2.5e-3)
+        min_J = min(min_J, report["min_J"])
+    speed = np.linalg.norm(sim.particles["v"], axis=1).max()
+    print("min J", min_J, "max speed", speed)
+    assert min_J > 0.5 and speed < 0.2, (min_J, speed)

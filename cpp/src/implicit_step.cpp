@@ -557,6 +557,17 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
   report.linear_iterations = first.iterations;
   report.linear_residual = first.residual;
   if (!first.converged) return fail(first);
+  // APIC hands the nodal v^{n+1} back through (v_p, C_p), not through G2P(abar) increments, so the
+  // lumped system is already what its particles carry: the defect would be an explicit force
+  // -M (I - S) abar0, of the size of abar0 itself for the grid's rough modes (S ~ 0 there), and it
+  // made the droplet blow up (docs/derivations.md, "The consistent-mass defect and APIC").
+  if (params.transfer == kTransferApic) {
+    w.correction.assign(3 * nd, 0);
+    bool finite = true;
+    for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
+    if (!finite) return fail(first);
+    return implicit_finish(dt);
+  }
   const Real c_m = params.dynamics.W1L6 / (params.dynamics.W2L5 * dt);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
