@@ -227,9 +227,9 @@ def test_moving_sticky_collider_drags_a_very_viscous_block_at_large_steps():
 def test_apic_droplet_impact_stays_bounded_at_the_implicit_step():
     """The droplet of scenes/droplet_newtonian.toml (APIC, ghost nodes, sticky plate) at 32 cells in steps of
     2.5 ms (the implicit rule's max_dt of a 200 fps frame; about 150x its explicit viscous limit). With the
-    consistent-mass defect applied to APIC the film's free surface ran away: minimum J 0.07 and 0.56 m/s at
-    t = 0.1 s, blowing up later; without it (APIC carries v^{n+1} back exactly) the film settles: J >= 0.6,
-    0.04 m/s (docs/derivations.md, "The consistent-mass defect and APIC")."""
+    consistent-mass defect applied to APIC the film's free surface ran away: at t = 0.06 s minimum J 0.15 and
+    0.94 m/s (blowing up later); without it (APIC carries v^{n+1} back itself) J >= 0.62 and 0.06 m/s
+    (docs/derivations.md, "The consistent-mass defect and APIC")."""
     from rheompm.scene import grid_override, load_scene
     from rheompm.scene.library import resolve_scene
 
