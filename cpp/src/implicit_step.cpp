@@ -249,8 +249,8 @@ void Solver::implicit_unknowns(Real dt) {
     w.mass[d] = c_m * n.m;
     Real* x = &w.x[3 * d];
     for (int a = 0; a < 3; ++a) x[a] = n.v_pred[a];
-    const int b = constrained_[i];
-    const int c = colliders_.empty() ? 0 : collider_of_[i];
+    const int b = ghost_of_[i] ? 0 : constrained_[i];  // a ghost mirrors its image (below), as in apply_boundaries
+    const int c = colliders_.empty() || ghost_of_[i] ? 0 : collider_of_[i];
     if (!b && !c) continue;
     // The collider (checked after the wall in apply_boundaries) decides where both act.
     int type;
@@ -282,6 +282,20 @@ void Solver::implicit_unknowns(Real dt) {
       for (int a = 0; a < 3; ++a) x[a] = wf[a];
     }
   }
+  // Ghost unknowns: the solve must see the velocities the ghosts will hold after apply_boundaries,
+  // the mirror images sign * w_image, not a wall value (which the transfers back would then contradict).
+  w.ghost_dof.clear();
+  w.ghost_image.clear();
+  w.ghost_sign.clear();
+  if (!ghosts_.empty())
+    for (int64_t d = 0; d < nd; ++d) {  // serial: few, and two ghosts may share an image
+      const uint32_t gi = ghost_of_[w.node_of[d]];
+      if (!gi) continue;
+      const Ghost& gh = ghosts_[gi - 1];
+      w.ghost_dof.push_back(int32_t(d));
+      w.ghost_image.push_back(nodes_[gh.mirror].m > 0 ? w.dof_of[gh.mirror] : -1);
+      for (int a = 0; a < 3; ++a) w.ghost_sign.push_back(gh.sign[a]);
+    }
   // Right-hand side c_m m v~ + m (g - a) - sum_p V s0 grad w, and the preconditioner's blocks
   // c_m m I + sum_p V (mu |grad w|^2 I + (mu + bulk) grad w grad w^T).
   std::vector<Real>& blk = w.block;
@@ -344,6 +358,38 @@ void Solver::implicit_unknowns(Real dt) {
     Real inv[6];
     invert_sym3(B, inv);
     std::copy(inv, inv + 6, B);
+  }
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k) {  // the mirrored components are identity rows
+    Real* B = &blk[6 * w.ghost_dof[k]];
+    for (int a = 0; a < 3; ++a)
+      if (w.ghost_sign[3 * k + a] != 0) B[a] = 1;
+    B[3] = B[4] = B[5] = 0;
+  }
+}
+
+// u_ghost = sign u_image on the mirrored components (the map E from the independent unknowns).
+void Solver::mirror_ghosts(std::vector<Real>& u) const {
+  const ImplicitWork& w = implicit_;
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k) {
+    const int32_t g = w.ghost_dof[k], im = w.ghost_image[k];
+    for (int a = 0; a < 3; ++a) {
+      const Real s = w.ghost_sign[3 * k + a];
+      if (s != 0) u[3 * g + a] = im >= 0 ? s * u[3 * im + a] : Real(0);
+    }
+  }
+}
+
+// E^T: a mirrored component's residual (force) belongs to its image; the ghost's row is left zero.
+void Solver::fold_ghosts(std::vector<Real>& y) const {
+  const ImplicitWork& w = implicit_;
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k) {
+    const int32_t g = w.ghost_dof[k], im = w.ghost_image[k];
+    for (int a = 0; a < 3; ++a) {
+      const Real s = w.ghost_sign[3 * k + a];
+      if (s == 0) continue;
+      if (im >= 0) y[3 * im + a] += s * y[3 * g + a];
+      y[3 * g + a] = 0;
+    }
   }
 }
 
@@ -506,13 +552,18 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
       for (int a = 0; a < 3; ++a) w.tmp[3 * d + a] = u[3 * d + a];
       project(w.fix[d], &w.normal[3 * d], &w.tmp[3 * d]);
     }
+    mirror_ghosts(w.tmp);
     implicit_apply(w.tmp, y);
+    fold_ghosts(y);
 #pragma omp parallel for schedule(static)
     for (int64_t d = 0; d < nd; ++d) {
       Real* yd = &y[3 * d];
       project(w.fix[d], &w.normal[3 * d], yd);
       for (int a = 0; a < 3; ++a) yd[a] += u[3 * d + a] - w.tmp[3 * d + a];
     }
+    for (size_t k = 0; k < w.ghost_dof.size(); ++k)  // identity rows (tmp held the mirror there)
+      for (int a = 0; a < 3; ++a)
+        if (w.ghost_sign[3 * k + a] != 0) y[3 * w.ghost_dof[k] + a] = u[3 * w.ghost_dof[k] + a];
   };
   // x_c and the right-hand side's correction.
   std::vector<Real>& xc = w.xc;
@@ -523,14 +574,25 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
     project(w.fix[d], &w.normal[3 * d], t);
     for (int a = 0; a < 3; ++a) xc[3 * d + a] = w.x[3 * d + a] - t[a];
   }
+  mirror_ghosts(w.x);
+  mirror_ghosts(xc);  // a ghost of a prescribed component is prescribed too: E x_c
   implicit_apply(xc, w.ax);
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k)  // x_c holds only the images' prescribed values
+    for (int a = 0; a < 3; ++a)
+      if (w.ghost_sign[3 * k + a] != 0) xc[3 * w.ghost_dof[k] + a] = 0;
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] -= w.ax[3 * d + a];
+  fold_ghosts(w.rhs);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     Real* b = &w.rhs[3 * d];
-    for (int a = 0; a < 3; ++a) b[a] -= w.ax[3 * d + a];
     project(w.fix[d], &w.normal[3 * d], b);
     for (int a = 0; a < 3; ++a) b[a] += xc[3 * d + a];
   }
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k)  // identity rows: the start value, solved for exactly
+    for (int a = 0; a < 3; ++a)
+      if (w.ghost_sign[3 * k + a] != 0) w.rhs[3 * w.ghost_dof[k] + a] = w.x[3 * w.ghost_dof[k] + a];
   const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
 #pragma omp parallel for schedule(static)
     for (int64_t d = 0; d < nd; ++d) {
@@ -557,6 +619,7 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
   report.linear_iterations = first.iterations;
   report.linear_residual = first.residual;
   if (!first.converged) return fail(first);
+  mirror_ghosts(w.x);
   // APIC hands the nodal v^{n+1} back through (v_p, C_p), not through G2P(abar) increments, so the
   // lumped system is already what its particles carry: the defect would be an explicit force
   // -M (I - S) abar0, of the size of abar0 itself for the grid's rough modes (S ~ 0 there), and it
@@ -575,9 +638,11 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
     for (int a = 0; a < 3; ++a) w.ax[3 * d + a] = n.a[a] + c_m * (w.x[3 * d + a] - n.v_pred[a]);
   }
   implicit_smoothing_defect(w.ax, w.correction);
+  w.tmp = w.correction;  // the nodes' own defects stay in w.correction (implicit_finish takes them out)
+  fold_ghosts(w.tmp);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
-    Real c[3] = {w.correction[3 * d], w.correction[3 * d + 1], w.correction[3 * d + 2]};
+    Real c[3] = {w.tmp[3 * d], w.tmp[3 * d + 1], w.tmp[3 * d + 2]};
     project(w.fix[d], &w.normal[3 * d], c);
     for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += c[a];
   }
@@ -588,6 +653,7 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
   // Relative to solve 1's initial residual; a solve 2 that had nothing to do ends at its initial residual.
   const Real final_residual = second.iterations > 0 ? second.initial * second.residual : second.initial;
   report.linear_residual = first.initial > 0 ? final_residual / first.initial : Real(0);
+  mirror_ghosts(w.x);
   bool finite = true;
   for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
   if (!second.converged || !finite) return fail(second);

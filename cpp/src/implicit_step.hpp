@@ -26,6 +26,10 @@ struct ImplicitWork {
   std::vector<uint32_t> node_of;
   std::vector<uint8_t> fix;             // 0 free, 1 normal component prescribed, 2 all prescribed
   std::vector<Real> normal, wfix;       // 3 per unknown
+  // Ghost unknowns (wall_ghosts): their mirrored components are w_ghost = sign w_image (image -1: zero),
+  // eliminated from the system (implicit_step.cpp, mirror_ghosts / fold_ghosts).
+  std::vector<int32_t> ghost_dof, ghost_image;
+  std::vector<Real> ghost_sign;         // 3 per ghost unknown; 0: the ghost's own (free) component
   std::vector<Real> mass;               // c_m m_i: the mass term of the operator
   std::vector<Real> block;              // 6 per unknown: the inverse of the preconditioner's block
   std::vector<Real> rhs, x, xc, tmp, ax;  // 3 per unknown
