@@ -245,3 +245,28 @@ def test_apic_droplet_impact_stays_bounded_at_the_implicit_step():
     speed = np.linalg.norm(sim.particles["v"], axis=1).max()
     print("min J", min_J, "max speed", speed)
     assert min_J > 0.5 and speed < 0.2, (min_J, speed)
+
+
+def test_apic_slab_drop_on_ghost_walls_settles_at_the_implicit_step():
+    """A square drop (one cell thick between slip walls) hitting a sticky plate at 1 m/s with APIC and ghost
+    nodes, at the implicit step rule's own steps (up to a 5 ms frame). When the solve held the ghosts at
+    the wall value and apply_boundaries then gave them their images' mirror velocity, the stress that acted
+    and the velocities carried back disagreed near every wall: the drop inverted a particle at t = 0.063 s
+    (0.12 s with the consistent-mass defect still applied). With the ghosts as mirror unknowns it settles
+    as without ghosts (docs/derivations.md, "Ghost nodes in the implicit solve")."""
+    dx = 0.1 / 32
+    d = {"domain": {"size": [0.1, 0.04, dx], "origin": [-0.05, 0.0, 0.0], "dx": dx}, "gravity": [0.0, -9.81, 0.0],
+         "time": {"end": 0.1, "fps": 200.0},
+         "solver": {"scheme": "semi-implicit-gs4", "transfer": "apic", "wall_ghosts": True},
+         "materials": [{"name": "l", "model": "newtonian", "mu": 4.0, "density": 1000.0, "sound_speed": 10.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.0, 0.011, dx / 2], "size": [0.02, 0.02, dx],
+                     "velocity": [0.0, -1.0, 0.0]}],
+         "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    min_J = 1.0
+    while sim.time < 0.1:
+        min_J = min(min_J, sim.step(sim.stable_dt())["min_J"])
+    speed = np.linalg.norm(sim.particles["v"], axis=1).max()
+    print("min J", min_J, "max speed", speed)
+    assert min_J > 0.7 and speed < 0.1, (min_J, speed)
