@@ -228,7 +228,7 @@ def test_apic_droplet_impact_stays_bounded_at_the_implicit_step():
     """The droplet of scenes/droplet_newtonian.toml (APIC, ghost nodes, sticky plate) at 32 cells in steps of
     2.5 ms (the implicit rule's max_dt of a 200 fps frame; about 150x its explicit viscous limit). With the
     consistent-mass defect applied to APIC the film's free surface ran away: at t = 0.06 s minimum J 0.15 and
-    0.94 m/s (blowing up later); without it (APIC carries v^{n+1} back itself) J >= 0.62 and 0.06 m/s
+    0.94 m/s (blowing up later); without it (APIC carries v^{n+1} back itself) J >= 0.64 and 0.06 m/s
     (docs/derivations.md, "The consistent-mass defect and APIC")."""
     from rheompm.scene import grid_override, load_scene
     from rheompm.scene.library import resolve_scene
@@ -252,8 +252,8 @@ def test_apic_slab_drop_on_ghost_walls_settles_at_the_implicit_step():
     nodes, at the implicit step rule's own steps (up to a 5 ms frame). When the solve held the ghosts at
     the wall value and apply_boundaries then gave them their images' mirror velocity, the stress that acted
     and the velocities carried back disagreed near every wall: the drop inverted a particle at t = 0.063 s
-    (0.12 s with the consistent-mass defect still applied). With the ghosts as mirror unknowns it settles
-    as without ghosts (docs/derivations.md, "Ghost nodes in the implicit solve")."""
+    (the original code, with the consistent-mass defect too: min J 0.48, 0.31 m/s at 0.1 s). With the
+    ghosts as mirror unknowns it settles as without ghosts (docs/derivations.md, "Ghost nodes in the implicit solve")."""
     dx = 0.1 / 32
     d = {"domain": {"size": [0.1, 0.04, dx], "origin": [-0.05, 0.0, 0.0], "dx": dx}, "gravity": [0.0, -9.81, 0.0],
          "time": {"end": 0.1, "fps": 200.0},
