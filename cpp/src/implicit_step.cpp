@@ -6,10 +6,12 @@
 //                 polymer stress with its upper-convected part explicit, and the linearized Tait
 //                 pressure), V = m / rho~ at the prediction
 //   unknowns      one unknown w_i per node with mass; walls and colliders prescribe w (sticky) or
-//                 its normal part (slip; separate where the prediction moves into the solid)
+//                 its normal part (slip; separate where the prediction moves into the solid);
+//                 ghost nodes mirror their images (w_g = sign w_image, eliminated)
 //   solve         (c_m M + K) w = c_m M v~ + M (g - a) - sum_p V s0 grad w with c_m = W1L6 / (W2L5 dt),
 //                 matrix free, PCG with a 3x3 block-Jacobi preconditioner; then once more with the
-//                 consistent-mass defect M (S - I) abar on the right (implicit_smoothing_defect)
+//                 consistent-mass defect M (S - I) abar on the right (implicit_smoothing_defect;
+//                 PIC/FLIP only: APIC carries v^{n+1} back itself)
 //   finish        abar_i = a_i + W1L6 (w_i - v~_i) / (W2L5 dt) on the nodes, the same quantity the
 //                 explicit grid update leaves, so boundaries, G2P and the positions run unchanged;
 //                 sigma_NL, the density and the outputs of each particle from D(w)
