@@ -334,6 +334,19 @@ void Solver::implicit_unknowns(Real dt) {
     B[0] += w.mass[d];
     B[1] += w.mass[d];
     B[2] += w.mass[d];
+  }
+  // The diagonal block of E^T A E at an image gains its ghosts' blocks (with their signs).
+  static constexpr int kRow[6] = {0, 1, 2, 0, 0, 1}, kCol[6] = {0, 1, 2, 1, 2, 2};
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k) {
+    const int32_t im = w.ghost_image[k];
+    if (im < 0) continue;
+    const Real* s = &w.ghost_sign[3 * k];
+    const Real* Bg = &blk[6 * w.ghost_dof[k]];
+    for (int e = 0; e < 6; ++e) blk[6 * im + e] += s[kRow[e]] * s[kCol[e]] * Bg[e];
+  }
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    Real* B = &blk[6 * d];
     if (!block_jacobi) B[3] = B[4] = B[5] = 0;
     if (w.fix[d] == 2) {
       const Real I[6] = {1, 1, 1, 0, 0, 0};
