@@ -220,3 +220,53 @@ def test_moving_sticky_collider_drags_a_very_viscous_block_at_large_steps():
     assert p["v"][:, 0].mean() == pytest.approx(0.5, rel=0.05)
     assert p["x"][:, 0].mean() - x0 == pytest.approx(0.25, rel=0.1)
     assert p["x"][:, 1].min() > 0.1 - 0.25 * sim.model.dx
+
+
+# ---- APIC under the implicit schemes ------------------------------------------------------------------
+
+def test_apic_droplet_impact_stays_bounded_at_the_implicit_step():
+    """The droplet of scenes/droplet_newtonian.toml (APIC, ghost nodes, sticky plate) at 32 cells in steps of
+    2.5 ms (the implicit rule's max_dt of a 200 fps frame; about 150x its explicit viscous limit). With the
+    consistent-mass defect applied to APIC the film's free surface ran away: at t = 0.06 s minimum J 0.15 and
+    0.94 m/s (blowing up later); without it (APIC carries v^{n+1} back itself) J >= 0.64 and 0.06 m/s
+    (docs/derivations.md, "The consistent-mass defect and APIC")."""
+    from rheompm.scene import grid_override, load_scene
+    from rheompm.scene.library import resolve_scene
+
+    overrides = {**grid_override(32), "solver.scheme": "semi-implicit-gs4", "solver.dt": 2.5e-3}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation.from_scene(load_scene(resolve_scene("droplet_newtonian"), overrides))
+    assert sim.model.transfer == "apic" and sim.model.wall_ghosts
+    min_J = 1.0
+    for _ in range(24):  # to t = 0.06 s: the runaway had set in by 0.055 s
+        report = sim.step(2.5e-3)
+        min_J = min(min_J, report["min_J"])
+    speed = np.linalg.norm(sim.particles["v"], axis=1).max()
+    print("min J", min_J, "max speed", speed)
+    assert min_J > 0.5 and speed < 0.2, (min_J, speed)
+
+
+def test_apic_slab_drop_on_ghost_walls_settles_at_the_implicit_step():
+    """A square drop (one cell thick between slip walls) hitting a sticky plate at 1 m/s with APIC and ghost
+    nodes, at the implicit step rule's own steps (up to a 5 ms frame). When the solve held the ghosts at
+    the wall value and apply_boundaries then gave them their images' mirror velocity, the stress that acted
+    and the velocities carried back disagreed near every wall: the drop inverted a particle at t = 0.063 s
+    (the original code, with the consistent-mass defect too: min J 0.48, 0.31 m/s at 0.1 s). With the
+    ghosts as mirror unknowns it settles as without ghosts (docs/derivations.md, "Ghost nodes in the implicit solve")."""
+    dx = 0.1 / 32
+    d = {"domain": {"size": [0.1, 0.04, dx], "origin": [-0.05, 0.0, 0.0], "dx": dx}, "gravity": [0.0, -9.81, 0.0],
+         "time": {"end": 0.1, "fps": 200.0},
+         "solver": {"scheme": "semi-implicit-gs4", "transfer": "apic", "wall_ghosts": True},
+         "materials": [{"name": "l", "model": "newtonian", "mu": 4.0, "density": 1000.0, "sound_speed": 10.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.0, 0.011, dx / 2], "size": [0.02, 0.02, dx],
+                     "velocity": [0.0, -1.0, 0.0]}],
+         "boundaries": {"y_min": {"type": "sticky"}, "z_min": {"type": "slip"}, "z_max": {"type": "slip"}},
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    min_J = 1.0
+    while sim.time < 0.1:
+        min_J = min(min_J, sim.step(sim.stable_dt())["min_J"])
+    speed = np.linalg.norm(sim.particles["v"], axis=1).max()
+    print("min J", min_J, "max speed", speed)
+    assert min_J > 0.7 and speed < 0.1, (min_J, speed)

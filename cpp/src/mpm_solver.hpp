@@ -281,6 +281,8 @@ class Solver {
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
   void implicit_finish(Real dt, bool update_density);
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
+  void mirror_ghosts(std::vector<Real>& u) const;  // ghost unknowns = sign * their images
+  void fold_ghosts(std::vector<Real>& y) const;    // the transpose: ghost rows onto their images
   ImplicitWork implicit_;
   // The partitioned GS4 scheme (partitioned_step.cpp), in place of stress_and_force + grid_update:
   // the viscous/polymer GS4 solve above without the pressure, then a pressure Poisson solve that
