@@ -627,9 +627,8 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     // The temperature at t_{n+W1} (eq. 30) decides the phase and the viscosity.
     const Real T_pred = heat_ ? heat_predict(heat_coeffs, particles.T[p], particles.T_rate[p]) : Real(0);
     const bool solid = heat_ && is_solid(mat.thermal, T_pred);
-    // Velocity gradient at t_{n+W1} (of v~_i = v_i + W1L4 dt a_i) and, when the density comes from
-    // J or the particle is solid, the gradient of the displacement to x~ (W1L1 dt v_i + W2L2 dt^2 a_i).
-    const bool need_dF = density_from_J || solid;
+    // Velocity gradient at t_{n+W1} (of v~_i = v_i + W1L4 dt a_i) and the gradient of the displacement
+    // to x~ (W1L1 dt v_i + W2L2 dt^2 a_i), which gives the predicted density (and F~ for a solid).
     Mat3 Lpred = zero3(), dF = zero3();
     Real gws[27][3];  // weight gradients, reused by the force scatter below
     for (int i = 0; i < 3; ++i)
@@ -643,10 +642,10 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
           gw[1] = wi_dwj * s.w[2][k];
           gw[2] = wij * s.dw[2][k];
           for (int r = 0; r < 3; ++r) {
-            for (int c = 0; c < 3; ++c) Lpred(r, c) += n.v_pred[r] * gw[c];
-            if (need_dF) {
-              const Real ut = c_x1 * n.v[r] + c_x2 * n.a[r];
-              for (int c = 0; c < 3; ++c) dF(r, c) += ut * gw[c];
+            const Real ut = c_x1 * n.v[r] + c_x2 * n.a[r];
+            for (int c = 0; c < 3; ++c) {
+              Lpred(r, c) += n.v_pred[r] * gw[c];
+              dF(r, c) += ut * gw[c];
             }
           }
         }
@@ -662,12 +661,11 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     }
     Real rho_pred;
     if (!density_from_J) {
-      const Real div_v = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);
-      rho_pred = gs4_predict(gs, particles.density[p], particles.density_rate[p], dt);
-      if (initializing_)
-        particles.density_rate[p] = -particles.density[p] * div_v;
-      else
-        continuity_update(gs, particles.density[p], particles.density_rate[p], div_v, dt);
+      // Continuity along the grid's motion: rho~ = rho_n det(dx_n / dx~); the new density follows in G2P
+      // from the step's displacement (eos.hpp, density_after_displacement). rho' (output, and the
+      // predictor of smooth_pressure) is the rate at the algorithmic state.
+      rho_pred = density_after_displacement(particles.density[p], dF, Real(-0.5));
+      particles.density_rate[p] = -rho_pred * (Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2));
     } else {
       // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
       rho_pred = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
@@ -967,6 +965,10 @@ void Solver::g2p(Real dt, StepReport& report) {
   const bool apic = params.transfer == kTransferApic;
   const Real c_apic = 4 * inv_dx_ * inv_dx_;  // D_p^-1 of the quadratic B-spline, D_p = dx^2/4 I
   const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
+  // The explicit step's continuity: the density follows the displacement u (gradient dF at x~ =
+  // x_n + W1L1/l1 u to first order); the semi-implicit schemes integrate it in their solve.
+  const bool kinematic_density = params.density_mode == kDensityContinuity && params.scheme != kSchemeSemiImplicit;
+  const Real c_rho = (1 - 2 * g.W1L1 / g.l1) / 2;
   const HeatStepCoeffs heat_coeffs = heat_step_coeffs(params.heat, dt);
   const size_t np = particles.size();
   Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0;
@@ -1042,7 +1044,10 @@ void Solver::g2p(Real dt, StepReport& report) {
     }
     for (int e = 0; e < 9; ++e) particles.F[9 * p + e] = F1.m[e];
     particles.J[p] = J;
-    if (params.density_mode == kDensityFromJ) particles.density[p] = mat.eos.rho0 / J;
+    if (params.density_mode == kDensityFromJ)
+      particles.density[p] = mat.eos.rho0 / J;
+    else if (kinematic_density)
+      particles.density[p] = density_after_displacement(particles.density[p], dF, c_rho);
     finite = finite && std::isfinite(J) && J > 0;
     if (!finite) bad = std::min(bad, p);
     max_speed2 = std::max(max_speed2, speed2);
