@@ -185,6 +185,7 @@ nb::dict report_dict(const StepReport& r) {
   d["max_speed"] = r.max_speed;
   d["min_J"] = r.min_J;
   d["max_sound_speed"] = r.max_sound_speed;
+  d["max_affine_isolation"] = r.max_affine_isolation;
   d["clamped"] = r.clamped;
   d["heat_iterations"] = r.heat_iterations;
   d["pushed"] = r.pushed;

@@ -661,11 +661,11 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     }
     Real rho_pred;
     if (!density_from_J) {
-      // Continuity along the grid's motion: rho~ = rho_n det(dx_n / dx~); the new density follows in G2P
-      // from the step's displacement (eos.hpp, density_after_displacement). rho' (output, and the
-      // predictor of smooth_pressure) is the rate at the algorithmic state.
+      // The force takes the density at x~ by the grid's motion, rho~ = rho_n det(dx_n / dx~) (eos.hpp);
+      // the continuity step itself follows in G2P, with the rate at the velocity of the step
+      // (docs/derivations.md, "Continuity with the motion").
       rho_pred = density_after_displacement(particles.density[p], dF, Real(-0.5));
-      particles.density_rate[p] = -rho_pred * (Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2));
+      if (initializing_) particles.density_rate[p] = -particles.density[p] * (Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2));
     } else {
       // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
       rho_pred = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
@@ -946,10 +946,21 @@ void Solver::prepare_transfer_back(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
   const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt, pic = 1 - flip_fraction();
+  // The velocity whose divergence advances the continuity density (docs/derivations.md, "Continuity with
+  // the motion"): with APIC, GS4-II's algorithmic velocity including the step's increment,
+  // v + W1L4 dt a + W2L5 dt da (symplectic Euler, whose force acts at t_n: the new velocity), which couples
+  // the density to the step's force as GS4-II couples x to v; the PIC/FLIP blend keeps the explicit
+  // v + W1L4 dt a, since its particles do not carry the nodal increment (taking it there costs the
+  // second order of pure FLIP).
+  const bool continuity = continuity_after_update();
+  const bool with_increment = params.transfer == kTransferApic, symplectic = g.W1L4 == 0;
+  const Real c4 = (with_increment && symplectic ? g.l4 : g.W1L4) * dt;
+  const Real c5 = with_increment ? (symplectic ? g.l5 : g.W2L5) * dt : Real(0);
   for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     for (int a = 0; a < 3; ++a) {
       const Real da = gs4_acceleration_increment(g, n.abar[a], n.a[a]);
+      if (continuity) n.v_density[a] = n.v[a] + c4 * n.a[a] + c5 * da;
       n.f[a] = c1 * n.v[a] + c2 * n.a[a] + c3 * da;
       n.v[a] = pic * (n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * da);
       n.a[a] = pic * (n.a[a] + da);
@@ -965,20 +976,20 @@ void Solver::g2p(Real dt, StepReport& report) {
   const bool apic = params.transfer == kTransferApic;
   const Real c_apic = 4 * inv_dx_ * inv_dx_;  // D_p^-1 of the quadratic B-spline, D_p = dx^2/4 I
   const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
-  // The explicit step's continuity: the density follows the displacement u (gradient dF at x~ =
-  // x_n + W1L1/l1 u to first order); the semi-implicit schemes integrate it in their solve.
-  const bool kinematic_density = params.density_mode == kDensityContinuity && params.scheme != kSchemeSemiImplicit;
-  const Real c_rho = (1 - 2 * g.W1L1 / g.l1) / 2;
+  // The explicit step's continuity (GS4-I with the rate at the velocity v_density of the step, see
+  // prepare_transfer_back); the semi-implicit schemes integrate it in their solve.
+  const bool kinematic_density = continuity_after_update();
   const HeatStepCoeffs heat_coeffs = heat_step_coeffs(params.heat, dt);
   const size_t np = particles.size();
-  Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0;
+  Real max_speed2 = 0, min_J = std::numeric_limits<Real>::max(), max_c = 0, max_eta = 0;
   int64_t bad = std::numeric_limits<int64_t>::max();
-#pragma omp parallel for schedule(static) reduction(max : max_speed2, max_c) reduction(min : min_J, bad)
+#pragma omp parallel for schedule(static) reduction(max : max_speed2, max_c, max_eta) reduction(min : min_J, bad)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = transfer_stencil(p);
     Real gv[3] = {0, 0, 0}, ga[3] = {0, 0, 0}, gabar[3] = {0, 0, 0}, gu[3] = {0, 0, 0};
     Mat3 dF = zero3(), B = zero3();  // B = sum w v_i^{n+1} (x_i - x~_p)^T (APIC)
-    Real off[3][3];
+    Real off[3][3], eta_sum = 0;     // eta_sum = sum (w / m_i) grad w . (x_i - x~_p) (APIC)
+    Real div_v = 0;                  // div of the velocity the continuity takes (v_density)
     if (apic)
       for (int a = 0; a < 3; ++a)
         for (int c = 0; c < 3; ++c) off[a][c] = grid_origin_[a] + (s.base[a] + c) * grid_.dx - x_pred_[3 * p + a];
@@ -998,7 +1009,9 @@ void Solver::g2p(Real dt, StepReport& report) {
             dF(r, 1) += n.f[r] * gw[1];
             dF(r, 2) += n.f[r] * gw[2];
           }
-          if (apic)
+          if (kinematic_density) div_v += n.v_density[0] * gw[0] + n.v_density[1] * gw[1] + n.v_density[2] * gw[2];
+          if (apic) {
+            if (n.m > 0) eta_sum += w / n.m * (gw[0] * off[0][i] + gw[1] * off[1][j] + gw[2] * off[2][k]);
             for (int r = 0; r < 3; ++r) {
               gu[r] += w * n.f[r];
               const Real wv = w * n.v[r];
@@ -1006,10 +1019,13 @@ void Solver::g2p(Real dt, StepReport& report) {
               B(r, 1) += wv * off[1][j];
               B(r, 2) += wv * off[2][k];
             }
+          }
         }
       }
-    if (apic)
+    if (apic) {
       for (int e = 0; e < 9; ++e) particles.C[9 * p + e] = c_apic * B.m[e];
+      max_eta = std::max(max_eta, particles.mass[p] * eta_sum / 3);
+    }
     Real* x = &particles.x[3 * p];
     Real* v = &particles.v[3 * p];
     Real* acc = &particles.a[3 * p];
@@ -1047,7 +1063,7 @@ void Solver::g2p(Real dt, StepReport& report) {
     if (params.density_mode == kDensityFromJ)
       particles.density[p] = mat.eos.rho0 / J;
     else if (kinematic_density)
-      particles.density[p] = density_after_displacement(particles.density[p], dF, c_rho);
+      continuity_update(params.stress, particles.density[p], particles.density_rate[p], div_v, dt);
     finite = finite && std::isfinite(J) && J > 0;
     if (!finite) bad = std::min(bad, p);
     max_speed2 = std::max(max_speed2, speed2);
@@ -1057,6 +1073,7 @@ void Solver::g2p(Real dt, StepReport& report) {
   report.max_speed = std::sqrt(max_speed2);
   report.min_J = min_J;
   report.max_sound_speed = max_c;
+  report.max_affine_isolation = max_eta;
   if (bad != std::numeric_limits<int64_t>::max() && report.ok) {
     report.ok = false;
     report.particle = bad;

@@ -129,6 +129,9 @@ struct StepReport {
   Real max_speed = 0;
   Real min_J = 1;
   Real max_sound_speed = 0;
+  // APIC: the largest isolation eta_p of a particle's affine mode (1 for a particle alone on its nodes,
+  // whose mode oscillates at sqrt(12 eta_p) c / dx; docs/derivations.md, "APIC"); 0 for pic-flip.
+  Real max_affine_isolation = 0;
   int64_t clamped = 0;
   int heat_iterations = 0;  // PCG iterations of the heat solve (thermal scenes)
   int64_t pushed = 0;       // particles moved out of a collider by the collide phase
@@ -181,6 +184,11 @@ class Solver {
   void predict(Real dt);
   // The FLIP fraction of the velocity and acceleration transfer: APIC transfers like PIC (plus C_p).
   Real flip_fraction() const { return params.transfer == kTransferApic ? Real(0) : params.flip; }
+  // The explicit schemes advance the continuity density in G2P, after the grid update (the
+  // semi-implicit ones in their solve).
+  bool continuity_after_update() const {
+    return params.density_mode == kDensityContinuity && params.scheme != kSchemeSemiImplicit;
+  }
   void place_for_transfer(size_t p, const Real xp[3]);
   void sort_by_block();
   void p2g();
@@ -241,13 +249,16 @@ class Solver {
   // velocity v~ = v + W1L4 dt a (read by the stress phase) and abar = f/m + g, the acceleration the
   // algorithmic equation asks for (from the grid update on).
   struct alignas(64) Node {
-    Real m, v[3], a[3], p_m;  // p_m: sum w m p, then the nodal pressure (smooth_pressure only)
+    Real m, v[3], a[3];
     Real f[3];
     union {
       Real v_pred[3];
       Real abar[3];
     };
-    Real pad1_[2];
+    union {
+      Real p_m;           // sum w m p, then the nodal pressure (smooth_pressure only; until the stress phase)
+      Real v_density[3];  // from the grid update on: the velocity the continuity step takes (G2P)
+    };
   };
   std::vector<Node> nodes_;
   std::vector<uint8_t> constrained_;  // per node: index+1 of the first boundary containing it, 0 if none

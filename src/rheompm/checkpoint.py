@@ -38,6 +38,7 @@ def save_checkpoint(sim: Simulation, directory: Path, keep: int = 2) -> Path:
         format=FORMAT, frame=sim.frame, time=sim.time, steps=int(sim.solver.steps),
         last_max_speed=sim.last_max_speed, last_sound_speed=sim.last_sound_speed, speed_limit=sim.speed_limit,
         emitted=list(sim.emitted), next_id=sim.next_id, last_max_accel=sim.last_max_accel,
+        last_affine_isolation=sim.last_affine_isolation,
         scalar=scalar_type(sim), code_version=__version__,
     )
     arrays = {name: np.array(view) for name, view in sim.particles.items()}
@@ -95,6 +96,7 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
     sim.last_max_speed = meta["last_max_speed"]
     sim.last_sound_speed = meta["last_sound_speed"]
     sim.last_max_accel = float(meta.get("last_max_accel", 0.0))
+    sim.last_affine_isolation = float(meta.get("last_affine_isolation", 0.0))
     sim.speed_limit = float(meta["speed_limit"])
     emitted = meta.get("emitted", [])
     if len(emitted) != len(sim.emitted):

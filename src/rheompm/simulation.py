@@ -93,6 +93,8 @@ class Simulation:
         self.last_max_speed: float | None = None
         self.last_sound_speed: float | None = None
         self.last_max_accel = 0.0  # implicit schemes: the largest particle acceleration (their step rule)
+        # APIC: the largest isolation of a particle's affine mode in the last step (timestep.py).
+        self.last_affine_isolation = 0.0
         self.speed_limit = math.inf
         self.retries = 0  # failed steps retried with a smaller dt since the start (advance_frame)
         # Emitters: particles inserted so far by each, and the id the next inserted particle gets.
@@ -197,7 +199,8 @@ class Simulation:
             solid = max(math.sqrt(m.solid_shear_modulus / m.density) for m in self.model.materials)
             accel = max(float(np.linalg.norm(self.model.gravity)), self.last_max_accel)
             return implicit_dt(self.model.dx, speed, accel, solid, self.model.cfl, max_dt)
-        return stable_dt(self.model.dx, speed, sound, self.rates, self.limits, self.model.cfl, max_dt)
+        return stable_dt(self.model.dx, speed, sound, self.rates, self.limits, self.model.cfl, max_dt,
+                         self.last_affine_isolation)
 
     def _pose_colliders(self, t0: float, t1: float) -> None:
         """Each collider's pose at t1 and the rigid velocity that brings it there from t0."""
@@ -215,6 +218,7 @@ class Simulation:
         self.time += dt
         self.last_max_speed = float(report["max_speed"])
         self.last_sound_speed = float(report["max_sound_speed"])
+        self.last_affine_isolation = float(report["max_affine_isolation"])
         if self.model.implicit:
             a = self.particles["a"]
             self.last_max_accel = float(np.sqrt(np.max(np.sum(a * a, axis=1)))) if len(a) else 0.0
@@ -247,6 +251,8 @@ class Simulation:
             # The next step's size must allow for the new particles' speed and sound speed.
             self.last_max_speed = max(self.last_max_speed, float(np.max(np.linalg.norm(v, axis=1))))
             self.last_sound_speed = max(self.last_sound_speed, self.model.materials[e.material].sound_speed)
+            if self.model.transfer == "apic":
+                self.last_affine_isolation = 1.0  # a new particle may be alone on its nodes
         return added
 
     def _append_particles(self, x, v, volume, material: int, temperature: float) -> slice:

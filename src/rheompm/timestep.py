@@ -4,14 +4,20 @@ dt = min( cfl * dx / u,                                  advection (paper dt1)
           cfl * (k/2) / (2 nu / dx^2 + u / dx),          viscosity (paper dt2)
           cfl * (c/2) * dx / (c_wave + u),               sound and elastic waves
           cfl * r * lambda_eff,                          relaxation of sigma_NL
+          cfl * c_a dx / (sqrt(12 eta) (c_wave + u)),    APIC: a particle's affine mode, eta its isolation
+          cfl * k_a / (8 eta nu / dx^2 + u / dx),        (1 alone on its nodes; docs/derivations.md, "APIC")
           max_dt )
 with c, k, r the explicit stability limits of the chosen scheme on omega dt, kappa dt and lambda dt,
-measured relative to symplectic Euler (c = k = 2), so cfl = 0.5 gives the paper's 0.5 min{dt1, dt2}.
+measured relative to symplectic Euler (c = k = 2), so cfl = 0.5 gives the paper's 0.5 min{dt1, dt2};
+c_a, k_a those of the affine mode, which carries no acceleration of its own. The affine terms bind only for
+nearly isolated particles (GS4 rho_inf = 0.5: eta > 0.67).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from . import gs4
 
@@ -21,13 +27,29 @@ class StepLimits:
     oscillation: float  # omega dt limit of the dynamics integrator
     damping: float  # kappa dt limit of the dynamics integrator
     relaxation: float  # lambda dt limit of the stress integrator
+    affine_oscillation: float  # omega dt limit of an APIC affine mode (no acceleration state)
+    affine_damping: float  # kappa dt limit of an APIC affine mode
 
     @classmethod
     def for_integrators(cls, dynamics: gs4.SecondOrderParams, stress: gs4.FirstOrderParams) -> "StepLimits":
         osc = gs4._first_unstable(
             lambda h: gs4.spectral_radius(gs4.amplification_second_order(dynamics, h, implicit=False))
         )
-        return cls(osc, gs4.explicit_damping_limit(dynamics), gs4.explicit_relaxation_limit(stress))
+        affine = gs4._first_unstable(lambda h: gs4.spectral_radius(affine_mode_amplification(dynamics, h)))
+        return cls(osc, gs4.explicit_damping_limit(dynamics), gs4.explicit_relaxation_limit(stress), affine,
+                   2.0 * dynamics.W1L6 / dynamics.l5)
+
+
+def affine_mode_amplification(p: gs4.SecondOrderParams, h: float) -> np.ndarray:
+    """One explicit step of an APIC affine mode (tr C_p, with the density it compresses) at omega dt = h:
+    q' = omega r, r' = -omega q. The mode has no acceleration of its own (P2G of m a_p is uniform), so
+    a_n = 0 in every step; the density follows the grid's displacement (r~ = r - W1L1 h q,
+    r_n+1 = r - (l1 h q + l3 h^2 da)), the pressure acts at r~."""
+    M = np.zeros((2, 2))
+    for col, (r, q) in enumerate(((1.0, 0.0), (0.0, 1.0))):
+        da = (r - p.W1L1 * h * q) / p.W1L6
+        M[:, col] = (r - (p.l1 * h * q + p.l3 * h * h * da), q + p.l5 * h * da)
+    return M
 
 
 @dataclass(frozen=True)
@@ -40,7 +62,8 @@ class MaterialRates:
 
 
 def stable_dt(
-    dx: float, max_speed: float, sound_speed: float, rates: MaterialRates, limits: StepLimits, cfl: float, max_dt: float
+    dx: float, max_speed: float, sound_speed: float, rates: MaterialRates, limits: StepLimits, cfl: float, max_dt: float,
+    affine_isolation: float = 0.0,
 ) -> float:
     u = max(max_speed, 1e-12)
     candidates = [
@@ -48,6 +71,10 @@ def stable_dt(
         0.5 * limits.damping / (2.0 * rates.nu_local / dx**2 + u / dx),
         0.5 * limits.oscillation * dx / (sound_speed + rates.elastic_speed + u),
     ]
+    if affine_isolation > 0:
+        eta = affine_isolation
+        candidates.append(limits.affine_oscillation * dx / (math.sqrt(12.0 * eta) * (sound_speed + rates.elastic_speed + u)))
+        candidates.append(limits.affine_damping / (8.0 * eta * rates.nu_local / dx**2 + u / dx))
     if math.isfinite(rates.relaxation_time):
         candidates.append(limits.relaxation * rates.relaxation_time)
     return float(min(cfl * min(candidates), max_dt))
