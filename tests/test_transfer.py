@@ -201,3 +201,103 @@ def test_gs4_apic_keeps_angular_momentum_far_better_than_the_blend():
     3.6e-4 over one radian at cfl = 0.5 against 0.23 for the PIC/FLIP blend, whose PIC part damps rotation."""
     apic, blend = rotating_ball({"transfer": "apic"}), rotating_ball({"transfer": "pic-flip"})
     assert apic < 1e-3 and apic < blend / 100
+
+
+# ---- stability of APIC's affine mode -----------------------------------------------------------
+
+DX_DROP = 0.025
+
+
+def lone_particle(solver: dict, gravity: float = -9.81) -> Simulation:
+    """One particle (dx/2 cube of liquid, c0 = 20 m/s) released from a point nozzle at the top of a box, alone on
+    its nodes: the drop of tests/test_emitter.py."""
+    vp = (DX_DROP / 2) ** 3
+    rate = vp / (3 * DX_DROP)
+    d = {"domain": {"size": [0.4, 0.4, 0.4], "dx": DX_DROP}, "gravity": [0.0, gravity, 0.0],
+         "time": {"end": 1.0, "fps": 20}, "solver": solver,
+         "materials": [{"name": "m", "model": "newtonian", "mu": 0.01, "density": 1000.0, "sound_speed": 20.0}],
+         "emitters": [{"material": "m", "rate": rate, "velocity": 1.0, "end": 1.5 * vp / rate,
+                       "path": [{"t": 0.0, "position": [0.2, 0.38, 0.2]}]}],
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    while sim.num_particles == 0:
+        sim.step(sim.stable_dt())
+    return sim
+
+
+@pytest.mark.parametrize("scheme", ["explicit-gs4", "symplectic-euler"])
+def test_a_lone_apic_particle_falls_freely_at_cfl_one_half(scheme):
+    """Before the continuity was coupled to the step's motion (docs/derivations.md, "Continuity with the
+    motion") tr C_p of this particle grew from 1e-12 to 1e4 1/s and the step failed at t = 0.12 s, with either
+    scheme, at cfl 0.5 and 0.25."""
+    sim = lone_particle({"transfer": "apic", "scheme": scheme, "cfl": 0.5})
+    t0, y0, v0 = sim.time, float(sim.particles["x"][0, 1]), float(sim.particles["v"][0, 1])
+    largest_dt = 0.0
+    while sim.time < 0.2:
+        largest_dt = max(largest_dt, sim.stable_dt())
+        sim.step(sim.stable_dt())
+        assert abs(np.trace(sim.particles["C"][0].reshape(3, 3))) < 1e-9
+    t = sim.time - t0
+    # GS4 integrates a constant acceleration exactly; symplectic Euler lags by at most g t dt / 2
+    tol = 1e-9 if scheme == "explicit-gs4" else 0.5 * 9.81 * t * largest_dt
+    assert float(sim.particles["x"][0, 1]) == pytest.approx(y0 + v0 * t - 0.5 * 9.81 * t * t, abs=tol)
+    assert float(sim.particles["density"][0]) == pytest.approx(1000.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("scheme, growth", [("explicit-gs4", 0.01), ("symplectic-euler", 1.5)])
+def test_the_affine_mode_of_a_lone_particle_stays_bounded(scheme, growth):
+    """An expansion C_p = 1/s I given to a lone particle is an oscillation of tr C with the density at
+    sqrt(12) c0 / dx (3.5 times the grid's fastest sound mode per dx). GS4 (rho_inf = 0.5) damps it
+    (amplification 0.93 a step at the affine step limit), symplectic Euler keeps its amplitude
+    (amplification 1): over 300 steps |tr C| ends below growth * 3/s."""
+    sim = lone_particle({"transfer": "apic", "scheme": scheme, "cfl": 0.5}, gravity=0.0)
+    sim.particles["C"][0] = np.eye(3).ravel()
+    largest = 0.0
+    for _ in range(300):
+        sim.step(sim.stable_dt())
+        largest = max(largest, abs(float(np.trace(sim.particles["C"][0].reshape(3, 3)))))
+    assert largest < 3.0 * max(growth, 1.0)
+    assert abs(float(np.trace(sim.particles["C"][0].reshape(3, 3)))) < 3.0 * growth
+
+
+def test_inviscid_apic_liquid_at_rest_stays_at_rest():
+    """A block of inviscid liquid with 1 mm/s velocity noise: the noise must not grow. With the GS4-I continuity
+    taken at the explicit velocity its kinetic energy grew 100-fold in 200 steps (APIC, GS4, cfl 0.5)."""
+    d = {"domain": {"size": [0.4, 0.4, 0.4], "dx": DX_DROP}, "gravity": [0.0, 0.0, 0.0],
+         "time": {"end": 10.0, "fps": 20}, "solver": {"transfer": "apic", "cfl": 0.5},
+         "materials": [{"name": "m", "model": "newtonian", "mu": 0.0, "density": 1000.0, "sound_speed": 20.0}],
+         "bodies": [{"shape": "box", "material": "m", "center": [0.2, 0.2, 0.2], "size": [0.1, 0.1, 0.1]}],
+         "output": {"preview": False}}
+    sim = make_sim(d)
+    sim.particles["v"][...] = 1e-3 * np.random.default_rng(1).standard_normal(sim.particles["v"].shape)
+    sim.last_max_speed = None
+    sim.initialize_rates()
+
+    def energy():
+        p = sim.particles
+        return float(np.sum(p["mass"] * np.sum(p["v"] ** 2, axis=1)))
+
+    e0 = energy()
+    for _ in range(250):
+        sim.step(sim.stable_dt())
+    assert energy() < e0
+
+
+def test_affine_step_limit_is_where_the_affine_mode_turns_unstable():
+    """The affine candidate of the step rule (timestep.py) uses the omega dt at which the affine mode's
+    amplification first exceeds 1, and it binds only for nearly isolated particles (GS4 rho_inf = 0.5:
+    eta > 0.62)."""
+    from rheompm import gs4
+    from rheompm.timestep import MaterialRates, StepLimits, affine_mode_amplification, stable_dt
+
+    d, s = gs4.second_order(0.5, 0.5), gs4.first_order_paired(0.5, 0.5)
+    limits = StepLimits.for_integrators(d, s)
+    radius = lambda h: max(abs(np.linalg.eigvals(affine_mode_amplification(d, s, h))))  # noqa: E731
+    assert radius(0.999 * limits.affine_oscillation) <= 1.0 + 1e-9 < radius(1.001 * limits.affine_oscillation)
+    assert limits.affine_oscillation > limits.oscillation  # no acceleration state: more stable than a grid mode
+    rates = MaterialRates(nu_local=0.0, elastic_speed=0.0, relaxation_time=math.inf)
+    base = stable_dt(0.025, 0.0, 20.0, rates, limits, 0.5, 1.0)
+    assert stable_dt(0.025, 0.0, 20.0, rates, limits, 0.5, 1.0, affine_isolation=0.6) == base
+    lone = stable_dt(0.025, 0.0, 20.0, rates, limits, 0.5, 1.0, affine_isolation=1.0)
+    assert lone == pytest.approx(0.5 * limits.affine_oscillation * 0.025 / (math.sqrt(12.0) * 20.0), rel=1e-12)
+    assert lone < base

@@ -10,7 +10,7 @@ dt = min( cfl * dx / u,                                  advection (paper dt1)
 with c, k, r the explicit stability limits of the chosen scheme on omega dt, kappa dt and lambda dt,
 measured relative to symplectic Euler (c = k = 2), so cfl = 0.5 gives the paper's 0.5 min{dt1, dt2};
 c_a, k_a those of the affine mode, which carries no acceleration of its own. The affine terms bind only for
-nearly isolated particles (GS4 rho_inf = 0.5: eta > 0.67).
+nearly isolated particles (GS4 rho_inf = 0.5: eta > 0.62).
 """
 from __future__ import annotations
 
@@ -35,20 +35,24 @@ class StepLimits:
         osc = gs4._first_unstable(
             lambda h: gs4.spectral_radius(gs4.amplification_second_order(dynamics, h, implicit=False))
         )
-        affine = gs4._first_unstable(lambda h: gs4.spectral_radius(affine_mode_amplification(dynamics, h)))
+        affine = gs4._first_unstable(lambda h: gs4.spectral_radius(affine_mode_amplification(dynamics, stress, h)))
         return cls(osc, gs4.explicit_damping_limit(dynamics), gs4.explicit_relaxation_limit(stress), affine,
                    2.0 * dynamics.W1L6 / dynamics.l5)
 
 
-def affine_mode_amplification(p: gs4.SecondOrderParams, h: float) -> np.ndarray:
-    """One explicit step of an APIC affine mode (tr C_p, with the density it compresses) at omega dt = h:
-    q' = omega r, r' = -omega q. The mode has no acceleration of its own (P2G of m a_p is uniform), so
-    a_n = 0 in every step; the density follows the grid's displacement (r~ = r - W1L1 h q,
-    r_n+1 = r - (l1 h q + l3 h^2 da)), the pressure acts at r~."""
-    M = np.zeros((2, 2))
-    for col, (r, q) in enumerate(((1.0, 0.0), (0.0, 1.0))):
+def affine_mode_amplification(p: gs4.SecondOrderParams, s: gs4.FirstOrderParams, h: float) -> np.ndarray:
+    """One explicit step of an APIC affine mode at omega dt = h: q = tr C_p and r its density, q' = omega r,
+    r' = -omega q (docs/derivations.md, "APIC"). The mode has no acceleration of its own (P2G of m a_p is
+    uniform), so a_n = 0 every step. The force takes r~ = r - W1L1 h q (the density at x~ by the grid's
+    motion); the density takes its GS4-I step (r, r') with the rate at the step's velocity
+    q + W2L5 h da (symplectic Euler: the new velocity q + l5 h da). State (r, r', q)."""
+    symplectic = p.W1L4 == 0
+    M = np.zeros((3, 3))
+    for col, (r, rate, q) in enumerate(np.eye(3)):
         da = (r - p.W1L1 * h * q) / p.W1L6
-        M[:, col] = (r - (p.l1 * h * q + p.l3 * h * h * da), q + p.l5 * h * da)
+        q_step = q + (p.l5 if symplectic else p.W2L5) * h * da
+        d_rate = (-q_step - rate) / s.W1L6
+        M[:, col] = (r + s.l4 * h * rate + s.l5 * h * d_rate, rate + d_rate, q + p.l5 * h * da)
     return M
 
 

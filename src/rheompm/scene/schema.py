@@ -80,9 +80,8 @@ class Solver(Section):
     rho_inf_s: Annotated[float, Field(ge=0, le=1)] = 0.5
     gs4_design: Literal["designed", "paper"] = "designed"
     flip: Annotated[float, Field(ge=0, le=1)] = 0.95
-    # Velocity transfer: the paper's PIC/FLIP blend set by flip, or APIC (affine particle-in-cell; not yet the
-    # default: isolated particles, e.g. emitter drops, are unstable with it at cfl 0.5, docs/derivations.md).
-    transfer: Literal["apic", "pic-flip"] = "pic-flip"
+    # Velocity transfer: APIC (affine particle-in-cell), or the paper's PIC/FLIP blend set by flip.
+    transfer: Literal["apic", "pic-flip"] = "apic"
     # The forces' pressure smoothed on the grid (P2G of m p, G2P): less particle-scale pressure noise.
     smooth_pressure: bool = False
     # Nodes beyond sticky/slip domain walls mirror the velocity inside, and the wall and collider nodes' v^n, a^n
