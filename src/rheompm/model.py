@@ -90,7 +90,7 @@ class Model:
     def implicit(self) -> bool:
         """A semi-implicit scheme (viscous stresses and pressure in one linear solve per step)."""
         return self.scheme in IMPLICIT_SCHEMES
-    transfer: str = "apic"  # or "pic-flip" (the paper's blend)
+    transfer: str = "pic-flip"  # or "apic"
     smooth_pressure: bool = False
     wall_ghosts: bool = False
 
