@@ -145,18 +145,31 @@ def test_static_bowl_holds_liquid_at_rest():
     assert abs(com[0]) < 5e-3 and abs(com[2]) < 5e-3
 
 
+def slab_drag(U: float, T: float, H: float, nu: float) -> float:
+    """Mean displacement of a liquid slab of depth H (free top) on a plate set moving at U at t = 0:
+    U (T - sum 8/((2n+1)^2 pi^2) (1 - exp(-k_n T)) / k_n), k_n = (2n+1)^2 pi^2 nu / (4 H^2)."""
+    lag = 0.0
+    for n in range(50):
+        k = (2 * n + 1) ** 2 * math.pi**2 * nu / (4 * H**2)
+        lag += 8 / ((2 * n + 1) ** 2 * math.pi**2) * (1 - math.exp(-k * T)) / k
+    return U * (T - lag)
+
+
 def test_moving_sticky_plate_drags_the_liquid():
+    """A 0.1 m block (mu = 50 Pa s, nu = 0.05 m^2/s) on a plate set moving at 0.5 m/s is dragged by the diffusive
+    spin-up of a slab: 0.2167 m in 0.5 s (instant drag would be 0.25 m). APIC: measured 0.2159 m; the PIC/FLIP
+    blend's transfer viscosity makes the block ride more rigidly, so the test names the transfer."""
     plate = {"shape": "box", "center": [-0.2, 0.05, 0.0], "size": [0.3, 0.1, 0.3], "type": "sticky",
              "keyframes": [{"t": 0.0}, {"t": 1.0, "center": [0.3, 0.05, 0.0]}]}
     sim = scene([plate], [{"shape": "box", "material": "w", "center": [-0.2, 0.15, 0.0], "size": [0.1, 0.1, 0.1]}],
                 size=(1.0, 0.4, 0.4), origin=(-0.5, 0.0, -0.2), cells=40,
-                material={**WATER, "mu": 50.0})
+                material={**WATER, "mu": 50.0}, extra={"solver": {"transfer": "apic"}})
     x0 = sim.particles["x"][:, 0].mean()
     for _ in range(10):  # 0.5 s at 0.5 m/s
         sim.advance_frame()
     p = sim.particles
     assert p["v"][:, 0].mean() == pytest.approx(0.5, rel=0.05)
-    assert p["x"][:, 0].mean() - x0 == pytest.approx(0.25, rel=0.1)
+    assert p["x"][:, 0].mean() - x0 == pytest.approx(slab_drag(0.5, 0.5, 0.1, 50.0 / WATER["density"]), rel=0.03)
     assert p["x"][:, 1].min() > 0.1 - 0.25 * sim.model.dx  # still on top of the plate
 
 

@@ -121,17 +121,20 @@ def test_drops_from_a_point_nozzle_fall_freely():
 def test_a_jet_gains_the_momentum_of_its_inflow_and_of_gravity():
     """In a continuous jet the particles pull on each other (the front lags free fall), but internal forces
     cancel: the total momentum is that of the inflow, sum m (-u), plus gravity's sum m g (t - t_k), as long as
-    the jet stays off the walls' nodes."""
+    the jet stays off the walls' nodes (the floor's reach 1.5 cells up: the check ends 2 cells up; with APIC the
+    front falls closer to free fall and gets there at t = 0.199 s)."""
     u, y0, rate = 0.5, 0.3, 2e-4
     sim = sim_of(scene(dict(rate=rate, velocity=u, path=[dict(t=0.0, position=[0.2, y0, 0.2])]), end=0.2))
     m = 1000.0 * VP
     while sim.time < 0.2 - 1e-12:
         sim.step(min(sim.stable_dt(), 0.2 - sim.time))
         p = sim.particles
+        if len(p["x"]) and p["x"][:, 1].min() < 2 * DX:
+            break
         t_k = (p["id"] + 0.5) * VP / rate
         expected = np.sum(m * (-u - 9.81 * (sim.time - t_k)))
         assert float(np.sum(p["mass"] * p["v"][:, 1])) == pytest.approx(expected, rel=1e-10, abs=1e-15)
-    assert sim.num_particles == 20 and y0 - p["x"][:, 1].min() > 0.15
+    assert sim.num_particles >= 19 and y0 - p["x"][:, 1].min() > 0.15
 
 
 def test_the_step_allows_for_the_speed_of_new_particles():
