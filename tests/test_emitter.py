@@ -102,13 +102,16 @@ def test_new_particles_have_the_injection_temperature():
     assert sim.num_particles > 10
 
 
-def test_drops_from_a_point_nozzle_fall_freely():
+@pytest.mark.parametrize("transfer", ["pic-flip", "apic"])
+def test_drops_from_a_point_nozzle_fall_freely(transfer):
     """Drops far enough apart not to share grid nodes (3 cells at the nozzle) fall ballistically from the
     nozzle: each is at y0 - u age - g age^2 / 2 since its centre left (until the first nears the floor's
-    nodes, 1.5 cells up)."""
+    nodes, 1.5 cells up). APIC blew up here at cfl 0.5 (the default) until the continuity was coupled to the
+    step's motion (docs/derivations.md, "Continuity with the motion")."""
     u, y0 = 1.0, 0.38
     rate = u * VP / (3 * DX)
-    sim = sim_of(scene(dict(rate=rate, velocity=u, path=[dict(t=0.0, position=[0.2, y0, 0.2])]), end=0.17))
+    sim = sim_of(scene(dict(rate=rate, velocity=u, path=[dict(t=0.0, position=[0.2, y0, 0.2])]), end=0.17,
+                       solver=dict(transfer=transfer)))
     while sim.time < 0.17 - 1e-12:
         sim.step(min(sim.stable_dt(), 0.17 - sim.time))
         p = sim.particles
