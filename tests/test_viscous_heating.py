@@ -22,6 +22,7 @@ end = 0.05
 fps = 20
 
 [solver]
+transfer = "pic-flip"  # pure FLIP: no transfer dissipation (APIC filters the non-affine velocity: heat / loss 0.80)
 flip = 1.0
 
 [thermal]
