@@ -80,8 +80,8 @@ class Solver(Section):
     rho_inf_s: Annotated[float, Field(ge=0, le=1)] = 0.5
     gs4_design: Literal["designed", "paper"] = "designed"
     flip: Annotated[float, Field(ge=0, le=1)] = 0.95
-    # Velocity transfer: the paper's PIC/FLIP blend set by flip, or APIC (affine particle-in-cell; opt-in: six
-    # default tests change with it, docs/derivations.md, "APIC").
+    # Velocity transfer: the paper's PIC/FLIP blend set by flip, or APIC (affine particle-in-cell; opt-in, the
+    # blockers are in docs/derivations.md, "APIC").
     transfer: Literal["apic", "pic-flip"] = "pic-flip"
     # The forces' pressure smoothed on the grid (P2G of m p, G2P): less particle-scale pressure noise.
     smooth_pressure: bool = False
