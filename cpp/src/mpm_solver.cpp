@@ -664,7 +664,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
       // The force takes the density at x~ by the grid's motion, rho~ = rho_n det(dx_n / dx~) (eos.hpp);
       // the continuity step itself follows in G2P, with the rate at the velocity of the step
       // (docs/derivations.md, "Continuity with the motion").
-      rho_pred = density_after_displacement(particles.density[p], dF, Real(-0.5));
+      rho_pred = density_at_prediction(particles.density[p], dF);
       if (initializing_) particles.density_rate[p] = -particles.density[p] * (Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2));
     } else {
       // J~ = det((I + dF) F_n) = det(I + dF) J_n: fluids need only the volume ratio of F~.
@@ -1326,8 +1326,8 @@ void copy_state(Particles& to, Particles& from) {
 }
 }  // namespace
 
-// A step commits only if it succeeds. The phases write the particle arrays in place (sigma_NL and the
-// density in the stress phase, before the heat solve or G2P can fail), so the arrays are copied first
+// A step commits only if it succeeds. The phases write the particle arrays in place (sigma_NL in the stress
+// phase, before the heat solve or G2P can fail; G2P itself), so the arrays are copied first
 // and copied back on failure (docs/derivations.md, "Transactional steps").
 StepReport Solver::step(Real dt) {
   if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("time step must be positive and finite");

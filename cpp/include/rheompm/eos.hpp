@@ -36,20 +36,18 @@ RHEOMPM_HD Real tait_sound_speed(const EosParams& e, Real rho) {
   return e.c0 * power(rho / e.rho0, Real(0.5) * (e.gamma - 1));
 }
 
-// The density carried by a map with displacement gradient G (explicit GS4 step: docs/derivations.md,
-// "Continuity along the grid's motion"): ln(rho_new / rho) = -tr G + c2 tr(G G), second order in G.
-// Predicted state x~ (G = grad u~ at x~, so dx_n/dx~ = I - G): c2 = -1/2. Step x_n -> x_n+1 with the grid
-// at x~ = x_n + W1 u: c2 = (1 - 2 W1) / 2. Linear in G, the density is then integrated with the motion by
-// the GS4-II formulas themselves, which keeps the designed step limit for every mode of the grid and for a
-// particle's affine mode; the GS4-I continuity below gives an unstable pair (amplification > 1 at any step).
-RHEOMPM_HD Real density_after_displacement(Real rho, const Mat3& G, Real c2) {
+// The density at the predicted positions x~ of the explicit GS4 step, carried there by the grid's motion
+// (docs/derivations.md, "Continuity with the motion"): G = grad u~ at x~ of the displacement to x~, so
+// dx_n/dx~ = I - G and rho~ = rho_n det(I - G), taken as rho_n exp(-tr G - tr(G G)/2) (equal to O(G^3),
+// and positive for any G).
+RHEOMPM_HD Real density_at_prediction(Real rho, const Mat3& G) {
   Real tr_GG = 0;
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) tr_GG += G(r, c) * G(c, r);
-  return rho * std::exp(-(G(0, 0) + G(1, 1) + G(2, 2)) + c2 * tr_GG);
+  return rho * std::exp(-(G(0, 0) + G(1, 1) + G(2, 2)) - Real(0.5) * tr_GG);
 }
 
-// Explicit GS4-I step of D(rho)/Dt = -rho div(v) along the particle path (the semi-implicit schemes).
+// Explicit GS4-I step of D(rho)/Dt = -rho div(v) along the particle path.
 RHEOMPM_HD void continuity_update(const Gs4First& p, Real& rho, Real& rho_rate, Real div_v, Real dt) {
   const Real rho_pred = gs4_predict(p, rho, rho_rate, dt);
   const Real d = gs4_rate_increment(p, -rho_pred * div_v, rho_rate);
