@@ -62,8 +62,10 @@ def aggressive(sim, factor):
 
 
 def test_an_aggressive_step_size_completes_thanks_to_retries():
-    # Three times the explicit limits: steps fail, and advance_frame halves them.
-    sim = aggressive(Simulation.from_scene(scene_from_dict(xpp_drop(cfl=1.0))), 3.0)
+    # Eight times the explicit limits: steps fail, and advance_frame halves them. (Three times was enough while
+    # the continuity was paired unstably with the motion; since docs/derivations.md, "Continuity with the
+    # motion", measured retries over these two frames: 0 at 3-5 times, 5 at 6 times, 24 at 8 times.)
+    sim = aggressive(Simulation.from_scene(scene_from_dict(xpp_drop(cfl=1.0))), 8.0)
     stats = [sim.advance_frame() for _ in range(2)]
     assert sum(s.retries for s in stats) > 0 and sim.retries == sum(s.retries for s in stats)
     assert np.all(np.isfinite(sim.particles["x"]))
