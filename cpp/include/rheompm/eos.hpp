@@ -36,6 +36,17 @@ RHEOMPM_HD Real tait_sound_speed(const EosParams& e, Real rho) {
   return e.c0 * power(rho / e.rho0, Real(0.5) * (e.gamma - 1));
 }
 
+// The density at the predicted positions x~ of the explicit GS4 step, carried there by the grid's motion
+// (docs/derivations.md, "Continuity with the motion"): G = grad u~ at x~ of the displacement to x~, so
+// dx_n/dx~ = I - G and rho~ = rho_n det(I - G), taken as rho_n exp(-tr G - tr(G G)/2) (equal to O(G^3),
+// and positive for any G).
+RHEOMPM_HD Real density_at_prediction(Real rho, const Mat3& G) {
+  Real tr_GG = 0;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) tr_GG += G(r, c) * G(c, r);
+  return rho * std::exp(-(G(0, 0) + G(1, 1) + G(2, 2)) - Real(0.5) * tr_GG);
+}
+
 // Explicit GS4-I step of D(rho)/Dt = -rho div(v) along the particle path.
 RHEOMPM_HD void continuity_update(const Gs4First& p, Real& rho, Real& rho_rate, Real div_v, Real dt) {
   const Real rho_pred = gs4_predict(p, rho, rho_rate, dt);
