@@ -230,9 +230,9 @@ class Solver {
   // The FLIP fraction of the velocity and acceleration transfer: APIC transfers like PIC (plus C_p).
   Real flip_fraction() const { return params.transfer == kTransferApic ? Real(0) : params.flip; }
   // The explicit schemes advance the continuity density in G2P, after the grid update (the
-  // semi-implicit ones in their solve).
+  // semi-implicit ones in their solve; the partitioned one keeps it at rest: its pressure holds the volume).
   bool continuity_after_update() const {
-    return params.density_mode == kDensityContinuity && params.scheme != kSchemeSemiImplicit;
+    return params.density_mode == kDensityContinuity && params.scheme == kSchemeExplicit;
   }
   void place_for_transfer(size_t p, const Real xp[3]);
   void sort_by_block();
