@@ -200,18 +200,23 @@ def test_implicit_step_is_bit_identical_across_thread_counts():
         np.testing.assert_array_equal(a, b)
 
 
+def block_on_moving_plate(solver: dict, cells: int) -> dict:
+    """A 0.1 m block of mu = 500 Pa s (explicit viscous limit 0.63 ms at 40 cells) on a sticky plate set moving
+    at 0.5 m/s: the implicit schemes' collider scene (tests/test_colliders.py has the explicit one)."""
+    plate = {"shape": "box", "center": [-0.2, 0.05, 0.0], "size": [0.3, 0.1, 0.3], "type": "sticky",
+             "keyframes": [{"t": 0.0}, {"t": 1.0, "center": [0.3, 0.05, 0.0]}]}
+    return {"domain": {"size": [1.0, 0.4, 0.4], "origin": [-0.5, 0.0, -0.2], "cells": cells},
+            "gravity": [0, -9.81, 0], "time": {"end": 1.0, "fps": 20}, "solver": solver,
+            "materials": [{"name": "w", "model": "newtonian", "mu": 500.0, "density": 1000.0, "sound_speed": 20.0}],
+            "bodies": [{"shape": "box", "material": "w", "center": [-0.2, 0.15, 0.0], "size": [0.1, 0.1, 0.1]}],
+            "colliders": [plate], "output": {"preview": False}}
+
+
 def test_moving_sticky_collider_drags_a_very_viscous_block_at_large_steps():
     """The collider test's moving plate (tests/test_colliders.py) under a block of mu = 500 Pa s, where the
     explicit viscous limit is 0.63 ms: the implicit steps (advection-bound, 30 in 0.5 s) are 27x longer and the
     block still rides along with the plate."""
-    plate = {"shape": "box", "center": [-0.2, 0.05, 0.0], "size": [0.3, 0.1, 0.3], "type": "sticky",
-             "keyframes": [{"t": 0.0}, {"t": 1.0, "center": [0.3, 0.05, 0.0]}]}
-    d = {"domain": {"size": [1.0, 0.4, 0.4], "origin": [-0.5, 0.0, -0.2], "cells": 40}, "gravity": [0, -9.81, 0],
-         "time": {"end": 1.0, "fps": 20}, "solver": {"scheme": "semi-implicit-gs4"},
-         "materials": [{"name": "w", "model": "newtonian", "mu": 500.0, "density": 1000.0, "sound_speed": 20.0}],
-         "bodies": [{"shape": "box", "material": "w", "center": [-0.2, 0.15, 0.0], "size": [0.1, 0.1, 0.1]}],
-         "colliders": [plate], "output": {"preview": False}}
-    sim = make_sim(d)
+    sim = make_sim(block_on_moving_plate({"scheme": "semi-implicit-gs4"}, cells=40))
     x0 = sim.particles["x"][:, 0].mean()
     steps = sum(sim.advance_frame().substeps for _ in range(10))  # 0.5 s at 0.5 m/s
     p = sim.particles

@@ -15,6 +15,7 @@ from rheompm.errors import InputError
 from rheompm.scene import scene_from_dict
 from rheompm.simulation import Simulation
 from rheompm.studies.time_order import convergence
+from test_implicit import block_on_moving_plate
 
 RHO, G = 1000.0, 9.81
 
@@ -194,19 +195,11 @@ def test_coarse_linear_pressure_is_hydrostatic():
 def test_moving_sticky_collider_carries_a_viscous_block(space):
     """The semi-implicit schemes' collider test (tests/test_implicit.py): a block of mu = 500 Pa s on a moving
     sticky plate rides along at steps far above the explicit viscous limit."""
-    plate = {"shape": "box", "center": [-0.2, 0.05, 0.0], "size": [0.3, 0.1, 0.3], "type": "sticky",
-             "keyframes": [{"t": 0.0}, {"t": 1.0, "center": [0.3, 0.05, 0.0]}]}
-    d = {"domain": {"size": [1.0, 0.4, 0.4], "origin": [-0.5, 0.0, -0.2], "cells": 20}, "gravity": [0, -9.81, 0],
-         "time": {"end": 1.0, "fps": 20}, "solver": {"scheme": "partitioned-gs4", "pressure_space": space},
-         "materials": [{"name": "w", "model": "newtonian", "mu": 500.0, "density": 1000.0, "sound_speed": 20.0}],
-         "bodies": [{"shape": "box", "material": "w", "center": [-0.2, 0.15, 0.0], "size": [0.1, 0.1, 0.1]}],
-         "colliders": [plate], "output": {"preview": False}}
-    sim = make_sim(d)
+    sim = make_sim(block_on_moving_plate({"scheme": "partitioned-gs4", "pressure_space": space}, cells=20))
     x0 = sim.particles["x"][:, 0].mean()
     steps = sum(sim.advance_frame().substeps for _ in range(10))  # 0.5 s at 0.5 m/s
     p = sim.particles
     explicit_limit = 1000.0 * sim.model.dx**2 / (2 * 500.0)
-    print(space, steps, p["v"][:, 0].mean(), p["x"][:, 0].mean() - x0, p["density"].min(), p["density"].max())
     assert 0.5 / steps > 10 * explicit_limit, steps
     assert p["v"][:, 0].mean() == pytest.approx(0.5, rel=0.05)
     assert p["x"][:, 0].mean() - x0 == pytest.approx(0.25, rel=0.1)
