@@ -87,8 +87,8 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
           const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
-          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
-                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
           for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) {
               Lpred(r, c) += n.v_pred[r] * gw[c];
@@ -115,12 +115,7 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
     const Real c = with_pressure ? tait_sound_speed(mat.eos, rho_e) : Real(0);
     const Real p0 = with_pressure ? tait_pressure(mat.eos, rho_e) + c * c * (rho_a - rho_e) : Real(0);
     const Sym3 D = sym_part(Lpred);
-    ViscosityParams visc = mat.viscosity;
-    if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
-      const Real ratio = thermal_viscosity(mat.thermal, visc.mu, T_pred, shear_rate(D)) / visc.mu;
-      visc.mu *= ratio;
-      visc.g0 *= ratio;
-    }
+    const ViscosityParams visc = predicted_viscosity(mat, T_pred, D);
     Real mu_eff = solid ? Real(0) : visc.fv * visc.mu;
     Sym3 s0 = solid ? neo_hookean_deviatoric(matmul(identity3() + dF, [&] {
       Mat3 F;
@@ -311,8 +306,8 @@ void Solver::implicit_unknowns(Real dt) {
         for (int k = 0; k < 3; ++k) {
           const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           if (d < 0) continue;
-          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
-                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
           for (int r = 0; r < 3; ++r) w.rhs[3 * d + r] -= V * (S[r][0] * gw[0] + S[r][1] * gw[1] + S[r][2] * gw[2]);
           const Real g2 = gw[0] * gw[0] + gw[1] * gw[1] + gw[2] * gw[2], ml = V * (mu + lam);
           Real* B = &blk[6 * d];
@@ -503,8 +498,8 @@ void Solver::implicit_finish(Real dt, bool update_density) {
         for (int k = 0; k < 3; ++k) {
           const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           if (d < 0) continue;
-          const Real gw[3] = {s.dw[0][i] * s.w[1][j] * s.w[2][k], s.w[0][i] * s.dw[1][j] * s.w[2][k],
-                              s.w[0][i] * s.w[1][j] * s.dw[2][k]};
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
           for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) L(r, c) += w.x[3 * d + r] * gw[c];
         }

@@ -672,13 +672,7 @@ void Solver::stress_and_force(Real dt, StepReport& report) {
     }
     Real pressure = params.smooth_pressure ? pressure_smooth_[p] : tait_pressure(mat.eos, rho_pred);
     const Sym3 D = sym_part(Lpred);
-    ViscosityParams visc = mat.viscosity;
-    if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
-      // mu(T~) scales the whole viscosity; G0 with it, so the relaxation time lambda_b is kept.
-      const Real ratio = thermal_viscosity(mat.thermal, visc.mu, T_pred, shear_rate(D)) / visc.mu;
-      visc.mu *= ratio;
-      visc.g0 *= ratio;
-    }
+    const ViscosityParams visc = predicted_viscosity(mat, T_pred, D);
     const Sym3 sl = local_viscous_stress(visc, D);
     Sym3 snl = zero_sym();
     if (has_nonlocal_stress(visc)) {

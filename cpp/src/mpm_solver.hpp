@@ -277,6 +277,17 @@ class Solver {
     for (int r = 0; r < 3; ++r)
       q_convect_[3 * p + r] = mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
   }
+  // The material's viscosity at the predicted temperature and strain rate: mu(T~) scales the whole
+  // viscosity, G0 with it, so the relaxation time lambda_b is kept.
+  ViscosityParams predicted_viscosity(const Material& mat, Real T_pred, const Sym3& D) const {
+    ViscosityParams visc = mat.viscosity;
+    if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
+      const Real ratio = thermal_viscosity(mat.thermal, visc.mu, T_pred, shear_rate(D)) / visc.mu;
+      visc.mu *= ratio;
+      visc.g0 *= ratio;
+    }
+    return visc;
+  }
   // The semi-implicit schemes (implicit_step.cpp), in place of stress_and_force + grid_update:
   // linearized stresses per particle, the nodal unknowns, a PCG solve for the algorithmic velocity
   // and a second one with the consistent-mass defect, then abar on the nodes and the stress/density

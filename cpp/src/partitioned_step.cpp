@@ -109,9 +109,9 @@ void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Rea
         for (int k = 0; k < 3; ++k) {
           const int32_t d = w.dof_of[corner_node(s, i, j, k)];
           if (d < 0) continue;
-          f[3 * d] += c * s.dw[0][i] * s.w[1][j] * s.w[2][k];
-          f[3 * d + 1] += c * s.w[0][i] * s.dw[1][j] * s.w[2][k];
-          f[3 * d + 2] += c * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
+          for (int a = 0; a < 3; ++a) f[3 * d + a] += c * gw[a];
         }
   });
 }
@@ -129,8 +129,9 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
         for (int k = 0; k < 3; ++k) {
           const int32_t d = w.dof_of[corner_node(s, i, j, k)];
           if (d < 0) continue;
-          div += u[3 * d] * s.dw[0][i] * s.w[1][j] * s.w[2][k] + u[3 * d + 1] * s.w[0][i] * s.dw[1][j] * s.w[2][k] +
-                 u[3 * d + 2] * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
+          div += u[3 * d] * gw[0] + u[3 * d + 1] * gw[1] + u[3 * d + 2] * gw[2];
         }
     const Real c = w.vol[p] * div;
     const PressureStencil ls = pressure_stencil(p);
@@ -198,9 +199,9 @@ void Solver::pressure_jacobi_diagonal() {
               for (int j = 0; j < 3; ++j)
                 for (int k = 0; k < 3; ++k) {
                   Real* g = col(s.base[0] + i - c[0] + kHalf, s.base[1] + j - c[1] + kHalf, s.base[2] + k - c[2] + kHalf);
-                  g[0] += VN * s.dw[0][i] * s.w[1][j] * s.w[2][k];
-                  g[1] += VN * s.w[0][i] * s.dw[1][j] * s.w[2][k];
-                  g[2] += VN * s.w[0][i] * s.w[1][j] * s.dw[2][k];
+                  Real gw[3];
+                  weight_gradient(s, i, j, k, gw);
+                  for (int a = 0; a < 3; ++a) g[a] += VN * gw[a];
                 }
           }
         }

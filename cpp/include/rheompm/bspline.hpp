@@ -30,6 +30,13 @@ RHEOMPM_HD Stencil quadratic_stencil(const Real X[3], Real inv_dx) {
   return s;
 }
 
+// Gradient (per unit length) of the weight w[0][i] w[1][j] w[2][k] of node base + (i, j, k).
+RHEOMPM_HD void weight_gradient(const Stencil& s, int i, int j, int k, Real g[3]) {
+  g[0] = s.dw[0][i] * s.w[1][j] * s.w[2][k];
+  g[1] = s.w[0][i] * s.dw[1][j] * s.w[2][k];
+  g[2] = s.w[0][i] * s.w[1][j] * s.dw[2][k];
+}
+
 // The pressure stencils of the partitioned scheme (docs/derivations.md, "Partitioned GS4").
 struct PressureStencil {
   int base[3];
