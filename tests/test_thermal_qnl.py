@@ -136,21 +136,32 @@ preview = false
 def test_q_nl_is_upper_convected_with_the_flow(tmp_path):
     # k = 0: tau (Dq/Dt - L q) + q = 0, whose solution is q = exp(-t/tau) F q_0 (q is carried like a
     # material line element). A spinning block (omega = 1) turns q_0 = e_x with it; interior particles
-    # (away from the surface faces, which carry no q_NL) are compared with their own F. Measured 0.24%
-    # at t = 0.3 (rotation 0.26 rad); dropping the L q term would be off by ~26%.
+    # (away from the surface faces, which carry no q_NL) are compared with their F, fitted to their
+    # neighbours' motion (a liquid's F is not carried: docs/outputs.md). At t = 0.3 (rotation 0.26 rad)
+    # within 1%; dropping the L q term would be off by ~26%.
     sim = simulation(tmp_path, ROTATING)
     p = sim.particles
     r = p["x"] - 0.2
     p["v"][:, 0], p["v"][:, 1] = -r[:, 1], r[:, 0]
     p["q_nl"][:, 0] = 1.0
     sim.initialize_rates()
+    x0 = sim.by_id("x")
     for _ in range(3):
         sim.advance_frame()
-    inner = np.all(np.abs(p["x"] - 0.2) < 0.05, axis=1)
-    expected = np.exp(-sim.time / 0.5) * p["F"][inner].reshape(-1, 3, 3)[:, :, 0]
+    x1, q = sim.by_id("x"), sim.by_id("q_nl")
+    inner = np.flatnonzero(np.all(np.abs(x1 - 0.2) < 0.05, axis=1))
+    expected = np.exp(-sim.time / 0.5) * np.array([local_F(x0, x1, i, 1.5 * sim.model.dx)[:, 0] for i in inner])
     angle = np.arctan2(expected[:, 1], expected[:, 0])
     assert angle.min() > 0.2, angle.min()
-    np.testing.assert_allclose(p["q_nl"][inner], expected, atol=0.01 * np.exp(-sim.time / 0.5))
+    np.testing.assert_allclose(q[inner], expected, atol=0.01 * np.exp(-sim.time / 0.5))
+
+
+def local_F(x0, x1, i, radius):
+    """The deformation gradient at particle i, fitted to its neighbours' motion (least squares of
+    x1_j - x1_i = F (x0_j - x0_i) over the particles within radius of it at the start)."""
+    d0 = x0 - x0[i]
+    near = np.einsum("ij,ij->i", d0, d0) < radius**2
+    return np.linalg.lstsq(d0[near], x1[near] - x1[i], rcond=None)[0].T
 
 
 HALVES = FOURIER_HALVES.replace("conductivity = 0.01", "conductivity = 0.01\nF_T = 0.3\ntau = 0.05")
@@ -184,7 +195,9 @@ def test_resume_is_bit_identical_with_q_nl(tmp_path):
 
 
 def test_format_2_checkpoint_loads_with_zero_q_nl(tmp_path):
-    sim = simulation(tmp_path, CUBE)
+    # A scene whose q_NL has a history (tau > 0, F_T < 1): only then is it carried and loaded.
+    carrying = CUBE.replace("conductivity = 0.01", "conductivity = 0.01\nF_T = 0.3\ntau = 0.05")
+    sim = simulation(tmp_path, carrying)
     sim.advance_frame()
     saved = save_checkpoint(sim, tmp_path / "ck")
     with np.load(saved) as data:
@@ -193,7 +206,7 @@ def test_format_2_checkpoint_loads_with_zero_q_nl(tmp_path):
     meta["format"] = 2
     old = tmp_path / "old.npz"
     np.savez_compressed(old, meta=np.array(json.dumps(meta)), **arrays)
-    other = simulation(tmp_path, CUBE)
+    other = simulation(tmp_path, carrying)
     other.particles["q_nl"][:] = 1.0
     load_checkpoint(other, old)
     np.testing.assert_array_equal(other.particles["T"], sim.particles["T"])

@@ -46,6 +46,29 @@ nb::ndarray<nb::numpy, T> view(Solver& s, std::vector<T>& data, size_t n, size_t
   return nb::ndarray<nb::numpy, T>(data.data(), {n, cols}, keep);
 }
 
+// An array the scene does not carry (Particles::carries_*) reads as zeros: a read-only view of one zero
+// with zero strides, which costs no memory.
+template <class T>
+nb::object view_or_zeros(Solver& s, std::vector<T>& data, size_t cols) {
+  const size_t n = s.particles.size();
+  if (data.size() == n * cols) return nb::cast(view(s, data, n, cols));
+  static const T zero = 0;
+  const size_t shape[2] = {n, cols};
+  const int64_t strides[2] = {0, 0};
+  return nb::cast(nb::ndarray<nb::numpy, const T>(&zero, cols == 1 ? 1 : 2, shape, nb::handle(), strides),
+                  nb::rv_policy::reference);
+}
+
+std::vector<std::string> absent_arrays(const Solver& s) {
+  std::vector<std::string> names;
+  if (!s.particles.carries_C) names.push_back("C");
+  if (!s.particles.carries_F) names.push_back("F");
+  if (!s.particles.carries_sigma_nl) names.insert(names.end(), {"sigma_nl", "sigma_nl_rate"});
+  if (!s.particles.carries_T) names.insert(names.end(), {"T", "T_rate"});
+  if (!s.particles.carries_q_nl) names.insert(names.end(), {"q_nl", "q_nl_rate"});
+  return names;
+}
+
 void resize_particles(Solver& s, size_t n) {
   // The solver holds one reference to its generation; each live view another.
   if (n > s.particles.size() && s.view_generation && s.view_generation.use_count() > 1) {
@@ -337,9 +360,11 @@ void bind_mpm(nb::module_& root) {
              return d;
            })
       .def("reset_timers", &Solver::reset_timers)
+      .def_prop_ro("absent_arrays", &absent_arrays,
+                   "particle arrays this scene does not carry: they read as zeros (docs/outputs.md)")
 #define RHEOMPM_VIEW(name, cols)                                                                     \
   .def_prop_ro(                                                                                      \
-      #name, [](Solver& s) { return view(s, s.particles.name, s.particles.size(), cols); },        \
+      #name, [](Solver& s) { return view_or_zeros(s, s.particles.name, cols); },                    \
       nb::rv_policy::reference)
       RHEOMPM_VIEW(x, 3) RHEOMPM_VIEW(v, 3) RHEOMPM_VIEW(a, 3) RHEOMPM_VIEW(C, 9) RHEOMPM_VIEW(F, 9) RHEOMPM_VIEW(sigma_nl, 6)
           RHEOMPM_VIEW(sigma_nl_rate, 6) RHEOMPM_VIEW(sigma_l, 6) RHEOMPM_VIEW(mass, 1) RHEOMPM_VIEW(volume0, 1)

@@ -66,10 +66,10 @@ void Particles::resize(size_t n) {
   x.resize(3 * n);
   v.resize(3 * n);
   a.resize(3 * n);
-  C.resize(9 * n);
-  F.resize(9 * n);
-  sigma_nl.resize(6 * n);
-  sigma_nl_rate.resize(6 * n);
+  C.resize(carries_C ? 9 * n : 0);
+  F.resize(carries_F ? 9 * n : 0);
+  sigma_nl.resize(carries_sigma_nl ? 6 * n : 0);
+  sigma_nl_rate.resize(carries_sigma_nl ? 6 * n : 0);
   sigma_l.resize(6 * n);
   mass.resize(n);
   volume0.resize(n);
@@ -77,24 +77,30 @@ void Particles::resize(size_t n) {
   pressure.resize(n);
   density.resize(n);
   density_rate.resize(n);
-  T.resize(n);
-  T_rate.resize(n);
-  q_nl.resize(3 * n);
-  q_nl_rate.resize(3 * n);
+  T.resize(carries_T ? n : 0);
+  T_rate.resize(carries_T ? n : 0);
+  q_nl.resize(carries_q_nl ? 3 * n : 0);
+  q_nl_rate.resize(carries_q_nl ? 3 * n : 0);
   material.resize(n);
   id.resize(n);
 }
 
 namespace {
+// scratch holds the permuted copy in data's element type (every element type here is trivially copyable
+// and at most as aligned as Real).
 template <class T>
-void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, size_t cols, std::vector<T>& out) {
-  if (out.size() < data.size()) out.resize(data.size());  // reused between calls: fresh pages cost more than the copy
+void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, size_t cols, std::vector<Real>& scratch) {
+  static_assert(std::is_trivially_copyable<T>::value && alignof(T) <= alignof(Real), "scratch holds any particle array");
+  if (data.empty()) return;  // not carried by this scene
+  const size_t words = (data.size() * sizeof(T) + sizeof(Real) - 1) / sizeof(Real);
+  if (scratch.size() < words) scratch.resize(words);  // reused between calls: fresh pages cost more than the copy
+  T* out = reinterpret_cast<T*>(scratch.data());
   const int64_t n = int64_t(order.size());
 #pragma omp parallel for schedule(static)
   for (int64_t q = 0; q < n; ++q)
     for (size_t c = 0; c < cols; ++c) out[q * cols + c] = data[size_t(order[q]) * cols + c];
   // Copy back rather than swap: the arrays keep their addresses, so numpy views stay valid.
-  std::copy(out.begin(), out.begin() + data.size(), data.begin());
+  std::memcpy(data.data(), out, data.size() * sizeof(T));
 }
 }  // namespace
 
@@ -117,8 +123,8 @@ void Particles::permute(const std::vector<uint32_t>& order, std::vector<Real>& s
   permute_array(T_rate, order, 1, scratch);
   permute_array(q_nl, order, 3, scratch);
   permute_array(q_nl_rate, order, 3, scratch);
-  permute_array(material, order, 1, scratch_ints_);
-  permute_array(id, order, 1, scratch_ids_);
+  permute_array(material, order, 1, scratch);
+  permute_array(id, order, 1, scratch);
 }
 
 const std::vector<std::string>& Solver::phase_names() {
@@ -141,10 +147,10 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
     blocks_[a] = (n_[a] + kBlock - 1) / kBlock;
   }
   nodes_.resize(size_t(n_[0]) * n_[1] * n_[2]);
-  constrained_.assign(nodes_.size(), 0);
+  constrained_.reset(n_);
   // constrained_: the first boundary whose half-space contains a node (its temperature and convection);
   // the velocity constraint takes every such boundary (the node's wall set).
-  wall_set_of_.assign(nodes_.size(), 0);
+  wall_set_of_.reset(n_);
   wall_set_start_ = {0, 0};
   std::map<std::vector<uint8_t>, uint16_t> set_index;
   std::vector<uint8_t> walls;
@@ -163,7 +169,7 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
         if (walls.size() > size_t(kMaxWallsPerNode))
           throw std::invalid_argument("more than " + std::to_string(kMaxWallsPerNode) + " boundaries meet at one node");
         const size_t node = node_index(i, j, k);
-        constrained_[node] = static_cast<uint8_t>(walls[0] + 1);
+        constrained_.set(node, static_cast<uint8_t>(walls[0] + 1));
         auto found = set_index.find(walls);
         if (found == set_index.end()) {
           if (set_index.size() + 1 >= 65535) throw std::invalid_argument("too many distinct wall combinations");
@@ -171,12 +177,12 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
           wall_set_start_.push_back(static_cast<uint32_t>(wall_set_walls_.size()));
           found = set_index.emplace(walls, static_cast<uint16_t>(wall_set_start_.size() - 2)).first;
         }
-        wall_set_of_[node] = found->second;
+        wall_set_of_.set(node, found->second);
       }
   if (params.wall_ghosts)
     find_ghost_nodes();
   else
-    ghost_of_.assign(nodes_.size(), 0);
+    ghost_of_.reset(n_);
   block_start_.resize(size_t(blocks_[0]) * blocks_[1] * blocks_[2] + 1);
   phase_seconds_.assign(kNumPhases, 0.0);
   for (const Material& m : materials_) nonlocal_stress_ = nonlocal_stress_ || has_nonlocal_stress(m.viscosity);
@@ -189,6 +195,12 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
     for (const Material& m : materials_) carries_q_ = carries_q_ || (m.thermal.tau > 0 && m.thermal.ft < 1);
     for (const Material& m : materials_) latent_ = latent_ || m.thermal.latent_heat > 0;
   }
+  particles.carries_F = false;
+  for (const Material& m : materials_) particles.carries_F = particles.carries_F || (heat_ && m.thermal.has_solid);
+  particles.carries_C = params.transfer == kTransferApic;
+  particles.carries_sigma_nl = nonlocal_stress_;
+  particles.carries_T = params.thermal;
+  particles.carries_q_nl = carries_q_;
 }
 
 void Solver::reset_timers() { std::fill(phase_seconds_.begin(), phase_seconds_.end(), 0.0); }
@@ -915,7 +927,7 @@ size_t Solver::add_collider(Collider c) {
   if (colliders_.size() >= 254) throw std::invalid_argument("at most 254 colliders");
   colliders_.push_back(std::move(c));
   for (Collider& col : colliders_) col.attach_data();  // the vector may have moved them
-  collider_of_.assign(nodes_.size(), 0);
+  collider_of_.resize(nodes_.size());  // zeros: colliders are added before the first step
   return colliders_.size() - 1;
 }
 
@@ -960,7 +972,7 @@ void Solver::mark_collider_nodes() {
 // too small, and the error recurs each step, so it acts as a viscosity growing as 1/dt
 // (docs/derivations.md, "Walls").
 void Solver::find_ghost_nodes() {
-  ghost_of_.assign(nodes_.size(), 0);
+  ghost_of_.reset(n_);
   ghosts_.clear();
   const auto outside = [&](const Boundary& w, const int c[3], int& axis, int& plane) {
     axis = -1;
@@ -1008,7 +1020,7 @@ void Solver::find_ghost_nodes() {
         }
         if (!ok) continue;
         ghosts_.push_back({static_cast<uint32_t>(node_index(mirror[0], mirror[1], mirror[2])), {sign[0], sign[1], sign[2]}});
-        ghost_of_[node_index(i, j, k)] = static_cast<uint32_t>(ghosts_.size());
+        ghost_of_.set(node_index(i, j, k), static_cast<uint32_t>(ghosts_.size()));
       }
 }
 
@@ -1188,10 +1200,15 @@ void Solver::g2p(Real dt, StepReport& report) {
       speed2 += v[r] * v[r];
       finite = finite && std::isfinite(x[r]) && std::isfinite(v[r]) && std::isfinite(acc[r]);
     }
-    Mat3 Fn;
-    for (int e = 0; e < 9; ++e) Fn.m[e] = particles.F[9 * p + e];
-    Mat3 F1 = matmul(identity3() + dF, Fn);
-    const Real J = det3(F1);
+    // J_{n+1} = det(I + dF) J_n = det F_{n+1}: a liquid needs only the volume ratio, and F itself is
+    // carried only where a material can be solid (its neo-Hookean stress; docs/outputs.md).
+    const Real J = det3(identity3() + dF) * particles.J[p];
+    Mat3 F1;
+    if (particles.carries_F) {
+      Mat3 Fn;
+      for (int e = 0; e < 9; ++e) Fn.m[e] = particles.F[9 * p + e];
+      F1 = matmul(identity3() + dF, Fn);
+    }
     const Material& mat = materials_[particles.material[p]];
     if (heat_) {
       g2p_heat(p, s, heat_coeffs);
@@ -1203,7 +1220,8 @@ void Solver::g2p(Real dt, StepReport& report) {
         F1(0, 0) = F1(1, 1) = F1(2, 2) = iso;
       }
     }
-    for (int e = 0; e < 9; ++e) particles.F[9 * p + e] = F1.m[e];
+    if (particles.carries_F)
+      for (int e = 0; e < 9; ++e) particles.F[9 * p + e] = F1.m[e];
     particles.J[p] = J;
     if (params.density_mode == kDensityFromJ)
       particles.density[p] = mat.eos.rho0 / J;
@@ -1474,14 +1492,18 @@ StepReport Solver::initialize_rates() {
 
 namespace {
 // to = from in chunks over the threads: one thread does not saturate the memory bandwidth a copy is bound by.
-void parallel_copy(std::vector<Real>& from, std::vector<Real>& to) {
-  to.resize(from.size());
-  constexpr int64_t kChunk = int64_t(1) << 15;
-  const int64_t n = int64_t(from.size()), chunks = (n + kChunk - 1) / kChunk;
+struct ParallelCopy {
+  template <class T>
+  void operator()(std::vector<T>& from, std::vector<T>& to) const {
+    to.resize(from.size());
+    constexpr int64_t kChunk = int64_t(1) << 15;
+    const int64_t n = int64_t(from.size()), chunks = (n + kChunk - 1) / kChunk;
 #pragma omp parallel for schedule(dynamic, 1)
-  for (int64_t c = 0; c < chunks; ++c)
-    std::memcpy(to.data() + c * kChunk, from.data() + c * kChunk, size_t(std::min(kChunk, n - c * kChunk)) * sizeof(Real));
-}
+    for (int64_t c = 0; c < chunks; ++c)
+      std::memcpy(to.data() + c * kChunk, from.data() + c * kChunk, size_t(std::min(kChunk, n - c * kChunk)) * sizeof(T));
+  }
+};
+constexpr ParallelCopy parallel_copy{};
 }  // namespace
 
 // Every array some phase of this solver's step can write: to = from for the backup, the other way round
@@ -1492,7 +1514,7 @@ void Solver::for_each_step_array(Particles& from, Particles& to, Body&& body) co
   body(from.x, to.x);
   body(from.v, to.v);
   body(from.a, to.a);
-  body(from.F, to.F);
+  if (particles.carries_F) body(from.F, to.F);
   body(from.J, to.J);
   body(from.density, to.density);
   body(from.density_rate, to.density_rate);
@@ -1556,7 +1578,7 @@ void Solver::undo_step() {
   if (reordered_) {  // the inverse of the step's reorder: the memory order from before the call
     order_.resize(reorder_.size());
     for (size_t q = 0; q < reorder_.size(); ++q) order_[reorder_[q]] = static_cast<uint32_t>(q);
-    particles.permute(order_, backup_.F);
+    particles.permute(order_, reorder_scratch());
     reordered_ = false;
   }
   steps = backup_steps_;
@@ -1571,11 +1593,17 @@ void Solver::reorder_by_block() {
   predict(0);  // x~ = x_n
   sort_by_block();
   PhaseTimer timer(phase_seconds_, kSort);
-  backup_.F.resize(particles.F.size());
-  particles.permute(order_, backup_.F);
+  particles.permute(order_, reorder_scratch());
   reorder_.swap(order_);
   order_.resize(reorder_.size());
   reordered_ = true;
+}
+
+std::vector<Real>& Solver::reorder_scratch() {
+  const Particles& p = particles;
+  std::vector<Real>& widest = p.carries_C ? backup_.C : p.carries_F ? backup_.F : p.carries_sigma_nl ? backup_.sigma_nl : backup_.x;
+  widest.resize(p.carries_C ? p.C.size() : p.carries_F ? p.F.size() : p.carries_sigma_nl ? p.sigma_nl.size() : p.x.size());
+  return widest;
 }
 
 StepReport Solver::advance(Real dt) {
@@ -1614,7 +1642,7 @@ StepReport Solver::advance(Real dt) {
 std::array<Real, 2> Solver::grid_mass_and_volume() {
   const size_t np = particles.size();
   if (np == 0) return {0, 0};
-  std::vector<Real> mass(nodes_.size(), 0), rho_mass(nodes_.size(), 0);
+  LazyZeroVector<Real> mass(nodes_.size()), rho_mass(nodes_.size());  // resident where particles are
   // Transfer from the current positions (clamped like a prediction: the API may have moved particles).
   x_pred_.resize(3 * np);
   block_of_.resize(np);

@@ -8,6 +8,7 @@
 #include <limits>
 #include <memory>
 #include <new>
+#include <stdexcept>
 #include <string>
 #include <type_traits>
 #include <vector>
@@ -24,27 +25,38 @@
 
 namespace rheompm {
 
+// The particles' outputs of the last step (sigma_L, pressure): written by the stress phase, read by no
+// phase, so stored in single precision like the frames that carry them (docs/outputs.md).
+using OutputReal = float;
+
 // Structure of arrays; vector quantities are stored per particle (x of particle p at 3p..3p+2).
+// Arrays a scene does not use stay empty (docs/outputs.md, "Arrays a scene does not carry"): the solver
+// sets the carries_* flags before the particles are sized, and every phase that reads such an array
+// runs only when its flag holds.
 struct Particles {
   std::vector<Real> x, v, a;                       // 3 per particle
   std::vector<Real> C;                             // 9, APIC affine velocity C = B D^-1 (row-major, ~ grad v)
   std::vector<Real> F;                             // 9 per particle, row-major
   std::vector<Real> sigma_nl, sigma_nl_rate;       // 6 per particle (xx, yy, zz, xy, xz, yz)
-  std::vector<Real> sigma_l;                       // 6, local viscous stress at the last step
-  std::vector<Real> mass, volume0, J, pressure;    // 1 per particle
+  std::vector<OutputReal> sigma_l;                 // 6, local viscous stress at the last step
+  std::vector<Real> mass, volume0, J;              // 1 per particle
+  std::vector<OutputReal> pressure;                // 1, the pressure of the last step's force
   std::vector<Real> density, density_rate;         // 1, used when density comes from continuity
   std::vector<Real> T, T_rate;                     // 1, temperature and its rate (thermal scenes)
   std::vector<Real> q_nl, q_nl_rate;               // 3, non-local heat flux q_NL and its rate
   std::vector<int32_t> material;                   // index into the material table
   std::vector<int64_t> id;                         // stable particle id (arrays are reordered)
+  bool carries_F = true;         // some material can be solid (liquids need only J = det F)
+  bool carries_C = true;         // APIC
+  bool carries_sigma_nl = true;  // some material has a non-local stress
+  bool carries_T = true;         // heat transfer (T, T')
+  bool carries_q_nl = true;      // q_NL has a history (Solver::carries_q_)
   size_t size() const { return mass.size(); }
   void resize(size_t n);
   // Reorder every array so that new position q holds old particle order[q].
-  // scratch: any buffer (the solver lends its backup's, free before the backup is taken), grown if too small.
+  // scratch: any buffer (the solver lends one of its backup's, Solver::reorder_scratch), grown if too
+  // small; it holds each array in turn, whatever its element type.
   void permute(const std::vector<uint32_t>& order, std::vector<Real>& scratch);
-  // Scratch buffers of permute() for the integer arrays, kept so that reordering does not allocate.
-  std::vector<int32_t> scratch_ints_;
-  std::vector<int64_t> scratch_ids_;
 };
 
 struct Material {
@@ -119,6 +131,56 @@ struct LazyZeroAllocator {
   bool operator==(const LazyZeroAllocator<U>&) const { return true; }
   template <class U>
   bool operator!=(const LazyZeroAllocator<U>&) const { return false; }
+};
+
+template <class T>
+using LazyZeroVector = std::vector<T, LazyZeroAllocator<T>>;
+
+// Per-node values that are zero almost everywhere (which walls hold a node, ghost nodes): stored per block
+// of 4^3 nodes, a block's 64 values allocated at its first nonzero, every other node reading as zero. The
+// walls' layers touch every row of the grid, so a dense array, even lazily zeroed, would be resident
+// everywhere; this costs memory only in the walls' blocks (docs/performance.md, "Grid memory").
+template <class T>
+class SparseNodeArray {
+ public:
+  void reset(const int nodes[3]) {  // every node zero
+    if (size_t(nodes[0]) * nodes[1] * nodes[2] > std::numeric_limits<uint32_t>::max())
+      throw std::invalid_argument("the grid has more than 2^32 nodes");
+    for (int a = 0; a < 3; ++a) {
+      n_[a] = uint32_t(nodes[a]);
+      blocks_[a] = (n_[a] + kEdge - 1) / kEdge;
+    }
+    slot_.assign(size_t(blocks_[0]) * blocks_[1] * blocks_[2], 0);
+    values_.clear();
+  }
+  T operator[](size_t node) const {
+    uint32_t offset;
+    const uint32_t s = slot_[locate(node, offset)];
+    return s ? values_[size_t(s - 1) * kBlockNodes + offset] : T(0);
+  }
+  void set(size_t node, T value) {
+    uint32_t offset;
+    uint32_t& s = slot_[locate(node, offset)];
+    if (!s) {
+      if (value == T(0)) return;
+      values_.resize(values_.size() + kBlockNodes, T(0));
+      s = uint32_t(values_.size() / kBlockNodes);
+    }
+    values_[size_t(s - 1) * kBlockNodes + offset] = value;
+  }
+
+ private:
+  static constexpr uint32_t kEdge = 4, kBlockNodes = kEdge * kEdge * kEdge;
+  // The block of node (i, j, k) = node index (i n1 + j) n2 + k, and the node's place in it.
+  size_t locate(size_t node, uint32_t& offset) const {
+    const uint32_t idx = uint32_t(node), plane = n_[1] * n_[2];
+    const uint32_t i = idx / plane, rest = idx - i * plane, j = rest / n_[2], k = rest - j * n_[2];
+    offset = ((i % kEdge) * kEdge + j % kEdge) * kEdge + k % kEdge;
+    return (size_t(i / kEdge) * blocks_[1] + j / kEdge) * blocks_[2] + k / kEdge;
+  }
+  uint32_t n_[3] = {0, 0, 0}, blocks_[3] = {0, 0, 0};
+  std::vector<uint32_t> slot_;  // per block: 0 (all zero) or 1 + the index of its values in values_
+  std::vector<T> values_;
 };
 
 struct GridSpec {
@@ -246,7 +308,7 @@ class Solver {
   void stress_and_force(Real dt, StepReport& report);
   void mark_free_surface_nodes();                            // free_surface_pressure = normal-stress
   bool surface_normal(const Stencil& s, Real normal[3]) const;  // on the surface? and its normal
-  std::vector<uint8_t> surface_node_;
+  LazyZeroVector<uint8_t> surface_node_;
   void grid_update(Real dt);
   void mark_collider_nodes();
   void apply_boundaries(Real dt);
@@ -379,11 +441,11 @@ class Solver {
       Real v_density[3];  // from the grid update on: the velocity the continuity step takes (G2P)
     };
   };
-  std::vector<Node, LazyZeroAllocator<Node>> nodes_;  // resident only in the blocks the steps visit
-  std::vector<uint8_t> constrained_;  // per node: index+1 of the first boundary containing it, 0 if none
+  LazyZeroVector<Node> nodes_;  // resident only in the blocks the steps visit
+  SparseNodeArray<uint8_t> constrained_;  // per node: index+1 of the first boundary containing it, 0 if none
   // Every boundary containing a node acts on it (walls.hpp): node -> set index (0: none), each set the
   // boundary indices wall_set_walls_[wall_set_start_[s], wall_set_start_[s + 1]).
-  std::vector<uint16_t> wall_set_of_;
+  SparseNodeArray<uint16_t> wall_set_of_;
   std::vector<uint32_t> wall_set_start_;
   std::vector<uint8_t> wall_set_walls_;
   void constrain_node(size_t node, bool with_friction, Real v[3]) const;
@@ -392,7 +454,7 @@ class Solver {
     uint32_t mirror;
     Real sign[3];  // v_ghost = sign v_image per component; 0: the ghost keeps its own
   };
-  std::vector<uint32_t> ghost_of_;  // per node: index+1 into ghosts_, 0 if not a ghost
+  SparseNodeArray<uint32_t> ghost_of_;  // per node: index+1 into ghosts_, 0 if not a ghost
   std::vector<Ghost> ghosts_;
   void find_ghost_nodes();
   void constrain_grid_state(Real dt);
@@ -400,7 +462,7 @@ class Solver {
   std::vector<Real> pressure_smooth_;  // per particle: the grid-smoothed pressure (smooth_pressure)
   void smooth_pressures(Real dt);
   std::vector<Collider> colliders_;
-  std::vector<uint8_t> collider_of_;  // per node with mass: index+1 of the first collider containing it
+  LazyZeroVector<uint8_t> collider_of_;  // per node with mass: index+1 of the first collider containing it
 
   std::vector<Real> x_pred_;           // predicted positions x~ (3 per particle)
   std::vector<uint32_t> block_of_;     // block index of each particle
@@ -422,6 +484,9 @@ class Solver {
   int64_t backup_steps_ = -1;          // the step count that goes with backup_; -1: nothing to undo
   bool nonlocal_stress_ = false;       // some material has a non-local stress sigma_NL
   void reorder_by_block();
+  // The reorder's scratch: the backup's array for the widest particle array (C, F, sigma_NL or x), sized
+  // to it; free while the arrays are reordered (before the backup is taken, after it is restored).
+  std::vector<Real>& reorder_scratch();
   std::vector<uint32_t> reorder_;      // the permutation of this step's reorder (memory index -> old index)
   bool reordered_ = false;             // whether this step began with a reorder (undone with the step)
   StepReport advance(Real dt);         // the phases of step(), which makes them a transaction

@@ -168,6 +168,14 @@ class Simulation:
         values at the growth: read ``sim.particles`` again (docs/mpm.md, "Particle views")."""
         return {name: getattr(self.solver, name) for name in PARTICLE_ARRAYS}
 
+    @property
+    def carried_arrays(self) -> tuple[str, ...]:
+        """The particle arrays this scene holds; the others (F unless a material can be solid, C without
+        APIC, sigma_NL and its rate without a non-local material, T and T' without heat transfer, q_NL and its
+        rate unless it has a history) are not allocated and read as read-only zeros (docs/outputs.md)."""
+        absent = set(self.solver.absent_arrays)
+        return tuple(name for name in PARTICLE_ARRAYS if name not in absent)
+
     def by_id(self, name: str) -> np.ndarray:
         """A copy of a particle array in particle-id order (memory order changes as particles are sorted)."""
         p = self.particles
@@ -304,9 +312,11 @@ class Simulation:
         p = self.particles
         rows = slice(n0, n0 + k)
         density = self.model.materials[material].density
-        for name in PARTICLE_ARRAYS:
+        carried = self.carried_arrays
+        for name in carried:
             p[name][rows] = 0
-        p["F"][rows, 0] = p["F"][rows, 4] = p["F"][rows, 8] = 1.0
+        if "F" in carried:
+            p["F"][rows, 0] = p["F"][rows, 4] = p["F"][rows, 8] = 1.0
         p["J"][rows] = 1.0
         p["x"][rows] = x
         p["v"][rows] = v
@@ -314,7 +324,8 @@ class Simulation:
         p["mass"][rows] = np.asarray(volume) * density
         p["density"][rows] = density
         p["material"][rows] = material
-        p["T"][rows] = temperature
+        if "T" in carried:
+            p["T"][rows] = temperature
         p["id"][rows] = np.arange(self.next_id, self.next_id + k)
         self.next_id += k
         return rows

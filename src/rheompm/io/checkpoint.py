@@ -13,7 +13,7 @@ import numpy as np
 from .. import __version__, _core
 from ..errors import InputError
 from . import atomic_open
-from ..simulation import PARTICLE_ARRAYS, Simulation
+from ..simulation import Simulation
 
 # 2 added T and T_rate: format 1 files (no heat transfer) load with T = T' = 0. 3 added q_nl and
 # q_nl_rate: format 2 files load with q_NL = 0, which is their state (format 2 scenes could not have
@@ -41,7 +41,10 @@ def save_checkpoint(sim: Simulation, directory: Path, keep: int = 2) -> Path:
         last_affine_isolation=sim.last_affine_isolation,
         scalar=scalar_type(sim), code_version=__version__,
     )
-    arrays = {name: np.array(view) for name, view in sim.particles.items()}
+    # The views themselves, not copies: numpy serializes one array at a time (arrays the scene does not
+    # carry are zero-strided views of one zero, streamed in chunks), so a checkpoint costs about one
+    # array's copy of memory instead of every array's.
+    arrays = sim.particles
     path = checkpoint_path(directory, sim.frame)
     with atomic_open(path, "wb", fsync=True) as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
@@ -86,7 +89,7 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
             n = len(data["mass"])
             sim.solver.resize(n)
             views = sim.particles
-            for name in PARTICLE_ARRAYS:
+            for name in sim.carried_arrays:  # the others read as zeros (Simulation.carried_arrays)
                 views[name][...] = 0 if meta["format"] < ADDED_IN.get(name, 1) else data[name]
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise InputError(f"cannot read checkpoint {path}: damaged or truncated ({err})") from None

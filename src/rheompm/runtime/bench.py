@@ -151,8 +151,10 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     wall nodes' own work."""
     m = sim.model
     n = max(sim.num_particles, 1)
-    state = sum(a.nbytes for a in sim.particles.values()) / n  # every particle array
+    views = sim.particles
+    state = sum(views[name].nbytes for name in sim.carried_arrays) / n  # every array the scene carries
     r = 8  # bytes of a Real
+    out = 4  # bytes of an output value (sigma_L, p: single precision)
     nonlocal_stress = any(mm.model != "newtonian" and mm.fv < 1 for mm in m.materials)
     apic = m.transfer == "apic"
     from_j = m.density_mode == "J"
@@ -162,11 +164,12 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     # After every 16th step the arrays are permuted: gathered to scratch, copied back.
     reorder = (4 * state + order) / sim.solver.REORDER_INTERVAL
     # The backup copies the arrays a step can write (Solver::for_each_step_array): x, v, a, F, J, rho, rho',
-    # p, sigma_L; sigma_NL and its rate, C, T and T', q_NL and its rate only where some phase writes them.
+    # and the outputs p, sigma_L; sigma_NL and its rate, C, T and T', q_NL and its rate only where some
+    # phase writes them.
     thermal = m.thermal is not None
     carries_q = thermal and any(mm.thermal and mm.thermal.get("tau", 0) > 0 and mm.thermal.get("ft", 1) < 1
                                 for mm in m.materials)
-    written = r * (28 + (12 if nonlocal_stress else 0) + (9 if apic else 0) + (2 if thermal else 0)
+    written = 7 * out + r * (21 + (12 if nonlocal_stress else 0) + (9 if apic else 0) + (2 if thermal else 0)
                    + (6 if carries_q else 0))
     traffic = {
         "backup": (2 * written, 0),  # read and copied
@@ -174,7 +177,7 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
         "sort": (3 * order + reorder, 0),  # counting sort; every 16 steps the arrays are permuted
         "p2g": (order + x_pred + r + 2 * vec + (mat if apic else 0) + smooth / 2, 2 * LINE + 2 * LINE),  # clear, then sum
         "normalize": (0, 2 * LINE + LINE),  # line 1 read and written, v~ written
-        "stress": (order + x_pred + 4 + r + density + sym + r + (4 * sym if nonlocal_stress else 0),
+        "stress": (order + x_pred + 4 + r + density + 7 * out + (4 * sym if nonlocal_stress else 0),
                    2 * LINE + (LINE if from_j else 0)),  # v~ read, f summed
         "grid_update": (0, 3 * LINE + 4 * LINE),  # abar = f/m + g; then the G2P values
         "boundaries": (0, 2 + 4 + (1 if m.colliders else 0)),  # wall set, ghost and collider flags
