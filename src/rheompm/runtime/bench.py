@@ -163,14 +163,15 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     density = r if from_j else 4 * r  # J read; or rho, rho' read and written
     # After every 16th step the arrays are permuted: gathered to scratch, copied back.
     reorder = (4 * state + order) / sim.solver.REORDER_INTERVAL
-    # The backup copies the arrays a step can write (Solver::for_each_step_array): x, v, a, F, J, rho, rho',
-    # and the outputs p, sigma_L; sigma_NL and its rate, C, T and T', q_NL and its rate only where some
+    # The backup copies the arrays a step can write (Solver::for_each_step_array): x, v, a, J, rho, rho',
+    # and the outputs p, sigma_L; F, sigma_NL and its rate, C, T and T', q_NL and its rate only where some
     # phase writes them.
     thermal = m.thermal is not None
+    solid = "F" in sim.carried_arrays  # F is carried only where a material can be solid
     carries_q = thermal and any(mm.thermal and mm.thermal.get("tau", 0) > 0 and mm.thermal.get("ft", 1) < 1
                                 for mm in m.materials)
-    written = 7 * out + r * (21 + (12 if nonlocal_stress else 0) + (9 if apic else 0) + (2 if thermal else 0)
-                   + (6 if carries_q else 0))
+    written = 7 * out + r * (12 + (9 if solid else 0) + (12 if nonlocal_stress else 0) + (9 if apic else 0)
+                             + (2 if thermal else 0) + (6 if carries_q else 0))
     traffic = {
         "backup": (2 * written, 0),  # read and copied
         "predict": (3 * vec + x_pred + 4 + smooth, 0),  # x, v, a -> x~, block index
@@ -181,7 +182,7 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
                    2 * LINE + (LINE if from_j else 0)),  # v~ read, f summed
         "grid_update": (0, 3 * LINE + 4 * LINE),  # abar = f/m + g; then the G2P values
         "boundaries": (0, 2 + 4 + (1 if m.colliders else 0)),  # wall set, ghost and collider flags
-        "g2p": (x_pred + 2 * 3 * vec + 2 * mat + 2 * r + 4 + (mat if apic else 0), 2 * LINE),
+        "g2p": (x_pred + 2 * 3 * vec + (2 * mat if solid else 0) + 2 * r + 4 + (mat if apic else 0), 2 * LINE),
         "collide": (2 * vec + vec + (vec if m.colliders else 0), 0),  # clamp: x read and written, v read
     }
     if m.implicit:  # the semi-implicit solves replace these phases' work (their traffic is not modelled)
