@@ -80,13 +80,27 @@ Real prolongate_node(const MgLevel& F, const MgLevel& C, size_t i, const std::ve
   return s;
 }
 
-  
-void jacobi(MgLevel& L) {
-  GridMultigrid::apply(L, L.x, L.tmp);
-  const long n = long(L.size());
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i)
-    if (L.free[i]) L.x[i] += kJacobiOmega * (L.r[i] - L.tmp[i]) / L.diag[i];
+// (A x)_i at free node i.
+Real apply_node(const MgLevel& L, const GridIndex& id, size_t i, const std::vector<Real>& x) {
+  int c[3];
+  id.coords(i, c);
+  Real s = L.diag[i] * x[i];
+  for (int d = 0; d < 3; ++d) {
+    if (c[d] + 1 < L.n[d]) s -= L.w[3 * i + d] * x[i + id.s[d]];
+    if (c[d] > 0) s -= L.w[3 * (i - id.s[d]) + d] * x[i - id.s[d]];
+  }
+  return s;
+}
+
+Real diagonal_node(const MgLevel& L, const GridIndex& id, size_t i) {
+  int c[3];
+  id.coords(i, c);
+  Real dg = L.diag0[i];
+  for (int d = 0; d < 3; ++d) {
+    if (c[d] + 1 < L.n[d] && L.active[i + id.s[d]]) dg += L.w[3 * i + d];
+    if (c[d] > 0 && L.active[i - id.s[d]]) dg += L.w[3 * (i - id.s[d]) + d];
+  }
+  return dg;
 }
 
 void gauss_seidel(MgLevel& L, const std::vector<int>& nodes, bool forward) {
@@ -112,16 +126,16 @@ void GridMultigrid::assemble_diagonal(MgLevel& L) {
   const long n = long(L.size());
   L.diag.resize(n);
 #pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
-    int c[3];
-    id.coords(i, c);
-    Real dg = L.diag0[i];
-    for (int d = 0; d < 3; ++d) {
-      if (c[d] + 1 < L.n[d] && L.active[i + id.s[d]]) dg += L.w[3 * size_t(i) + d];
-      if (c[d] > 0 && L.active[i - id.s[d]]) dg += L.w[3 * (size_t(i) - id.s[d]) + d];
-    }
-    L.diag[i] = dg;
-  }
+  for (long i = 0; i < n; ++i) L.diag[i] = diagonal_node(L, id, size_t(i));
+}
+
+void GridMultigrid::set_fine_nodes(std::vector<int> nodes) {
+  MgLevel& L = fine();
+  if (nodes_.empty()) nodes_.emplace_back();
+  if (L.x.size() == L.size())  // the scratch of the last nodes back to zero (nodes_'s invariant)
+    for_each_listed(nodes_[0], [&](size_t i) { L.x[i] = L.r[i] = L.tmp[i] = 0; });
+  nodes_[0] = std::move(nodes);
+  fine_nodes_given_ = true;
 }
 
 // Coarser levels by rediscretization (McAdams et al. 2010): a coarse node is active if any child is,
@@ -136,140 +150,185 @@ void GridMultigrid::assemble_diagonal(MgLevel& L) {
 // correction cannot overshoot the mass part; the child mean kept where larger saves one iteration at
 // dt = 1 (docs/heat.md, "Solver").
 void GridMultigrid::build() {
+  MgLevel& F = fine();
+  const size_t n = F.size();
+  nodes_.resize(std::max(nodes_.size(), size_t(1)));
+  if (!fine_nodes_given_ && nodes_[0].size() != n) {
+    nodes_[0].resize(n);
+    for (size_t i = 0; i < n; ++i) nodes_[0][i] = int(i);
+  }
+  if (F.x.size() != n) {
+    F.x.assign(n, 0);
+    F.r.assign(n, 0);
+    F.tmp.assign(n, 0);
+  }
   size_t l = 0;
   while (true) {
     const int* fn = levels_[l].n;
     if (std::max({fn[0], fn[1], fn[2]}) <= kCoarsestSize) break;
     if (levels_.size() < l + 2) levels_.emplace_back();
-    MgLevel& F = levels_[l];
-    MgLevel& C = levels_[l + 1];
-    for (int d = 0; d < 3; ++d) C.n[d] = (F.n[d] + 1) / 2;
-    const GridIndex fi(F.n), ci(C.n);
-    const long nc = long(C.size());
-    C.active.assign(nc, 0);
-    C.fixed.assign(nc, 0);
-    C.free.resize(nc);
-    C.diag0.resize(nc);
-    C.w.assign(3 * nc, 0);
-    C.diag.resize(nc);
-#pragma omp parallel for schedule(static)
-    for (long I = 0; I < nc; ++I) {
-      int c[3];
-      ci.coords(I, c);
-      uint8_t act = 0, fix = 0;
-      Real sum = 0;
-      int children = 0;
-      for (int a = 2 * c[0]; a < std::min(2 * c[0] + 2, F.n[0]); ++a)
-        for (int b = 2 * c[1]; b < std::min(2 * c[1] + 2, F.n[1]); ++b)
-          for (int e = 2 * c[2]; e < std::min(2 * c[2] + 2, F.n[2]); ++e) {
-            const size_t i = fi(a, b, e);
-            ++children;
-            if (!F.active[i]) continue;
-            act = 1;
-            fix |= F.fixed[i];
-            sum += F.diag0[i];
-          }
-      C.active[I] = act;
-      C.fixed[I] = fix;
-      C.free[I] = act && !fix;
-      C.diag0[I] = sum / children;
-      for (int d = 0; d < 3; ++d) {
-        if (c[d] + 1 >= C.n[d]) continue;
-        // fine faces crossing this coarse face: children on the high side of I in direction d
-        int lo[3], hi[3];
-        for (int e = 0; e < 3; ++e) {
-          lo[e] = 2 * c[e];
-          hi[e] = std::min(2 * c[e] + 2, F.n[e]);
-        }
-        lo[d] = 2 * c[d] + 1;
-        hi[d] = lo[d] + 1;
-        Real ws = 0;
-        int faces = 0;
-        for (int a = lo[0]; a < hi[0]; ++a)
-          for (int b = lo[1]; b < hi[1]; ++b)
-            for (int e = lo[2]; e < hi[2]; ++e) {
-              ws += F.w[3 * fi(a, b, e) + d];
-              ++faces;
-            }
-        C.w[3 * size_t(I) + d] = ws / faces / 4;
-      }
-    }
-    // Lumped Galerkin non-conduction diagonal: the free fine nodes' diag0 times their prolongation
-    // row sums (1 inside, less next to non-free coarse nodes), gathered with the restriction weights.
-    const long nf = long(F.size());
-    F.tmp.resize(nf);
-#pragma omp parallel for schedule(static)
-    for (long i = 0; i < nf; ++i) {
-      F.tmp[i] = F.free[i] ? F.diag0[i] * prolongate_node(F, C, size_t(i), nullptr) : 0;
-    }
-#pragma omp parallel for schedule(static)
-    for (long I = 0; I < nc; ++I) C.diag0[I] = C.free[I] ? std::max(C.diag0[I], restrict_node(F, C, size_t(I), F.tmp)) : 0;
-    assemble_diagonal(C);
+    if (nodes_.size() < l + 2) nodes_.emplace_back();
+    coarsen(l);
     ++l;
   }
   levels_.resize(l + 1);
-  // Boundary band of width 2: free nodes with a non-free or missing neighbour or a convective face,
-  // and their free neighbours.
-  for (MgLevel& L : levels_) {
-    const GridIndex id(L.n);
-    const size_t n = L.size();
-    std::vector<uint8_t> band(n, 0);
-    const long ln = long(n);
-#pragma omp parallel for schedule(static)
-    for (long i = 0; i < ln; ++i) {
-      if (!L.free[i]) continue;
-      int c[3];
-      id.coords(i, c);
-      for (int d = 0; d < 3; ++d) {
-        if (L.n[d] == 1) continue;
-        if (c[d] + 1 >= L.n[d] || !L.free[i + id.s[d]] || c[d] == 0 || !L.free[i - id.s[d]]) band[i] = 1;
-      }
-    }
-    std::vector<uint8_t> grown = band;
-#pragma omp parallel for schedule(static)
-    for (long i = 0; i < ln; ++i) {
-      if (!L.free[i] || band[i]) continue;
-      int c[3];
-      id.coords(i, c);
-      for (int d = 0; d < 3; ++d)
-        if ((c[d] + 1 < L.n[d] && band[i + id.s[d]]) || (c[d] > 0 && band[i - id.s[d]])) grown[i] = 1;
-    }
-    // The coarsest level is relaxed as a whole (its "band" is every free node).
-    const bool coarsest = &L == &levels_.back();
-    L.boundary.clear();
-    for (size_t i = 0; i < n; ++i)
-      if (coarsest ? L.free[i] : grown[i]) L.boundary.push_back(int(i));
-    L.x.assign(n, 0);
-    L.r.assign(n, 0);
-    L.tmp.assign(n, 0);
+  nodes_.resize(l + 1);
+  for (size_t m = 0; m <= l; ++m) find_boundary(m);
+}
+
+void GridMultigrid::coarsen(size_t l) {
+  MgLevel& F = levels_[l];
+  MgLevel& C = levels_[l + 1];
+  const std::vector<int>& fine_nodes = nodes_[l];
+  std::vector<int>& coarse_nodes = nodes_[l + 1];
+  int cn[3];
+  for (int d = 0; d < 3; ++d) cn[d] = (F.n[d] + 1) / 2;
+  const size_t nc = size_t(cn[0]) * cn[1] * cn[2];
+  if (!std::equal(cn, cn + 3, C.n) || C.active.size() != nc) {
+    std::copy(cn, cn + 3, C.n);
+    C.active.assign(nc, 0);
+    C.fixed.assign(nc, 0);
+    C.free.assign(nc, 0);
+    C.diag0.assign(nc, 0);
+    C.w.assign(3 * nc, 0);
+    C.diag.assign(nc, 0);
+    C.x.assign(nc, 0);
+    C.r.assign(nc, 0);
+    C.tmp.assign(nc, 0);
+    coarse_nodes.clear();
+  } else {  // the last build's nodes back to zero
+    for_each_listed(coarse_nodes, [&](size_t I) {
+      C.active[I] = C.fixed[I] = C.free[I] = 0;
+      C.diag0[I] = C.diag[I] = C.x[I] = C.r[I] = C.tmp[I] = 0;
+      for (int d = 0; d < 3; ++d) C.w[3 * I + d] = 0;
+    });
   }
+  const GridIndex fi(F.n), ci(C.n);
+  // The active coarse nodes: the parents of the active fine ones.
+  coarse_nodes.clear();
+  for (const int i : fine_nodes)
+    if (F.active[i]) {
+      int c[3];
+      fi.coords(size_t(i), c);
+      coarse_nodes.push_back(int(ci(c[0] / 2, c[1] / 2, c[2] / 2)));
+    }
+  std::sort(coarse_nodes.begin(), coarse_nodes.end());
+  coarse_nodes.erase(std::unique(coarse_nodes.begin(), coarse_nodes.end()), coarse_nodes.end());
+  for_each_listed(coarse_nodes, [&](size_t I) {
+    int c[3];
+    ci.coords(I, c);
+    uint8_t act = 0, fix = 0;
+    Real sum = 0;
+    int children = 0;
+    for (int a = 2 * c[0]; a < std::min(2 * c[0] + 2, F.n[0]); ++a)
+      for (int b = 2 * c[1]; b < std::min(2 * c[1] + 2, F.n[1]); ++b)
+        for (int e = 2 * c[2]; e < std::min(2 * c[2] + 2, F.n[2]); ++e) {
+          const size_t i = fi(a, b, e);
+          ++children;
+          if (!F.active[i]) continue;
+          act = 1;
+          fix |= F.fixed[i];
+          sum += F.diag0[i];
+        }
+    C.active[I] = act;
+    C.fixed[I] = fix;
+    C.free[I] = act && !fix;
+    C.diag0[I] = sum / children;
+    for (int d = 0; d < 3; ++d) {
+      if (c[d] + 1 >= C.n[d]) continue;
+      // fine faces crossing this coarse face: children on the high side of I in direction d
+      int lo[3], hi[3];
+      for (int e = 0; e < 3; ++e) {
+        lo[e] = 2 * c[e];
+        hi[e] = std::min(2 * c[e] + 2, F.n[e]);
+      }
+      lo[d] = 2 * c[d] + 1;
+      hi[d] = lo[d] + 1;
+      Real ws = 0;
+      int faces = 0;
+      for (int a = lo[0]; a < hi[0]; ++a)
+        for (int b = lo[1]; b < hi[1]; ++b)
+          for (int e = lo[2]; e < hi[2]; ++e) {
+            ws += F.w[3 * fi(a, b, e) + d];
+            ++faces;
+          }
+      C.w[3 * I + d] = ws / faces / 4;
+    }
+  });
+  // Lumped Galerkin non-conduction diagonal: the free fine nodes' diag0 times their prolongation
+  // row sums (1 inside, less next to non-free coarse nodes), gathered with the restriction weights.
+  for_each_listed(fine_nodes, [&](size_t i) { F.tmp[i] = F.free[i] ? F.diag0[i] * prolongate_node(F, C, i, nullptr) : 0; });
+  for_each_listed(coarse_nodes, [&](size_t I) { C.diag0[I] = C.free[I] ? std::max(C.diag0[I], restrict_node(F, C, I, F.tmp)) : 0; });
+  for_each_listed(coarse_nodes, [&](size_t I) { C.diag[I] = diagonal_node(C, ci, I); });
+}
+
+// Boundary band of width 2: free nodes with a non-free or missing neighbour or a convective face,
+// and their free neighbours. The coarsest level is relaxed as a whole (its "band" is every free node).
+// In increasing node order, as the Gauss-Seidel sweeps take it.
+void GridMultigrid::find_boundary(size_t l) {
+  MgLevel& L = levels_[l];
+  const std::vector<int>& nodes = nodes_[l];
+  const GridIndex id(L.n);
+  const auto on_band = [&](size_t i) {
+    if (!L.free[i]) return false;
+    int c[3];
+    id.coords(i, c);
+    for (int d = 0; d < 3; ++d) {
+      if (L.n[d] == 1) continue;
+      if (c[d] + 1 >= L.n[d] || !L.free[i + id.s[d]] || c[d] == 0 || !L.free[i - id.s[d]]) return true;
+    }
+    return false;
+  };
+  const bool coarsest = l + 1 == levels_.size();
+  const long m = long(nodes.size());
+  std::vector<uint8_t> take(m, 0);
+#pragma omp parallel for schedule(static)
+  for (long t = 0; t < m; ++t) {
+    const size_t i = size_t(nodes[t]);
+    if (!L.free[i]) continue;
+    if (coarsest || on_band(i)) {
+      take[t] = 1;
+      continue;
+    }
+    int c[3];
+    id.coords(i, c);
+    for (int d = 0; d < 3; ++d)
+      if ((c[d] + 1 < L.n[d] && on_band(i + id.s[d])) || (c[d] > 0 && on_band(i - id.s[d]))) take[t] = 1;
+  }
+  L.boundary.clear();
+  for (long t = 0; t < m; ++t)
+    if (take[t]) L.boundary.push_back(nodes[t]);
 }
 
 void GridMultigrid::apply(const MgLevel& L, const std::vector<Real>& x, std::vector<Real>& y) {
   const GridIndex id(L.n);
   const long n = long(L.size());
 #pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
-    if (!L.free[i]) {
-      y[i] = 0;
-      continue;
-    }
-    int c[3];
-    id.coords(i, c);
-    Real s = L.diag[i] * x[i];
-    for (int d = 0; d < 3; ++d) {
-      if (c[d] + 1 < L.n[d]) s -= L.w[3 * size_t(i) + d] * x[i + id.s[d]];
-      if (c[d] > 0) s -= L.w[3 * (size_t(i) - id.s[d]) + d] * x[i - id.s[d]];
-    }
-    y[i] = s;
-  }
+  for (long i = 0; i < n; ++i) y[i] = L.free[i] ? apply_node(L, id, size_t(i), x) : 0;
+}
+
+void GridMultigrid::apply_level(size_t l, const std::vector<Real>& x, std::vector<Real>& y) const {
+  const MgLevel& L = levels_[l];
+  const GridIndex id(L.n);
+  for_each_listed(nodes_[l], [&](size_t i) { y[i] = L.free[i] ? apply_node(L, id, i, x) : 0; });
+}
+
+void GridMultigrid::apply_fine(const std::vector<Real>& x, std::vector<Real>& y) const { apply_level(0, x, y); }
+
+void GridMultigrid::jacobi(size_t l) {
+  MgLevel& L = levels_[l];
+  apply_level(l, L.x, L.tmp);
+  for_each_listed(nodes_[l], [&](size_t i) {
+    if (L.free[i]) L.x[i] += kJacobiOmega * (L.r[i] - L.tmp[i]) / L.diag[i];
+  });
 }
 
 // Symmetric V-cycle (pre-smoother: boundary Gauss-Seidel then Jacobi; post-smoother its adjoint), so
 // that it is a valid CG preconditioner. Approximately solves A_l x_l = r_l from x_l = 0.
 void GridMultigrid::vcycle(size_t l) {
   MgLevel& L = levels_[l];
-  std::fill(L.x.begin(), L.x.end(), Real(0));
+  const std::vector<int>& nodes = nodes_[l];
+  for_each_listed(nodes, [&](size_t i) { L.x[i] = 0; });
   if (l + 1 == levels_.size()) {
     for (int s = 0; s < kCoarsestSweeps; ++s) {
       gauss_seidel(L, L.boundary, true);
@@ -278,42 +337,37 @@ void GridMultigrid::vcycle(size_t l) {
     return;
   }
   for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, L.boundary, true);
-  for (int s = 0; s < kPreSmooth; ++s) jacobi(L);
-  apply(L, L.x, L.tmp);
+  for (int s = 0; s < kPreSmooth; ++s) jacobi(l);
+  apply_level(l, L.x, L.tmp);
   MgLevel& C = levels_[l + 1];
-  const long nc = long(C.size()), nf = long(L.size());
   // Restriction of the residual (restrict_node: the transpose of the prolongation, weights summing to 1).
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < nf; ++i) L.tmp[i] = L.r[i] - L.tmp[i];
-#pragma omp parallel for schedule(static)
-  for (long I = 0; I < nc; ++I) C.r[I] = C.free[I] ? restrict_node(L, C, size_t(I), L.tmp) : 0;
+  for_each_listed(nodes, [&](size_t i) { L.tmp[i] = L.r[i] - L.tmp[i]; });
+  for_each_listed(nodes_[l + 1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(L, C, I, L.tmp) : 0; });
   vcycle(l + 1);
   // Trilinear (cell-centred) prolongation of the coarse correction onto the free fine nodes.
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < nf; ++i)
-    if (L.free[i]) L.x[i] += prolongate_node(L, C, size_t(i), &C.x);
-  for (int s = 0; s < kPreSmooth; ++s) jacobi(L);
+  for_each_listed(nodes, [&](size_t i) {
+    if (L.free[i]) L.x[i] += prolongate_node(L, C, i, &C.x);
+  });
+  for (int s = 0; s < kPreSmooth; ++s) jacobi(l);
   for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, L.boundary, false);
 }
 
 void GridMultigrid::precondition(const std::vector<Real>& r, std::vector<Real>& z) {
   MgLevel& L = levels_[0];
-  std::copy(r.begin(), r.end(), L.r.begin());
+  for_each_listed(nodes_[0], [&](size_t i) { L.r[i] = r[i]; });
   vcycle(0);
-  std::copy(L.x.begin(), L.x.end(), z.begin());
+  for_each_listed(nodes_[0], [&](size_t i) { z[i] = L.x[i]; });
 }
 
 void GridMultigrid::add_coarse_correction(const std::vector<Real>& r, std::vector<Real>& z) {
   if (levels_.size() < 2) return;
   MgLevel& F = levels_[0];
   MgLevel& C = levels_[1];
-  const long nc = long(C.size()), nf = long(F.size());
-#pragma omp parallel for schedule(static)
-  for (long I = 0; I < nc; ++I) C.r[I] = C.free[I] ? restrict_node(F, C, size_t(I), r) : 0;
+  for_each_listed(nodes_[1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(F, C, I, r) : 0; });
   vcycle(1);
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < nf; ++i)
-    if (F.free[i]) z[i] += prolongate_node(F, C, size_t(i), &C.x);
+  for_each_listed(nodes_[0], [&](size_t i) {
+    if (F.free[i]) z[i] += prolongate_node(F, C, i, &C.x);
+  });
 }
 
 }  // namespace rheompm

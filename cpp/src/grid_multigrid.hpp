@@ -46,6 +46,15 @@ struct LatticeBox {
   size_t index(const int* c) const { return (size_t(c[0] - lo[0]) * n[1] + (c[1] - lo[1])) * n[2] + (c[2] - lo[2]); }
 };
 
+// body(i) for each node of a list, in parallel: for per-node work, which then gives the same values
+// for any thread count (the multigrid's and the heat solve's passes over their nodes).
+template <class Body>
+void for_each_listed(const std::vector<int>& nodes, Body&& body) {
+  const long m = long(nodes.size());
+#pragma omp parallel for schedule(static)
+  for (long t = 0; t < m; ++t) body(size_t(nodes[t]));
+}
+
 class GridMultigrid {
  public:
   // Level 0, to be filled (n, active, fixed, free, diag0, w, diag) before build().
@@ -62,6 +71,14 @@ class GridMultigrid {
   void build();
   // y = A x on level L (zero on the nodes that are not free).
   static void apply(const MgLevel& L, const std::vector<Real>& x, std::vector<Real>& y);
+  // The nodes of level 0 that may be active, in increasing order (a caller that knows them: the MPM's
+  // heat solve, its occupied nodes). Every other node of level 0 must be inactive, and the passes then
+  // neither read nor write it (apply_fine, precondition and add_coarse_correction leave y, z there as they
+  // are): the work follows these nodes. Without it, every node of level 0 is visited. Coarse levels always
+  // visit only their active nodes.
+  void set_fine_nodes(std::vector<int> nodes);
+  // y = A x on level 0 over its nodes (set_fine_nodes; zero on those that are not free).
+  void apply_fine(const std::vector<Real>& x, std::vector<Real>& y) const;
   // z = one V-cycle from zero for A z = r (r, z: one value per fine node).
   void precondition(const std::vector<Real>& r, std::vector<Real>& z);
   // z += P V_1 R r: the coarse-grid correction of a two-level additive preconditioner, a V-cycle from
@@ -71,6 +88,14 @@ class GridMultigrid {
 
  private:
   std::vector<MgLevel> levels_;
+  // Per level, the nodes the passes visit (increasing order): level 0's from set_fine_nodes or all,
+  // the coarser levels' active nodes. Outside them every level vector holds 0.
+  std::vector<std::vector<int>> nodes_;
+  bool fine_nodes_given_ = false;
+  void apply_level(size_t l, const std::vector<Real>& x, std::vector<Real>& y) const;
+  void jacobi(size_t l);
+  void coarsen(size_t l);  // level l + 1 from level l
+  void find_boundary(size_t l);
   void vcycle(size_t l);
 };
 

@@ -9,18 +9,24 @@ namespace rheompm {
 
 namespace {
 
-// Sums in chunks of a fixed size, then the chunks' sums in order: the same bits for any thread count
-// (an OpenMP reduction adds per-thread partial sums, so a resume with another --threads would diverge).
-constexpr long kDotChunk = 4096;
-Real dot(const std::vector<Real>& a, const std::vector<Real>& b) {
-  const long n = long(a.size()), chunks = (n + kDotChunk - 1) / kDotChunk;
+constexpr size_t kDotChunk = 4096;  // node indices per chunk of a dot product
+
+std::string node_name(size_t i) { return "node " + std::to_string(i); }
+
+}  // namespace
+
+// Sums in chunks of kDotChunk consecutive node indices, then the chunks' sums in order: the same bits
+// for any thread count (an OpenMP reduction adds per-thread partial sums, so a resume with another
+// --threads would diverge), and the same as a sum over every node (the others hold 0).
+Real HeatGrid::dot(const std::vector<Real>& a, const std::vector<Real>& b) const {
+  const long chunks = long(chunk_start_.size()) - 1;
   Real partial[64];  // most grids; larger ones take the heap
   std::vector<Real> heap(chunks > 64 ? chunks : 0);
   Real* sums = chunks > 64 ? heap.data() : partial;
 #pragma omp parallel for schedule(static)
   for (long c = 0; c < chunks; ++c) {
     Real s = 0;
-    for (long i = c * kDotChunk, end = std::min(n, (c + 1) * kDotChunk); i < end; ++i) s += a[i] * b[i];
+    for (size_t t = chunk_start_[c]; t < chunk_start_[c + 1]; ++t) s += a[nodes_[t]] * b[nodes_[t]];
     sums[c] = s;
   }
   Real s = 0;
@@ -28,9 +34,28 @@ Real dot(const std::vector<Real>& a, const std::vector<Real>& b) {
   return s;
 }
 
-std::string node_name(size_t i) { return "node " + std::to_string(i); }
-
-}  // namespace
+void HeatGrid::set_nodes(std::vector<int> nodes) {
+  const size_t n = size();
+  for (size_t t = 0; t < nodes.size(); ++t)
+    if (nodes[t] < 0 || size_t(nodes[t]) >= n || (t > 0 && nodes[t] <= nodes[t - 1]))
+      throw std::invalid_argument("set_nodes: node indices must increase and lie in [0, " + std::to_string(n) + ")");
+  if (Tp_.size() == n) {  // the last system's entries at the last nodes back to 0
+    MgLevel& L = mg_.fine();
+    for_each_listed(nodes_, [&](size_t i) {
+      Tp_[i] = rhs_[i] = r_[i] = z_[i] = p_[i] = Ap_[i] = x_[i] = L.diag0[i] = L.diag[i] = 0;
+      L.active[i] = L.fixed[i] = L.free[i] = 0;
+      for (int d = 0; d < 3; ++d) keff_[3 * i + d] = qstar_[3 * i + d] = L.w[3 * i + d] = 0;
+    });
+  }
+  nodes_ = std::move(nodes);
+  nodes_given_ = true;
+  const size_t chunks = (n + kDotChunk - 1) / kDotChunk;
+  chunk_start_.assign(chunks + 1, nodes_.size());
+  for (size_t c = 0, t = 0; c < chunks; ++c) {
+    while (t < nodes_.size() && size_t(nodes_[t]) < c * kDotChunk) ++t;
+    chunk_start_[c] = t;
+  }
+}
 
 HeatGrid::HeatGrid(int nx, int ny, int nz, Real h) : n_{nx, ny, nz}, h_(h) {
   if (nx < 1 || ny < 1 || nz < 1) throw std::invalid_argument("grid dimensions must be >= 1");
@@ -51,6 +76,10 @@ HeatGrid::HeatGrid(int nx, int ny, int nz, Real h) : n_{nx, ny, nz}, h_(h) {
   active.assign(n, 1);
   fixed.assign(n, 0);
   params = gs4_first(Real(0.5), Real(0.5));
+  nodes_.resize(n);
+  for (size_t i = 0; i < n; ++i) nodes_[i] = int(i);
+  chunk_start_.resize((n + kDotChunk - 1) / kDotChunk + 1);
+  for (size_t c = 0; c < chunk_start_.size(); ++c) chunk_start_[c] = std::min(n, c * kDotChunk);
 }
 
 void HeatGrid::validate(Real dt) const {
@@ -59,7 +88,8 @@ void HeatGrid::validate(Real dt) const {
     throw std::invalid_argument("params: the heat solve needs implicit GS4-I parameters (W1L6 > 0, W2L5 > 0)");
   if (!(tol > 0)) throw std::invalid_argument("tol must be > 0");
   if (max_iter < 1) throw std::invalid_argument("max_iter must be >= 1");
-  for (size_t i = 0; i < size(); ++i) {
+  for (const int node : nodes_) {
+    const size_t i = size_t(node);
     if (fixed[i] && !active[i]) throw std::invalid_argument("fixed: " + node_name(i) + " is fixed but not active");
     if (!active[i]) continue;
     if (!(rho_c[i] > 0) || !std::isfinite(rho_c[i]))
@@ -92,15 +122,13 @@ void HeatGrid::face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf, Real& f
 
 void HeatGrid::init_rates() {
   const GridIndex id(n_);
-  const long n = long(size());
   // q_NL on faces with tau = 0 is algebraic: set it; elsewhere its rate follows from the state.
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
+  for_each_listed(nodes_, [&](size_t i) {
     int c[3];
     id.coords(i, c);
     for (int d = 0; d < 3; ++d) {
-      const size_t f = 3 * size_t(i) + d;
-      const size_t j = size_t(i) + id.s[d];
+      const size_t f = 3 * i + d;
+      const size_t j = i + id.s[d];
       if (c[d] + 1 >= n_[d] || !active[i] || !active[j]) {
         q[f] = q_rate[f] = 0;
         continue;
@@ -115,12 +143,11 @@ void HeatGrid::init_rates() {
         q_rate[f] = 0;
       }
     }
-  }
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
+  });
+  for_each_listed(nodes_, [&](size_t i) {
     if (!active[i] || fixed[i]) {
       T_rate[i] = 0;
-      continue;
+      return;
     }
     int c[3];
     id.coords(i, c);
@@ -140,28 +167,22 @@ void HeatGrid::init_rates() {
       }
     }
     T_rate[i] = (source[i] - div / h_ - h_conv[i] / h_ * (T[i] - T_amb[i])) / rho_c[i];
-  }
+  });
 }
 
 // Fine-level system and right-hand side at the current state (see heat.hpp for the formulas).
 void HeatGrid::build_fine() {
   const GridIndex id(n_);
-  const long n = long(size());
+  const size_t n = size();
   MgLevel& L = mg_.fine();
   std::copy(n_, n_ + 3, L.n);
-  L.active = active;
-  L.fixed = fixed;
-  L.free.resize(n);
-  L.diag0.resize(n);
-  L.w.resize(3 * n);
-  L.diag.resize(n);
-  Tp_.resize(n);
-  keff_.resize(3 * n);
-  qstar_.resize(3 * n);
-  rhs_.resize(n);
+  for (std::vector<uint8_t>* v : {&L.active, &L.fixed, &L.free}) v->resize(n);
+  for (std::vector<Real>* v : {&L.diag0, &L.diag, &Tp_, &rhs_, &r_, &z_, &p_, &Ap_, &x_}) v->resize(n);
+  for (std::vector<Real>* v : {&L.w, &keff_, &qstar_}) v->resize(3 * n);
   const Real inv_h2 = 1 / (h_ * h_);
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
+  for_each_listed(nodes_, [&](size_t i) {
+    L.active[i] = active[i];
+    L.fixed[i] = fixed[i];
     L.free[i] = active[i] && !fixed[i];
     if (!L.free[i]) T_rate[i] = 0;
     Tp_[i] = active[i] ? heat_predict(c_, T[i], T_rate[i]) : 0;
@@ -169,8 +190,8 @@ void HeatGrid::build_fine() {
     int c[3];
     id.coords(i, c);
     for (int d = 0; d < 3; ++d) {
-      const size_t f = 3 * size_t(i) + d;
-      const size_t j = size_t(i) + id.s[d];
+      const size_t f = 3 * i + d;
+      const size_t j = i + id.s[d];
       if (c[d] + 1 >= n_[d] || !active[i] || !active[j]) {
         q[f] = q_rate[f] = keff_[f] = qstar_[f] = L.w[f] = 0;
         continue;
@@ -182,33 +203,33 @@ void HeatGrid::build_fine() {
       qstar_[f] = fillf * heat_q_history(c_, tauf, heat_predict(c_, q[f], q_rate[f]), q_rate[f]);
       L.w[f] = c_.b * keff_[f] * inv_h2;
     }
-  }
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
+  });
+  for_each_listed(nodes_, [&](size_t i) {
     int c[3];
     id.coords(i, c);
     Real dg = L.diag0[i], div = 0;
     for (int d = 0; d < 3; ++d) {
       if (c[d] + 1 < n_[d]) {
-        const size_t f = 3 * size_t(i) + d, j = size_t(i) + id.s[d];
+        const size_t f = 3 * i + d, j = i + id.s[d];
         dg += L.w[f];
         div += -keff_[f] * (Tp_[j] - Tp_[i]) / h_ + qstar_[f];
       }
       if (c[d] > 0) {
-        const size_t j = size_t(i) - id.s[d], f = 3 * j + d;
+        const size_t j = i - id.s[d], f = 3 * j + d;
         dg += L.w[f];
         div -= -keff_[f] * (Tp_[i] - Tp_[j]) / h_ + qstar_[f];
       }
     }
     L.diag[i] = dg;
     rhs_[i] = L.free[i] ? -rho_c[i] * T_rate[i] + source[i] - div / h_ - h_conv[i] / h_ * (Tp_[i] - T_amb[i]) : 0;
-  }
+  });
 }
 
 void HeatGrid::prepare(Real dt) {
   validate(dt);
   c_ = heat_step_coeffs(params, dt);
   build_fine();
+  if (nodes_given_) mg_.set_fine_nodes(nodes_);
   mg_.build();
 }
 
@@ -216,7 +237,7 @@ std::vector<Real> HeatGrid::apply(const std::vector<Real>& x) {
   if (mg_.empty()) throw std::invalid_argument("apply: call prepare(dt) or step(dt) first");
   if (x.size() != size()) throw std::invalid_argument("x must have one value per node");
   std::vector<Real> y(size());
-  GridMultigrid::apply(mg_.fine(), x, y);
+  mg_.apply_fine(x, y);
   return y;
 }
 
@@ -225,40 +246,34 @@ HeatSolveInfo HeatGrid::solve(const std::vector<Real>& b, std::vector<Real>& x, 
   const size_t n = size();
   if (b.size() != n) throw std::invalid_argument("b must have one value per node");
   const MgLevel& L = mg_.fine();
-  std::vector<Real> r(n);
-  const long ln = long(n);
-  z_.resize(n);
-  p_.resize(n);
-  Ap_.resize(n);
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < ln; ++i) r[i] = L.free[i] ? b[i] : 0;
+  std::vector<Real>& r = r_;
+  for_each_listed(nodes_, [&](size_t i) { r[i] = L.free[i] ? b[i] : 0; });
   residual_history.clear();
   HeatSolveInfo info;
   const Real bnorm = std::sqrt(dot(r, r));
-  if (!warm_start || x.size() != n) x.assign(n, 0);
-  if (bnorm == 0) {
+  if (x.size() != n) {
     x.assign(n, 0);
-    return info;
+    warm_start = false;
   }
+  if (!warm_start || bnorm == 0) for_each_listed(nodes_, [&](size_t i) { x[i] = 0; });
+  if (bnorm == 0) return info;
   if (warm_start) {
-    GridMultigrid::apply(L, x, Ap_);
-#pragma omp parallel for schedule(static)
-    for (long i = 0; i < ln; ++i) r[i] = L.free[i] ? b[i] - Ap_[i] : 0;
+    mg_.apply_fine(x, Ap_);
+    for_each_listed(nodes_, [&](size_t i) { r[i] = L.free[i] ? b[i] - Ap_[i] : 0; });
     info.residual = std::sqrt(dot(r, r)) / bnorm;
     if (info.residual <= tol) return info;
   }
   mg_.precondition(r, z_);
-  p_ = z_;
+  for_each_listed(nodes_, [&](size_t i) { p_[i] = z_[i]; });
   Real rz = dot(r, z_);
   info.converged = false;
   for (int it = 1; it <= max_iter; ++it) {
-    GridMultigrid::apply(L, p_, Ap_);
+    mg_.apply_fine(p_, Ap_);
     const Real alpha = rz / dot(p_, Ap_);
-#pragma omp parallel for schedule(static)
-    for (long i = 0; i < ln; ++i) {
+    for_each_listed(nodes_, [&](size_t i) {
       x[i] += alpha * p_[i];
       r[i] -= alpha * Ap_[i];
-    }
+    });
     info.iterations = it;
     const Real res = std::sqrt(dot(r, r)) / bnorm;
     residual_history.push_back(res);
@@ -270,12 +285,10 @@ HeatSolveInfo HeatGrid::solve(const std::vector<Real>& b, std::vector<Real>& x, 
     const Real rz_new = dot(r, z_);
     const Real beta = rz_new / rz;
     rz = rz_new;
-#pragma omp parallel for schedule(static)
-    for (long i = 0; i < ln; ++i) p_[i] = z_[i] + beta * p_[i];
+    for_each_listed(nodes_, [&](size_t i) { p_[i] = z_[i] + beta * p_[i]; });
   }
-  GridMultigrid::apply(L, x, Ap_);
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < ln; ++i) r[i] = L.free[i] ? b[i] - Ap_[i] : 0;
+  mg_.apply_fine(x, Ap_);
+  for_each_listed(nodes_, [&](size_t i) { r[i] = L.free[i] ? b[i] - Ap_[i] : 0; });
   info.residual = std::sqrt(dot(r, r)) / bnorm;
   return info;
 }
@@ -290,10 +303,9 @@ HeatSolveInfo HeatGrid::step(Real dt) {
 HeatSolveInfo HeatGrid::step_again(const std::vector<Real>& extra_rhs) {
   if (mg_.empty() || x_.size() != size()) throw std::invalid_argument("step_again: call step(dt) first");
   if (extra_rhs.size() != size()) throw std::invalid_argument("extra_rhs must have one value per node");
-  const long n = long(size());
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i)
+  for_each_listed(nodes_, [&](size_t i) {
     if (mg_.fine().free[i]) rhs_[i] += extra_rhs[i];
+  });
   const HeatSolveInfo info = solve(rhs_, x_, true);
   update_state();
   return info;
@@ -303,27 +315,24 @@ void HeatGrid::update_state() {
   const std::vector<Real>& x = x_;
   std::vector<Real>& dT = mg_.fine().tmp;  // reused: the V-cycles are done once solve() returns
   const GridIndex id(n_);
-  const long n = long(size());
   // The rate increment actually applied adds r / (rho c W1L6): it is then the flux-form balance
   // rho c W1L6 dT' = rhs - (conduction and convective terms of x), so sum(rho c dT') telescopes and
   // insulated grids conserve heat to round-off whatever the solver tolerance.
-  GridMultigrid::apply(mg_.fine(), x, dT);
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
-    if (!mg_.fine().free[i]) continue;
+  mg_.apply_fine(x, dT);
+  for_each_listed(nodes_, [&](size_t i) {
+    if (!mg_.fine().free[i]) return;
     const Real d = x[i] + (rhs_[i] - dT[i]) / (rho_c[i] * c_.rate);
     heat_update(c_, T[i], T_rate[i], d);
-  }
+  });
   // The q_NL update takes T~ = T^p + b dT' from the solved increment (its fluxes are the ones the
   // solve balanced).
-#pragma omp parallel for schedule(static)
-  for (long i = 0; i < n; ++i) {
+  for_each_listed(nodes_, [&](size_t i) {
     int c[3];
     id.coords(i, c);
     for (int d = 0; d < 3; ++d) {
-      const size_t f = 3 * size_t(i) + d;
+      const size_t f = 3 * i + d;
       if (c[d] + 1 >= n_[d] || !active[i] || !active[i + id.s[d]]) continue;
-      const size_t j = size_t(i) + id.s[d];
+      const size_t j = i + id.s[d];
       Real kf, ftf, tauf, fillf;
       face(i, j, kf, ftf, tauf, fillf);
       const Real T_j = Tp_[j] + c_.b * x[j], T_i = Tp_[i] + c_.b * x[i];
@@ -331,12 +340,12 @@ void HeatGrid::update_state() {
       const Real dq = heat_q_rate_increment(c_, tauf, nonlocal, heat_predict(c_, q[f], q_rate[f]), q_rate[f]);
       heat_update(c_, q[f], q_rate[f], dq);
     }
-  }
+  });
 }
 
 Real HeatGrid::total_heat() const {
   Real s = 0;
-  for (size_t i = 0; i < size(); ++i)
+  for (const int i : nodes_)
     if (active[i]) s += rho_c[i] * T[i];
   return s * h_ * h_ * h_;
 }

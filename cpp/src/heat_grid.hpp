@@ -45,6 +45,10 @@ class HeatGrid {
   int max_iter = 200;
   std::vector<Real> residual_history;  // relative residual after each PCG iteration of the last solve
 
+  // The nodes the next steps work on, in increasing order (the MPM's: its occupied nodes). Every other
+  // node must be inactive; its fields are then neither read nor written, and last_rhs(), apply() and
+  // solve() give 0 there. Without it (a standalone grid), every node.
+  void set_nodes(std::vector<int> nodes);
   // Consistent starting rates T'_0 = f(T_0, q_0), q'_0 = g(T_0, q_0) (q is set to its Fourier value
   // on faces with tau = 0, where it is algebraic).
   void init_rates();
@@ -71,8 +75,15 @@ class HeatGrid {
   int n_[3];
   Real h_;
   HeatStepCoeffs c_{};
-  std::vector<Real> Tp_, keff_, qstar_, rhs_, z_, p_, Ap_, x_;
+  std::vector<Real> Tp_, keff_, qstar_, rhs_, r_, z_, p_, Ap_, x_;
   GridMultigrid mg_;  // level 0 is the fine system
+  // The nodes the passes visit (set_nodes, or all); outside them the vectors above and level 0 hold 0.
+  std::vector<int> nodes_;
+  bool nodes_given_ = false;
+  // Node-list offsets of the dot products' fixed chunks of node indices (dot()).
+  std::vector<size_t> chunk_start_;
+
+  Real dot(const std::vector<Real>& a, const std::vector<Real>& b) const;
 
   void validate(Real dt) const;
   void face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf, Real& fillf) const;

@@ -188,6 +188,12 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
     for (const Boundary& b : boundaries_) walls_convect_ = walls_convect_ || b.h_conv > 0;
     for (const Material& m : materials_) carries_q_ = carries_q_ || (m.thermal.tau > 0 && m.thermal.ft < 1);
     for (const Material& m : materials_) latent_ = latent_ || m.thermal.latent_heat > 0;
+    HeatGrid& h = *heat_;  // every node inactive until P2G reaches it (heat_nodes_)
+    for (std::vector<Real>* v : {&h.rho_c, &h.k, &h.ft, &h.fill}) std::fill(v->begin(), v->end(), Real(0));
+    std::fill(h.active.begin(), h.active.end(), uint8_t(0));
+    if (carries_q_) face_mc_.assign(h.q.size(), 0);
+    if (latent_)
+      for (std::vector<Real>* v : {&node_m_, &node_H_, &node_r_, &node_dH_}) v->assign(h.size(), 0);
   }
 }
 
@@ -364,22 +370,9 @@ void Solver::p2g(Real dt) {
 // node would otherwise conduct as if full: docs/derivations.md, "surface-node conduction").
 void Solver::p2g_heat(Real dt) {
   HeatGrid& h = *heat_;
-  const int64_t nn = int64_t(h.size());
-  if (carries_q_) face_mc_.resize(h.q.size());
-  if (latent_) {
-    node_m_.resize(h.size());
-    node_H_.resize(h.size());
-    node_r_.resize(h.size());
-  }
-  // Zeroed in parallel: these passes over the dense grid were serial (issue 11 item 4d).
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < nn; ++i) {
-    h.rho_c[i] = h.T[i] = h.T_rate[i] = h.k[i] = h.ft[i] = h.tau[i] = h.fill[i] = 0;
-    for (int d = 0; d < 3; ++d) h.q[3 * i + d] = h.q_rate[3 * i + d] = 0;
-    if (carries_q_)
-      for (int d = 0; d < 3; ++d) face_mc_[3 * i + d] = 0;
-    if (latent_) node_m_[i] = node_H_[i] = node_r_[i] = 0;
-  }
+  for_each_listed(heat_nodes_, [&](size_t i) { clear_heat_node(i); });
+  find_heat_nodes();
+  for_each_listed(heat_nodes_, [&](size_t i) { clear_heat_node(i); });
   const Real fill_predict = params.heat.W1L4 * dt;
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
@@ -425,12 +418,59 @@ void Solver::p2g_heat(Real dt) {
   });
 }
 
+// The nodes of the active blocks in increasing index order (with q_NL also the blocks below them: a
+// face stencil, shifted down by half a cell, reaches one node layer lower). Blocks sorted by
+// (bx, by, bz) give it per x-slab of blocks and node layer i, per row of blocks (one by) and node
+// row j, as the blocks' runs of k.
+void Solver::find_heat_nodes() {
+  std::vector<uint32_t> blocks = active_blocks_;
+  if (carries_q_) {
+    const size_t stride[3] = {size_t(blocks_[1]) * blocks_[2], size_t(blocks_[2]), 1};
+    for (const uint32_t b : active_blocks_) {
+      const int c[3] = {int(b / stride[0]), int((b / stride[1]) % blocks_[1]), int(b % blocks_[2])};
+      for (int d = 0; d < 3; ++d)
+        if (c[d] > 0) blocks.push_back(uint32_t(b - stride[d]));
+    }
+    std::sort(blocks.begin(), blocks.end());
+    blocks.erase(std::unique(blocks.begin(), blocks.end()), blocks.end());
+  }
+  heat_nodes_.clear();
+  const size_t nb = blocks.size();
+  const auto bx_of = [&](size_t t) { return int(blocks[t] / (size_t(blocks_[1]) * blocks_[2])); };
+  const auto by_of = [&](size_t t) { return int((blocks[t] / blocks_[2]) % blocks_[1]); };
+  for (size_t a = 0, slab_end; a < nb; a = slab_end) {
+    for (slab_end = a; slab_end < nb && bx_of(slab_end) == bx_of(a);) ++slab_end;
+    const int bx = bx_of(a);
+    for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
+      for (size_t r = a, row_end; r < slab_end; r = row_end) {
+        for (row_end = r; row_end < slab_end && by_of(row_end) == by_of(r);) ++row_end;
+        const int by = by_of(r);
+        for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
+          for (size_t t = r; t < row_end; ++t) {
+            const int bz = int(blocks[t] % blocks_[2]);
+            for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k)
+              heat_nodes_.push_back(int(node_index(i, j, k)));
+          }
+      }
+  }
+}
+
+// Node i to the state of a node no particle reaches: no heat capacity (inactive), no material, no flux.
+void Solver::clear_heat_node(size_t i) {
+  HeatGrid& h = *heat_;
+  h.rho_c[i] = h.T[i] = h.T_rate[i] = h.k[i] = h.ft[i] = h.tau[i] = h.fill[i] = h.source[i] = h.h_conv[i] = 0;
+  h.T_amb[i] = 0;
+  h.active[i] = h.fixed[i] = 0;
+  for (int d = 0; d < 3; ++d) h.q[3 * i + d] = h.q_rate[3 * i + d] = 0;
+  if (carries_q_)
+    for (int d = 0; d < 3; ++d) face_mc_[3 * i + d] = 0;
+  if (latent_) node_m_[i] = node_H_[i] = node_r_[i] = node_dH_[i] = 0;
+}
+
 // Face d of node i sits at x_i + (h/2) e_d, so its B-spline weight at X is the node weight at X - e_d/2.
 void Solver::p2g_heat_source() {
   HeatGrid& h = *heat_;
-  const int64_t nn = int64_t(h.size());
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < nn; ++i) h.source[i] = 0;
+  for_each_listed(heat_nodes_, [&](size_t i) { h.source[i] = 0; });
   if (!params.viscous_heating) return;
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
   for_each_block_colored([&](uint32_t p) {
@@ -450,18 +490,11 @@ void Solver::p2g_heat_source() {
 void Solver::heat_grid_from_particles() {
   HeatGrid& h = *heat_;
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
-  const int64_t nn = int64_t(h.size());
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < nn; ++i) {
+  for_each_listed(heat_nodes_, [&](size_t i) {
     const Real mc = h.rho_c[i];
     h.active[i] = mc > 0;
     h.fixed[i] = 0;
-    if (!(mc > 0)) {
-      h.rho_c[i] = 1;  // unused: inactive nodes are not in the system
-      h.ft[i] = 1;
-      h.fill[i] = 1;
-      continue;
-    }
+    if (!(mc > 0)) return;  // inactive: not in the system
     const Real inv = 1 / mc;
     h.T[i] *= inv;
     h.T_rate[i] *= latent_ ? node_r_[i] / (mc * node_m_[i]) : inv;  // latent: power / capacity
@@ -482,10 +515,9 @@ void Solver::heat_grid_from_particles() {
       h.T[i] = colliders_[c - 1].temperature;
       h.T_rate[i] = 0;
     }
-  }
+  });
   const int64_t sx = int64_t(n_[1]) * n_[2], sy = n_[2];
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < nn; ++i) {
+  for_each_listed(heat_nodes_, [&](size_t i) {
     h.h_conv[i] = 0;
     h.T_amb[i] = params.ambient_T;
     const int c[3] = {int(i / sx), int((i / sy) % n_[1]), int(i % n_[2])};
@@ -500,7 +532,7 @@ void Solver::heat_grid_from_particles() {
         h.q_rate[f] = open ? h.q_rate[f] / face_mc_[f] : 0;
       }
     }
-    if (!h.active[i]) continue;
+    if (!h.active[i]) return;
     if (params.surface_h > 0) {
       int open = 0;
       for (int d = 0; d < 3; ++d) {
@@ -510,19 +542,24 @@ void Solver::heat_grid_from_particles() {
       h.h_conv[i] = open * params.surface_h;
     }
     const int b = constrained_[i];
-    if (!b || !(boundaries_[b - 1].h_conv > 0)) continue;
+    if (!b || !(boundaries_[b - 1].h_conv > 0)) return;
     // A convective wall acts on its outermost node layer (signed distance in (-dx, 0]), one node per
     // dx^2 of wall. 2 fill scales it by the covered share of that dx^2: the layer on the wall plane of
     // a body resting there is half filled, so the weights sum to the contact area (derivations.md).
     const Boundary& w = boundaries_[b - 1];
     Real dist = 0;
     for (int a = 0; a < 3; ++a) dist += (grid_origin_[a] + c[a] * grid_.dx - w.point[a]) * w.normal[a];
-    if (dist <= -grid_.dx * (1 - Real(1e-9))) continue;
+    if (dist <= -grid_.dx * (1 - Real(1e-9))) return;
     const Real hw = w.h_conv * std::min(Real(1), 2 * h.fill[i]);
-    if (!(hw > 0)) continue;
+    if (!(hw > 0)) return;
     h.T_amb[i] = (h.h_conv[i] * h.T_amb[i] + hw * w.T_ambient) / (h.h_conv[i] + hw);  // one Robin term
     h.h_conv[i] += hw;
-  }
+  });
+  // The solve's nodes: the active ones (P2G reached only the active blocks).
+  std::vector<int> active;
+  for (const int i : heat_nodes_)
+    if (h.active[i]) active.push_back(i);
+  h.set_nodes(std::move(active));
 }
 
 // The particles advance T by their own GS4-I step of dT_p/dt = G2P(rbar) (g2p_heat), so the
@@ -535,14 +572,14 @@ void Solver::heat_grid_from_particles() {
 // (HeatGrid::step_again): only its right-hand side changes, by the change of this source.
 void Solver::transfer_defect_source() {
   HeatGrid& h = *heat_;
-  const int64_t nn = int64_t(h.size());
   const Real W1L6 = params.heat.W1L6;
-  heat_rbar_.resize(nn);
-  heat_smooth_.assign(nn, 0);
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < nn; ++i)
+  heat_rbar_.resize(h.size());
+  heat_smooth_.resize(h.size());
+  for_each_listed(heat_nodes_, [&](size_t i) {
     heat_rbar_[i] = h.active[i] && !h.fixed[i]
                         ? heat_rate0_[i] + W1L6 * (h.T_rate[i] - heat_rate0_[i]) - heat_defect_[i] : 0;
+    heat_smooth_[i] = 0;
+  });
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     Real rbar = 0;
@@ -557,26 +594,23 @@ void Solver::transfer_defect_source() {
           heat_smooth_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] += s.w[0][i] * s.w[1][j] * s.w[2][k] * mc;
   });
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < nn; ++i) {
+  for_each_listed(heat_nodes_, [&](size_t i) {
     if (!h.active[i] || h.fixed[i]) {
       heat_smooth_[i] = 0;
-      continue;
+      return;
     }
     // The defect S rbar - rbar per unit rate; g2p_heat takes it back out of the solved algorithmic
     // rate to get the right-hand side itself.
     const Real defect = heat_smooth_[i] * inv_vol / h.rho_c[i] - heat_rbar_[i];
     heat_smooth_[i] = h.rho_c[i] * (defect - heat_defect_[i]);  // the change of the source
     heat_defect_[i] = defect;
-  }
+  });
 }
 
 // The nodal T, T', q_NL, q_NL' as heat_grid_from_particles left them (before the first solve).
 void Solver::restore_heat_state() {
   HeatGrid& h = *heat_;
-  const int64_t nn = int64_t(h.size());
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < nn; ++i) {
+  for_each_listed(heat_nodes_, [&](size_t i) {
     h.T[i] = heat_T0_[i];
     h.T_rate[i] = heat_rate0_[i];
     if (carries_q_)
@@ -584,7 +618,7 @@ void Solver::restore_heat_state() {
         h.q[3 * i + d] = heat_q0_[3 * i + d];
         h.q_rate[3 * i + d] = heat_q_rate0_[3 * i + d];
       }
-  }
+  });
 }
 
 // ---- phase: the semi-implicit GS4-I C-F heat solve on the nodes (sec. 6.1.2, docs/heat.md) ------
@@ -593,16 +627,16 @@ void Solver::solve_heat(Real dt, StepReport& report) {
   p2g_heat_source();
   heat_grid_from_particles();
   {
-    const int64_t nn = int64_t(heat_->size());
+    const size_t nn = heat_->size();
     heat_T0_.resize(nn);
     heat_rate0_.resize(nn);
-    heat_defect_.assign(nn, 0);
+    heat_defect_.resize(nn);
     if (carries_q_) {
       heat_q0_.resize(3 * nn);
       heat_q_rate0_.resize(3 * nn);
     }
-#pragma omp parallel for schedule(static)
-    for (int64_t i = 0; i < nn; ++i) {
+    for_each_listed(heat_nodes_, [&](size_t i) {
+      heat_defect_[i] = 0;
       heat_T0_[i] = heat_->T[i];
       heat_rate0_[i] = heat_->T_rate[i];
       if (carries_q_)
@@ -610,7 +644,7 @@ void Solver::solve_heat(Real dt, StepReport& report) {
           heat_q0_[3 * i + d] = heat_->q[3 * i + d];
           heat_q_rate0_[3 * i + d] = heat_->q_rate[3 * i + d];
         }
-    }
+    });
   }
   HeatSolveInfo info = heat_->step(dt);
   for (int pass = 0; pass < params.heat_transfer_corrections && !latent_ && info.converged; ++pass) {
@@ -626,17 +660,14 @@ void Solver::solve_heat(Real dt, StepReport& report) {
     // and the new specific enthalpy (sum w m H + Q_i) / M_i. Fixed nodes are walls: not used.
     HeatGrid& h = *heat_;
     const Real vol = grid_.dx * grid_.dx * grid_.dx;
-    node_dH_.resize(h.size());
-    const int64_t nn = int64_t(h.size());
-#pragma omp parallel for schedule(static)
-    for (int64_t i = 0; i < nn; ++i) {
+    for_each_listed(heat_nodes_, [&](size_t i) {
       if (!h.active[i] || h.fixed[i]) {
         node_dH_[i] = node_H_[i] = 0;
-        continue;
+        return;
       }
       node_dH_[i] = h.rho_c[i] * vol * (h.T[i] - heat_T0_[i]) / node_m_[i];
       node_H_[i] = node_H_[i] / node_m_[i] + node_dH_[i];
-    }
+    });
   }
   report.heat_iterations = info.iterations;
   if (!info.converged) {

@@ -427,6 +427,11 @@ class Solver {
   StepReport advance(Real dt);         // the phases of step(), which makes them a transaction
 
   std::unique_ptr<HeatGrid> heat_;     // on the MPM nodes; only in thermal scenes
+  // The nodes of this step's active blocks in increasing order: the heat passes visit only these. Outside
+  // them every heat field is 0 (inactive nodes), so p2g_heat clears the last step's nodes, then these.
+  std::vector<int> heat_nodes_;
+  void find_heat_nodes();
+  void clear_heat_node(size_t i);
   std::vector<Real> heat_T0_;          // nodal T before the solve (latent heat's increments; the repeat)
   std::vector<Real> heat_rate0_;       // nodal T' before the solve (for the algorithmic rate)
   std::vector<Real> heat_q_rate0_;     // nodal q_NL' before the solve (a repeated solve restarts from it)
