@@ -21,10 +21,20 @@ struct GridIndex {
   size_t s[3];
   explicit GridIndex(const int* dims) : n{dims[0], dims[1], dims[2]}, s{size_t(dims[1]) * dims[2], size_t(dims[2]), 1} {}
   size_t operator()(int i, int j, int k) const { return (size_t(i) * n[1] + j) * n[2] + k; }
+  // Two divisions, 32-bit where the index fits (several times faster than 64-bit ones on common CPUs;
+  // the smoother and matvec passes compute coordinates per node).
   void coords(size_t id, int* c) const {
-    c[2] = int(id % n[2]);
-    c[1] = int((id / n[2]) % n[1]);
-    c[0] = int(id / (size_t(n[1]) * n[2]));
+    if (id <= size_t(UINT32_MAX)) {
+      const uint32_t u = uint32_t(id), row = u / uint32_t(n[2]), plane = row / uint32_t(n[1]);
+      c[2] = int(u - row * uint32_t(n[2]));
+      c[1] = int(row - plane * uint32_t(n[1]));
+      c[0] = int(plane);
+      return;
+    }
+    const size_t row = id / size_t(n[2]), plane = row / size_t(n[1]);
+    c[2] = int(id - row * n[2]);
+    c[1] = int(row - plane * n[1]);
+    c[0] = int(plane);
   }
 };
 
