@@ -103,19 +103,29 @@ Real diagonal_node(const MgLevel& L, const GridIndex& id, size_t i) {
   return dg;
 }
 
-void gauss_seidel(MgLevel& L, const std::vector<int>& nodes, bool forward) {
+// Red-black Gauss-Seidel over L.boundary (its red nodes, c0 + c1 + c2 even, first): a node's
+// neighbours all have the other colour, so each colour's updates are independent and run in
+// parallel with the same bits for any thread count. forward: red then black; backward: black then
+// red, the adjoint sweep (so the V-cycle stays symmetric).
+void gauss_seidel(MgLevel& L, size_t red, bool forward) {
   const GridIndex id(L.n);
-  const long m = long(nodes.size());
-  for (long t = 0; t < m; ++t) {
-    const size_t i = size_t(nodes[forward ? t : m - 1 - t]);
-    int c[3];
-    id.coords(i, c);
-    Real s = L.r[i];
-    for (int d = 0; d < 3; ++d) {
-      if (c[d] + 1 < L.n[d]) s += L.w[3 * i + d] * L.x[i + id.s[d]];
-      if (c[d] > 0) s += L.w[3 * (i - id.s[d]) + d] * L.x[i - id.s[d]];
+  const std::vector<int>& nodes = L.boundary;
+  const size_t colour_start[3] = {0, red, nodes.size()};
+  for (int pass = 0; pass < 2; ++pass) {
+    const int colour = forward ? pass : 1 - pass;
+    const long lo = long(colour_start[colour]), hi = long(colour_start[colour + 1]);
+#pragma omp parallel for schedule(static) if (hi - lo >= kParallelNodes)
+    for (long t = lo; t < hi; ++t) {
+      const size_t i = size_t(nodes[t]);
+      int c[3];
+      id.coords(i, c);
+      Real s = L.r[i];
+      for (int d = 0; d < 3; ++d) {
+        if (c[d] + 1 < L.n[d]) s += L.w[3 * i + d] * L.x[i + id.s[d]];
+        if (c[d] > 0) s += L.w[3 * (i - id.s[d]) + d] * L.x[i - id.s[d]];
+      }
+      L.x[i] = s / L.diag[i];
     }
-    L.x[i] = s / L.diag[i];
   }
 }
 
@@ -173,6 +183,7 @@ void GridMultigrid::build() {
   }
   levels_.resize(l + 1);
   nodes_.resize(l + 1);
+  red_.resize(l + 1);
   for (size_t m = 0; m <= l; ++m) find_boundary(m);
 }
 
@@ -264,7 +275,7 @@ void GridMultigrid::coarsen(size_t l) {
 
 // Boundary band of width 2: free nodes with a non-free or missing neighbour or a convective face,
 // and their free neighbours. The coarsest level is relaxed as a whole (its "band" is every free node).
-// In increasing node order, as the Gauss-Seidel sweeps take it.
+// Red nodes first (gauss_seidel).
 void GridMultigrid::find_boundary(size_t l) {
   MgLevel& L = levels_[l];
   const std::vector<int>& nodes = nodes_[l];
@@ -296,8 +307,14 @@ void GridMultigrid::find_boundary(size_t l) {
       if ((c[d] + 1 < L.n[d] && on_band(i + id.s[d])) || (c[d] > 0 && on_band(i - id.s[d]))) take[t] = 1;
   }
   L.boundary.clear();
-  for (long t = 0; t < m; ++t)
-    if (take[t]) L.boundary.push_back(nodes[t]);
+  for (int colour = 0; colour < 2; ++colour) {
+    for (long t = 0; t < m; ++t) {
+      int c[3];
+      id.coords(size_t(nodes[t]), c);
+      if (take[t] && (c[0] + c[1] + c[2]) % 2 == colour) L.boundary.push_back(nodes[t]);
+    }
+    if (colour == 0) red_[l] = L.boundary.size();
+  }
 }
 
 void GridMultigrid::apply(const MgLevel& L, const std::vector<Real>& x, std::vector<Real>& y) {
@@ -331,12 +348,12 @@ void GridMultigrid::vcycle(size_t l) {
   for_each_listed(nodes, [&](size_t i) { L.x[i] = 0; });
   if (l + 1 == levels_.size()) {
     for (int s = 0; s < kCoarsestSweeps; ++s) {
-      gauss_seidel(L, L.boundary, true);
-      gauss_seidel(L, L.boundary, false);
+      gauss_seidel(L, red_[l], true);
+      gauss_seidel(L, red_[l], false);
     }
     return;
   }
-  for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, L.boundary, true);
+  for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, red_[l], true);
   for (int s = 0; s < kPreSmooth; ++s) jacobi(l);
   apply_level(l, L.x, L.tmp);
   MgLevel& C = levels_[l + 1];
@@ -349,7 +366,7 @@ void GridMultigrid::vcycle(size_t l) {
     if (L.free[i]) L.x[i] += prolongate_node(L, C, i, &C.x);
   });
   for (int s = 0; s < kPreSmooth; ++s) jacobi(l);
-  for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, L.boundary, false);
+  for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, red_[l], false);
 }
 
 void GridMultigrid::precondition(const std::vector<Real>& r, std::vector<Real>& z) {

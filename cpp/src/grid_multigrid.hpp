@@ -44,7 +44,7 @@ struct MgLevel {
   std::vector<Real> diag0;  // the part of the diagonal that is not a face weight (a mass or capacity term)
   std::vector<Real> w;      // 3 per node: weight of the face to i + e_d (0 unless both active)
   std::vector<Real> diag;
-  std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.)
+  std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.), red ones first
   std::vector<Real> x, r, tmp;
   size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
 };
@@ -58,10 +58,12 @@ struct LatticeBox {
 
 // body(i) for each node of a list, in parallel: for per-node work, which then gives the same values
 // for any thread count (the multigrid's and the heat solve's passes over their nodes).
+// Lists shorter than kParallelNodes run on one thread (the fork would cost more than the work).
+inline constexpr long kParallelNodes = 1024;
 template <class Body>
 void for_each_listed(const std::vector<int>& nodes, Body&& body) {
   const long m = long(nodes.size());
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (m >= kParallelNodes)
   for (long t = 0; t < m; ++t) body(size_t(nodes[t]));
 }
 
@@ -102,6 +104,7 @@ class GridMultigrid {
   // the coarser levels' active nodes. Outside them every level vector holds 0.
   std::vector<std::vector<int>> nodes_;
   bool fine_nodes_given_ = false;
+  std::vector<size_t> red_;  // per level: how many of boundary's nodes are red (the first ones)
   void apply_level(size_t l, const std::vector<Real>& x, std::vector<Real>& y) const;
   void jacobi(size_t l);
   void coarsen(size_t l);  // level l + 1 from level l

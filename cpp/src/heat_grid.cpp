@@ -23,7 +23,7 @@ Real HeatGrid::dot(const std::vector<Real>& a, const std::vector<Real>& b) const
   Real partial[64];  // most grids; larger ones take the heap
   std::vector<Real> heap(chunks > 64 ? chunks : 0);
   Real* sums = chunks > 64 ? heap.data() : partial;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (long(nodes_.size()) >= kParallelNodes)
   for (long c = 0; c < chunks; ++c) {
     Real s = 0;
     for (size_t t = chunk_start_[c]; t < chunk_start_[c + 1]; ++t) s += a[nodes_[t]] * b[nodes_[t]];
