@@ -10,6 +10,7 @@ import scipy.sparse.linalg as spla
 from rheompm.physics import gs4
 from rheompm.errors import InputError, SimulationError
 from rheompm.physics.heat import HeatSolver
+from rheompm.simulation import set_threads
 
 
 def measured_order(errors, dts):
@@ -197,6 +198,24 @@ def test_mg_pcg_well_conditioned_step():
     assert its[1] <= 1.5 * its[0], its
     s = pan_blob(32, 0.01)
     assert s.residual_history[-1] ** (1 / len(s.residual_history)) < 0.2
+
+
+def test_mg_pcg_step_is_bit_identical_on_one_and_two_threads():
+    # 32^3: the red-black Gauss-Seidel colours and the node lists exceed the 1024 nodes below which a
+    # pass runs on one thread, so two threads really split the sweeps, the matvecs and the dot products
+    # (a resume with another --threads must not diverge: docs/heat.md, "Solver").
+    previous = set_threads(None)
+    try:
+        runs = []
+        for threads in (1, 2):
+            set_threads(threads)
+            s = pan_blob(32, 1.0)
+            s.step(1.0)
+            runs.append((s.T.copy(), s.T_rate.copy(), s.q.copy(), list(s.residual_history)))
+    finally:
+        set_threads(previous)
+    for one, two in zip(*runs):
+        np.testing.assert_array_equal(one, two)
 
 
 def nearly_empty_shell(seed, tiny):
