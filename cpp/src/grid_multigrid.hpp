@@ -21,10 +21,20 @@ struct GridIndex {
   size_t s[3];
   explicit GridIndex(const int* dims) : n{dims[0], dims[1], dims[2]}, s{size_t(dims[1]) * dims[2], size_t(dims[2]), 1} {}
   size_t operator()(int i, int j, int k) const { return (size_t(i) * n[1] + j) * n[2] + k; }
+  // Two divisions, 32-bit where the index fits (several times faster than 64-bit ones on common CPUs;
+  // the smoother and matvec passes compute coordinates per node).
   void coords(size_t id, int* c) const {
-    c[2] = int(id % n[2]);
-    c[1] = int((id / n[2]) % n[1]);
-    c[0] = int(id / (size_t(n[1]) * n[2]));
+    if (id <= size_t(UINT32_MAX)) {
+      const uint32_t u = uint32_t(id), row = u / uint32_t(n[2]), plane = row / uint32_t(n[1]);
+      c[2] = int(u - row * uint32_t(n[2]));
+      c[1] = int(row - plane * uint32_t(n[1]));
+      c[0] = int(plane);
+      return;
+    }
+    const size_t row = id / size_t(n[2]), plane = row / size_t(n[1]);
+    c[2] = int(id - row * n[2]);
+    c[1] = int(row - plane * n[1]);
+    c[0] = int(plane);
   }
 };
 
@@ -34,7 +44,7 @@ struct MgLevel {
   std::vector<Real> diag0;  // the part of the diagonal that is not a face weight (a mass or capacity term)
   std::vector<Real> w;      // 3 per node: weight of the face to i + e_d (0 unless both active)
   std::vector<Real> diag;
-  std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.)
+  std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.), red ones first
   std::vector<Real> x, r, tmp;
   size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
 };
@@ -45,6 +55,17 @@ struct LatticeBox {
   size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
   size_t index(const int* c) const { return (size_t(c[0] - lo[0]) * n[1] + (c[1] - lo[1])) * n[2] + (c[2] - lo[2]); }
 };
+
+// body(i) for each node of a list, in parallel: for per-node work, which then gives the same values
+// for any thread count (the multigrid's and the heat solve's passes over their nodes).
+// Lists shorter than kParallelNodes run on one thread (the fork would cost more than the work).
+inline constexpr long kParallelNodes = 1024;
+template <class Body>
+void for_each_listed(const std::vector<int>& nodes, Body&& body) {
+  const long m = long(nodes.size());
+#pragma omp parallel for schedule(static) if (m >= kParallelNodes)
+  for (long t = 0; t < m; ++t) body(size_t(nodes[t]));
+}
 
 class GridMultigrid {
  public:
@@ -62,6 +83,14 @@ class GridMultigrid {
   void build();
   // y = A x on level L (zero on the nodes that are not free).
   static void apply(const MgLevel& L, const std::vector<Real>& x, std::vector<Real>& y);
+  // The nodes of level 0 that may be active, in increasing order (a caller that knows them: the MPM's
+  // heat solve, its occupied nodes). Every other node of level 0 must be inactive, and the passes then
+  // neither read nor write it (apply_fine, precondition and add_coarse_correction leave y, z there as they
+  // are): the work follows these nodes. Without it, every node of level 0 is visited. Coarse levels always
+  // visit only their active nodes.
+  void set_fine_nodes(std::vector<int> nodes);
+  // y = A x on level 0 over its nodes (set_fine_nodes; zero on those that are not free).
+  void apply_fine(const std::vector<Real>& x, std::vector<Real>& y) const;
   // z = one V-cycle from zero for A z = r (r, z: one value per fine node).
   void precondition(const std::vector<Real>& r, std::vector<Real>& z);
   // z += P V_1 R r: the coarse-grid correction of a two-level additive preconditioner, a V-cycle from
@@ -71,6 +100,15 @@ class GridMultigrid {
 
  private:
   std::vector<MgLevel> levels_;
+  // Per level, the nodes the passes visit (increasing order): level 0's from set_fine_nodes or all,
+  // the coarser levels' active nodes. Outside them every level vector holds 0.
+  std::vector<std::vector<int>> nodes_;
+  bool fine_nodes_given_ = false;
+  std::vector<size_t> red_;  // per level: how many of boundary's nodes are red (the first ones)
+  void apply_level(size_t l, const std::vector<Real>& x, std::vector<Real>& y) const;
+  void jacobi(size_t l);
+  void coarsen(size_t l);  // level l + 1 from level l
+  void find_boundary(size_t l);
   void vcycle(size_t l);
 };
 
