@@ -55,6 +55,35 @@ def test_resting_column_is_hydrostatic_and_keeps_its_volume():
     assert all(r["pressure_iterations"] > 0 for r in reports)
 
 
+def closed_box(cells=8, extra_solver=None):
+    """A liquid filling a 1 m box whose six walls are sticky: no free surface, so the pressure is fixed only up
+    to a constant (the Poisson matrix is singular there)."""
+    dx = 1.0 / cells
+    d = {"domain": {"size": [1.0, 1.0, 1.0], "dx": dx}, "gravity": [0.0, -G, 0.0], "time": {"end": 1.0, "fps": 10.0},
+         "solver": {"scheme": "partitioned-gs4", **(extra_solver or {})},
+         "materials": [{"name": "l", "model": "newtonian", "mu": 1.0, "density": RHO, "sound_speed": 10.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.5, 0.5, 0.5], "size": [1.0, 1.0, 1.0],
+                     "particles_per_cell": 8}],
+         "boundaries": {n: {"type": "sticky"} for n in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")},
+         "output": {"preview": False}}
+    return make_sim(d)
+
+
+def test_closed_sticky_box_pressure_is_hydrostatic_with_a_free_level():
+    """The solve works on mean-free pressures (docs/derivations.md, "Partitioned GS4"): it converges in 14
+    iterations at 8 cells (with one cell pinned at q = 0 instead it took 77, 309 at 16 cells, past the default
+    500 iterations beyond about 20 cells), and the pressure's level is its mean, zero, not a corner cell's."""
+    sim = closed_box(extra_solver={"linear_max_iterations": 40})
+    reports = [sim.step(0.01) for _ in range(2)]
+    x, p = sim.particles["x"], sim.particles["pressure"]
+    assert abs(p.mean()) < 1e-6 * RHO * G
+    inner = (x.min(axis=1) > 0.25) & (x.max(axis=1) < 0.75)  # away from the walls' first cells
+    slope, _ = np.polyfit(x[inner, 1], p[inner], 1)
+    print("slope", -slope / (RHO * G), [r["pressure_iterations"] for r in reports])
+    assert abs(-slope / (RHO * G) - 1) < 0.1
+    assert all(0 < r["pressure_iterations"] < 40 for r in reports)
+
+
 def test_explicit_column_at_the_same_sound_speed_compresses():
     """The contrast that makes the test above able to fail: the weakly compressible explicit scheme at
     c0 = 10 m/s compresses by about g H / (2 c0^2) of its height (2.5 %, 6 mm of mean height) and rings."""

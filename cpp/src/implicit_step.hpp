@@ -60,7 +60,9 @@ struct ImplicitWork {
 struct PressureWork {
   std::vector<int32_t> dof_of;          // per grid node: index of the unknown of the cell it is the base of
   std::vector<uint32_t> node_of;        // per unknown: its cell's base node
-  std::vector<uint8_t> pinned;          // per unknown: 1 where q = 0 is prescribed (no free surface)
+  // No free surface (a liquid filling a closed container): the Poisson matrix is singular, its null
+  // space the constant pressure; the solve then works on mean-free vectors (pressure_project).
+  bool closed = false;
   std::vector<Real> diag_inv;           // Jacobi: 1 / L_jj
   std::vector<Real> rhs, q, tmp;        // per unknown
   std::vector<Real> ubar, force;        // 3 per velocity unknown: end velocity without pressure; A q

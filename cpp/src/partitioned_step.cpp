@@ -13,7 +13,8 @@
 //               abar_v, P the wall/collider projection, A q = sum_p V_p p_p grad w_ip the pressure
 //               force) is divergence free in the weak sense A^T v^{n+1} = 0:
 //                   A^T P M^-1 P A q = -A^T u* / k              (eq. 26, discrete)
-//               SPD with a free surface; matrix free, CG with the (exact) Jacobi preconditioner
+//               SPD with a free surface; in a closed container singular (the constant), solved on the
+//               mean-free subspace; matrix free, CG with the (exact) Jacobi preconditioner
 //   finish      abar = abar_v + P A q / m on the nodes (boundaries, G2P and positions run unchanged);
 //               the particles' pressure p_p; the density stays (incompressible)
 #include <omp.h>
@@ -75,11 +76,10 @@ void Solver::pressure_unknowns() {
   const int64_t nq = int64_t(P.node_of.size());
   // The free surface is the weak form's natural boundary: no boundary term, so the whole traction
   // sigma . n, and with it eq. (28) n . sigma . n = 0, vanishes there in the weak sense (docs/derivations.md).
-  P.pinned.assign(nq, 0);
   int64_t surfaces = 0;
 #pragma omp parallel for schedule(static) reduction(+ : surfaces)
   for (int64_t d = 0; d < nq; ++d) surfaces += on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; }, pressure_step());
-  if (surfaces == 0 && nq > 0) P.pinned[0] = 1;
+  P.closed = surfaces == 0;
 }
 
 Real Solver::pressure_at(size_t p, const std::vector<Real>& q) const {
@@ -174,10 +174,6 @@ void Solver::pressure_jacobi_diagonal() {
   const auto col = [&](int i, int j, int k) { return &col_store[3 * ((i * kWindow + j) * kWindow + k)]; };
 #pragma omp for schedule(dynamic, 64)
   for (int64_t d = 0; d < nq; ++d) {
-    if (P.pinned[d]) {
-      P.diag_inv[d] = 1;
-      continue;
-    }
     const size_t node = P.node_of[d];
     const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
     std::fill(col_store.begin(), col_store.end(), Real(0));
@@ -260,11 +256,21 @@ bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& re
   P.rhs.resize(nq);
   P.tmp.resize(nq);
   pressure_apply_divergence(u, P.rhs);
-  // L x = A^T P M^-1 P A x; an identity row for a pinned unknown.
-  const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
+  // In a closed container L has the constant pressure in its null space (its level is free, as in any
+  // incompressible flow without a free surface): b is projected onto the range (mean removed: the net
+  // divergence, a boundary flux that a closed box cannot have) and so is every operator and
+  // preconditioner output, so that CG stays in the mean-free subspace where L is definite. The pressure
+  // then has zero mean; nothing is pinned.
+  if (P.closed) std::fill(P.tmp.begin(), P.tmp.end(), Real(1));
+  const auto remove_mean = [&](std::vector<Real>& x) {
+    if (!P.closed || nq == 0) return;
+    const Real mean = deterministic_dot(x, P.tmp, P.krylov.partial) / Real(nq);
 #pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nq; ++d) P.tmp[d] = P.pinned[d] ? Real(0) : x[d];
-    pressure_apply_gradient(P.tmp, P.force);
+    for (int64_t d = 0; d < nq; ++d) x[d] -= mean;
+  };
+  // y = A^T P M^-1 P A x
+  const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
+    pressure_apply_gradient(x, P.force);
 #pragma omp parallel for schedule(static)
     for (int64_t d = 0; d < nd; ++d) {
       Real* f = &P.force[3 * d];
@@ -273,24 +279,20 @@ bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& re
       for (int a = 0; a < 3; ++a) f[a] *= inv_m;
     }
     pressure_apply_divergence(P.force, y);
+    remove_mean(y);
   };
-  const auto constrained_apply = [&](const std::vector<Real>& x, std::vector<Real>& y) {
-    apply_L(x, y);
-#pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nq; ++d)
-      if (P.pinned[d]) y[d] = x[d];
-  };
-  // b = -A^T u / k; the pinned unknown (a container without free surface) keeps q = 0.
   P.q.assign(nq, 0);
 #pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = P.pinned[d] ? Real(0) : -P.rhs[d] / k;
+  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = -P.rhs[d] / k;
+  remove_mean(P.rhs);
   pressure_jacobi_diagonal();
   const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
 #pragma omp parallel for schedule(static)
     for (int64_t d = 0; d < nq; ++d) z[d] = P.diag_inv[d] * r[d];
+    remove_mean(z);
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
-  const KrylovInfo info = pcg(constrained_apply, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
+  const KrylovInfo info = pcg(apply_L, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
                               Real(1e-13) * bnorm, P.krylov);
   report.pressure_iterations = info.iterations;
   report.linear_iterations += info.iterations;
