@@ -128,10 +128,10 @@ def test_semi_implicit_droplet_keeps_its_volume():
     assert losses[0] < 0.07 and losses[1] < losses[0], losses
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "partitioned GS4 loses particle volume: its rho stays rho0, so the grid volume is exact by construction, "
-    "but sum V0 det F falls to 0.85 V0 by t = 0.02 s here (0.84 at 64 cells, t = 0.1 s; docs/validation.md, volume)"))
 def test_partitioned_droplet_keeps_its_kinematic_volume():
+    """sum V0 det F fell to 0.85 V0 by t = 0.02 s before the displacement's volume correction (the particles
+    moved by the GS4 displacement, whose v^n part is not divergence free; docs/derivations.md, "Partitioned
+    GS4"); now it stays within 0.1 %."""
     from rheompm.studies.volume import volume_history
 
     h = volume_history("partitioned-gs4", None, 24, 0.02, 1e-4)

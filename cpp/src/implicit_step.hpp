@@ -66,6 +66,8 @@ struct PressureWork {
   std::vector<Real> diag_inv;           // Jacobi: 1 / L_jj
   std::vector<Real> rhs, q, tmp;        // per unknown
   std::vector<Real> ubar, force;        // 3 per velocity unknown: end velocity without pressure; A q
+  std::vector<Real> inv_mass;           // 3 per velocity unknown: (E^T M E)^-1, ghosts folded on their images
+  std::vector<Real> shift;              // 3 per velocity unknown: the volume correction of the displacement
   std::vector<uint32_t> cell_start, cell_order, cell_of, cell_next;  // particles by trilinear cell (Jacobi)
   KrylovWork krylov;
 };

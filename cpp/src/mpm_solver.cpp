@@ -1604,6 +1604,7 @@ StepReport Solver::advance(Real dt) {
   if (!semi_implicit) grid_update(dt);
   apply_boundaries(dt);
   prepare_transfer_back(dt);
+  if (params.scheme == kSchemePartitioned) partitioned_shift_displacement();  // partitioned_step.cpp
   g2p(dt, report);
   if (!report.ok) return report;
   report.pushed = push_out_of_colliders();

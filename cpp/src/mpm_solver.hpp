@@ -321,6 +321,12 @@ class Solver {
   void pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f);    // f = A q
   void pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r);  // r = A^T u
   void pressure_jacobi_diagonal();
+  bool pressure_poisson(StepReport& report, Real abs_floor);  // L q = pressure_.rhs
+  void pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r);
+  bool partitioned_volume_correction(Real dt, StepReport& report);
+  void partitioned_shift_displacement();
+  void pressure_masses();                                   // pressure_.inv_mass
+  void pressure_velocity_change(std::vector<Real>& f) const;  // f (a force) -> P E (E^T M E)^-1 E^T P f
   bool pressure_solve(Real dt, StepReport& report);
   Real pressure_at(size_t p, const std::vector<Real>& q) const;  // p_p = sum N q
   bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);

@@ -144,6 +144,41 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
   });
 }
 
+// The velocity change of a nodal force on the unknowns that G2P will see: the walls' and colliders'
+// prescribed components drop out (P), and a ghost's mirrored components are not its own: after
+// apply_boundaries it holds sign * its image's velocity, so the pair moves as one unknown of mass
+// m_image + m_ghost under the sum of their forces (E^T folds, E mirrors; wall_ghosts). Without this the
+// solve made a velocity divergence free that apply_boundaries then replaced at the ghosts.
+void Solver::pressure_masses() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  P.inv_mass.resize(3 * nd);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) P.inv_mass[3 * d + a] = nodes_[w.node_of[d]].m;
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k) {  // serial: two ghosts may share an image
+    const int32_t g = w.ghost_dof[k], im = w.ghost_image[k];
+    for (int a = 0; a < 3; ++a)
+      if (w.ghost_sign[3 * k + a] != 0 && im >= 0) P.inv_mass[3 * im + a] += nodes_[w.node_of[g]].m;
+  }
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < 3 * nd; ++i) P.inv_mass[i] = 1 / P.inv_mass[i];
+}
+
+void Solver::pressure_velocity_change(std::vector<Real>& f) const {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  const bool ghosts = !w.ghost_dof.empty();
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) project(w.fix[d], &w.normal[3 * d], &f[3 * d]);
+  if (ghosts) fold_ghosts(f);
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < 3 * nd; ++i) f[i] *= P.inv_mass[i];
+  if (ghosts) mirror_ghosts(f);
+}
+
 // The exact diagonal L_jj = sum_i |P_i (A e_j)_i|^2 / m_i of the Poisson operator: per pressure node,
 // the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of the stencil cells that hold it
 // as a corner, accumulated on the velocity nodes it reaches (once per step; for the cell pressure the
@@ -243,6 +278,7 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
     project(w.fix[d], &w.normal[3 * d], free_part);
     for (int a = 0; a < 3; ++a) u[a] -= t[a] - free_part[a];
   }
+  mirror_ghosts(P.ubar);
   return pressure_project(P.ubar, k, report);
 }
 
@@ -251,11 +287,25 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
 bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& report) {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
-  const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
-  P.force.resize(3 * nd);
+  const int64_t nq = int64_t(P.node_of.size());
+  P.force.resize(3 * w.node_of.size());
   P.rhs.resize(nq);
-  P.tmp.resize(nq);
+  pressure_masses();
+  pressure_jacobi_diagonal();
   pressure_apply_divergence(u, P.rhs);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = -P.rhs[d] / k;
+  return pressure_poisson(report, 0);
+}
+
+// Solves L q = b (b in pressure_.rhs, overwritten; L = A^T P E (E^T M E)^-1 E^T P A) for pressure_.q
+// with the masses and the diagonal of this step, to the linear tolerance or the residual abs_floor.
+// False (report filled) when CG does not converge.
+bool Solver::pressure_poisson(StepReport& report, Real abs_floor) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nq = int64_t(P.node_of.size());
+  P.tmp.resize(nq);
   // In a closed container L has the constant pressure in its null space (its level is free, as in any
   // incompressible flow without a free surface): b is projected onto the range (mean removed: the net
   // divergence, a boundary flux that a closed box cannot have) and so is every operator and
@@ -268,24 +318,14 @@ bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& re
 #pragma omp parallel for schedule(static)
     for (int64_t d = 0; d < nq; ++d) x[d] -= mean;
   };
-  // y = A^T P M^-1 P A x
   const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
     pressure_apply_gradient(x, P.force);
-#pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nd; ++d) {
-      Real* f = &P.force[3 * d];
-      project(w.fix[d], &w.normal[3 * d], f);
-      const Real inv_m = 1 / nodes_[w.node_of[d]].m;
-      for (int a = 0; a < 3; ++a) f[a] *= inv_m;
-    }
+    pressure_velocity_change(P.force);
     pressure_apply_divergence(P.force, y);
     remove_mean(y);
   };
   P.q.assign(nq, 0);
-#pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = -P.rhs[d] / k;
   remove_mean(P.rhs);
-  pressure_jacobi_diagonal();
   const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
 #pragma omp parallel for schedule(static)
     for (int64_t d = 0; d < nq; ++d) z[d] = P.diag_inv[d] * r[d];
@@ -293,8 +333,8 @@ bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& re
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
   const KrylovInfo info = pcg(apply_L, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
-                              Real(1e-13) * bnorm, P.krylov);
-  report.pressure_iterations = info.iterations;
+                              std::max(abs_floor, Real(1e-13) * bnorm), P.krylov);
+  report.pressure_iterations += info.iterations;
   report.linear_iterations += info.iterations;
   report.linear_residual = std::max(report.linear_residual, info.residual);
   bool finite = true;
@@ -318,16 +358,93 @@ void Solver::pressure_finish() {
   const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   pressure_apply_gradient(P.q, P.force);
+  pressure_velocity_change(P.force);
 #pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nd; ++d) {
-    Node& n = nodes_[w.node_of[d]];
-    Real* f = &P.force[3 * d];
-    project(w.fix[d], &w.normal[3 * d], f);
-    for (int a = 0; a < 3; ++a) n.abar[a] += f[a] / n.m;
-  }
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) particles.pressure[p] = pressure_at(p, P.q);
+}
+
+// ---- phase: the volume correction of the displacement ------------------------------------------
+// r = per pressure unknown sum_p N V_p (1 / J_p - det(I + grad f_p)): what the displacement f (which
+// moves the particles and updates F) leaves of each particle's volume ratio from 1 at the step's end.
+void Solver::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r) {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  std::fill(r.begin(), r.end(), Real(0));
+  for_each_block_colored([&](uint32_t p) {
+    const Stencil s = transfer_stencil(p);
+    Mat3 dF = zero3();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
+          if (d < 0) continue;
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
+          for (int a = 0; a < 3; ++a)
+            for (int c = 0; c < 3; ++c) dF(a, c) += f[3 * d + a] * gw[c];
+        }
+    const Real c = w.vol[p] * (1 - particles.J[p] * det3(identity3() + dF));
+    const PressureStencil ls = pressure_stencil(p);
+    for (int i = 0; i < ls.corners; ++i)
+      for (int j = 0; j < ls.corners; ++j)
+        for (int k = 0; k < ls.corners; ++k) {
+          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
+          if (d >= 0) r[d] += corner_weight(ls, i, j, k) * c;
+        }
+  });
+}
+
+// The pressure makes v^{n+1} divergence free, but the particles move, and F is updated, by the GS4
+// displacement f = l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da, which also holds v^n and a^n: the P2G of the
+// particles' velocities, not divergence free (most at walls and on impact), and a straight-line step of a
+// divergence-free field still changes volume at second order (det(I + grad f) = 1 - |sym grad f|^2 / 2
+// + ...). A second Poisson solve with the same operator adds to f a gradient field P E (E^T M E)^-1 E^T P A s
+// that brings every cell's particles to J = 1 at the step's end, in the weak sense and linearized about f:
+// A^T df = sum_p N V (1 / J_p - det(I + grad f_p)); the velocities are not changed (a position projection,
+// as RATTLE's for position constraints, docs/derivations.md).
+bool Solver::partitioned_volume_correction(Real dt, StepReport& report) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  const int64_t nd = int64_t(w.node_of.size());
+  // f of the final state: the history part plus l3 / l5 dt v^{n+1}, v^{n+1} = u* + k dv (dv = the pressure's
+  // abar increment in pressure_.force); with its prescribed components this is what prepare_transfer_back
+  // will compute after apply_boundaries.
+  const Real k = g.l5 * dt / g.W1L6;
+  const Real h1 = (g.l1 - g.l3 / g.l5) * dt, h2 = (g.l2 - g.l3 * g.l4 / g.l5) * dt * dt, e = g.l3 / g.l5 * dt;
+  P.shift.resize(3 * nd);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Node& n = nodes_[w.node_of[d]];
+    for (int a = 0; a < 3; ++a)
+      P.shift[3 * d + a] = h1 * n.v[a] + h2 * n.a[a] + e * (P.ubar[3 * d + a] + k * P.force[3 * d + a]);
+  }
+  pressure_volume_defect(P.shift, P.rhs);
+  // The defect is a volume per cell: a volume ratio within 1e-2 linear_tolerance of 1 (the rms over the
+  // cells) is as good as the solve can tell, and a liquid at rest has no more than round-off to correct.
+  // (||b|| of a defect eps in every cell is eps V / sqrt(cells), V the liquid's volume.)
+  Real volume = 0;
+  for (const Real v : w.vol) volume += v;
+  const Real floor = Real(1e-2) * params.linear_tol * volume / std::sqrt(std::max(Real(1), Real(P.node_of.size())));
+  if (!pressure_poisson(report, floor)) return false;
+  pressure_apply_gradient(P.q, P.shift);
+  pressure_velocity_change(P.shift);
+  return true;
+}
+
+// After prepare_transfer_back: the volume correction joins the displacement G2P reads.
+void Solver::partitioned_shift_displacement() {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  if (P.shift.size() != size_t(3 * nd)) return;
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) nodes_[w.node_of[d]].f[a] += P.shift[3 * d + a];
 }
 
 // Part of initialize_rates: a pressure-consistent start. The initial velocity is projected (its
@@ -345,17 +462,15 @@ void Solver::partitioned_initial_projection(StepReport& report) {
   for (int pass = 0; pass < 2; ++pass) {  // 0: the velocity, 1: the acceleration
     for (int64_t d = 0; d < nd; ++d)
       for (int a = 0; a < 3; ++a) u[3 * d + a] = pass == 0 ? nodes_[w.node_of[d]].v[a] : nodes_[w.node_of[d]].abar[a];
+    mirror_ghosts(u);
     if (!pressure_project(u, 1, report)) return;
     pressure_apply_gradient(P.q, P.force);
-    for (int64_t d = 0; d < nd; ++d) {
-      Node& n = nodes_[w.node_of[d]];
-      Real* f = &P.force[3 * d];
-      project(w.fix[d], &w.normal[3 * d], f);
+    pressure_velocity_change(P.force);
+    for (int64_t d = 0; d < nd; ++d)
       for (int a = 0; a < 3; ++a) {
-        if (pass == 0) dv[3 * d + a] = f[a] / n.m;
-        else n.abar[a] += f[a] / n.m;
+        if (pass == 0) dv[3 * d + a] = P.force[3 * d + a];
+        else nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
       }
-    }
   }
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
@@ -382,8 +497,10 @@ void Solver::partitioned_stress_and_force(Real dt, StepReport& report) {
   if (!implicit_velocity_solve(dt, report)) return;
   implicit_finish(dt, false);
   pressure_unknowns();
+  pressure_.shift.clear();
   if (!pressure_solve(dt, report)) return;
   pressure_finish();
+  if (!partitioned_volume_correction(dt, report)) return;
 }
 
 }  // namespace rheompm
