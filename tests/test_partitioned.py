@@ -84,6 +84,26 @@ def test_closed_sticky_box_pressure_is_hydrostatic_with_a_free_level():
     assert all(0 < r["pressure_iterations"] < 40 for r in reports)
 
 
+def test_multigrid_pressure_iterations_stay_nearly_flat():
+    """pressure_preconditioner = "multigrid" (docs/derivations.md, "Multigrid preconditioner"): the resting
+    column's two Poisson solves took 11 / 13 / 14 / 17 iterations per step at 16 / 32 / 64 / 128 cells against
+    Jacobi's 22 / 35 / 64 / 120, for the same pressures."""
+    runs = {}
+    for cells in (16, 32):
+        for prec in ("jacobi", "multigrid"):
+            sim = column(cells=cells, extra_solver={"pressure_preconditioner": prec})
+            its = [sim.step(0.01)["pressure_iterations"] for _ in range(2)][-1]
+            runs[cells, prec] = its, sim.particles["pressure"].copy()
+    print({k: v[0] for k, v in runs.items()})
+    assert runs[32, "multigrid"][0] - runs[16, "multigrid"][0] <= 3
+    assert runs[32, "jacobi"][0] > 2 * runs[32, "multigrid"][0]
+    for cells in (16, 32):  # the same solution to the solve's tolerance
+        p_j, p_m = runs[cells, "jacobi"][1], runs[cells, "multigrid"][1]
+        assert np.abs(p_m - p_j).max() < 1e-2 * RHO * G * 0.5
+    with pytest.raises(InputError, match="pressure_preconditioner"):
+        column(scheme="semi-implicit-gs4", extra_solver={"pressure_preconditioner": "multigrid"})
+
+
 def test_explicit_column_at_the_same_sound_speed_compresses():
     """The contrast that makes the test above able to fail: the weakly compressible explicit scheme at
     c0 = 10 m/s compresses by about g H / (2 c0^2) of its height (2.5 %, 6 mm of mean height) and rings."""

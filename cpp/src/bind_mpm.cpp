@@ -269,6 +269,9 @@ void bind_mpm(nb::module_& root) {
               if (s.contains("pressure_space")) params.pressure_space = nb::cast<int>(s["pressure_space"]);
               if (params.pressure_space != kPressureCell && params.pressure_space != kPressureCoarseLinear)
                 throw std::invalid_argument("pressure_space must be PRESSURE_CELL or PRESSURE_COARSE_LINEAR");
+              if (s.contains("pressure_preconditioner")) params.pressure_preconditioner = nb::cast<int>(s["pressure_preconditioner"]);
+              if (params.pressure_preconditioner != kPrecondJacobi && params.pressure_preconditioner != kPrecondMultigrid)
+                throw std::invalid_argument("pressure_preconditioner must be PRECOND_JACOBI or PRECOND_MULTIGRID");
             }
             std::vector<Material> mats;
             for (nb::handle h : materials) mats.push_back(material_from_dict(nb::cast<nb::dict>(h)));

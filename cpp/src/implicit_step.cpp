@@ -401,11 +401,12 @@ void Solver::implicit_unknowns(Real dt) {
   if (w.multigrid_active) implicit_multigrid_setup();
 }
 
-void Solver::lattice_box(const std::vector<uint32_t>& nodes, LatticeBox& box, std::vector<int64_t>& box_of) const {
+void Solver::lattice_box(const std::vector<uint32_t>& nodes, LatticeBox& box, std::vector<int64_t>& box_of,
+                         int step) const {
   const auto coords = [&](size_t node, int* c) {
-    c[0] = int(node / (size_t(n_[1]) * n_[2]));
-    c[1] = int((node / n_[2]) % n_[1]);
-    c[2] = int(node % n_[2]);
+    c[0] = int(node / (size_t(n_[1]) * n_[2])) / step;
+    c[1] = int((node / n_[2]) % n_[1]) / step;
+    c[2] = int(node % n_[2]) / step;
   };
   int lo[3] = {n_[0], n_[1], n_[2]}, hi[3] = {-1, -1, -1};
   int c[3];

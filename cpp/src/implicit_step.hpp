@@ -68,6 +68,12 @@ struct PressureWork {
   std::vector<Real> ubar, force;        // 3 per velocity unknown: end velocity without pressure; A q
   std::vector<Real> inv_mass;           // 3 per velocity unknown: (E^T M E)^-1, ghosts folded on their images
   std::vector<Real> shift;              // 3 per velocity unknown: the volume correction of the displacement
+  // The multigrid preconditioner: a 7-point Laplacian on the unknowns' lattice (pressure_multigrid_setup).
+  GridMultigrid mg;
+  LatticeBox box;
+  std::vector<int64_t> box_of;
+  std::vector<Real> box_r, box_z, vol, mass;  // box vectors; per unknown sum_p N V_p, sum_p N m_p
+  std::vector<Real> mg_z, mg_t;               // per unknown: the cycle's scratch
   std::vector<uint32_t> cell_start, cell_order, cell_of, cell_next;  // particles by trilinear cell (Jacobi)
   KrylovWork krylov;
 };

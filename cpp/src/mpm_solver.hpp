@@ -159,6 +159,7 @@ struct SolverParams {
   int linear_max_iter = 500;
   int linear_preconditioner = kPrecondMultigrid;
   int pressure_space = kPressureCell;  // partitioned scheme
+  int pressure_preconditioner = kPrecondJacobi;  // partitioned scheme: kPrecondJacobi or kPrecondMultigrid
   int free_surface_pressure = kSurfacePressureTait;  // explicit scheme: surface particles' pressure
 };
 
@@ -309,8 +310,8 @@ class Solver {
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
   void mirror_ghosts(std::vector<Real>& u) const;  // ghost unknowns = sign * their images
   void fold_ghosts(std::vector<Real>& y) const;    // the transpose: ghost rows onto their images
-  // The box of the nodes spanning nodes, one node of margin; each node's box point.
-  void lattice_box(const std::vector<uint32_t>& nodes, LatticeBox& box, std::vector<int64_t>& box_of) const;
+  // The box (one point of padding) of the lattice points node / step of the nodes; each node's box index.
+  void lattice_box(const std::vector<uint32_t>& nodes, LatticeBox& box, std::vector<int64_t>& box_of, int step = 1) const;
   void implicit_multigrid_setup();  // the velocity solve's V-cycle hierarchies (implicit_step.cpp)
   ImplicitWork implicit_;
   // The partitioned GS4 scheme (partitioned_step.cpp), in place of stress_and_force + grid_update:
@@ -325,7 +326,10 @@ class Solver {
   void pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r);
   bool partitioned_volume_correction(Real dt, StepReport& report);
   void partitioned_shift_displacement();
-  void pressure_masses();                                   // pressure_.inv_mass
+  void pressure_masses();
+  void pressure_multigrid_setup();
+  void pressure_multigrid_calibrate(MgLevel& L) const;
+  bool use_pressure_multigrid() const { return params.pressure_preconditioner == kPrecondMultigrid; }                                   // pressure_.inv_mass
   void pressure_velocity_change(std::vector<Real>& f) const;  // f (a force) -> P E (E^T M E)^-1 E^T P f
   bool pressure_solve(Real dt, StepReport& report);
   Real pressure_at(size_t p, const std::vector<Real>& q) const;  // p_p = sum N q

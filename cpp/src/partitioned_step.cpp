@@ -1,6 +1,6 @@
 // The partitioned GS4 MPM scheme (paper sec. 5.3, eqs. 22-26, and the free surface of sec. 5.4;
 // derivation and deviations in docs/derivations.md, "Partitioned GS4"). It replaces the
-// explicit stress and grid-update phases, like the semi-implicit schemes, with two solves:
+// explicit stress and grid-update phases, like the semi-implicit schemes, with three solves:
 //
 //   viscous     the GS4 solve of implicit_step.cpp for the viscous and polymer stresses, without the
 //               Tait pressure: (c_m M + K_visc) w = ..., its nodal abar_v = g + f_visc(w) / m
@@ -9,14 +9,17 @@
 //               on every node admits a divergence-free checkerboard velocity with the quadratic
 //               B-splines (docs/derivations.md); the free surface is the natural boundary of the weak
 //               form, where n . sigma . n = 0 (eq. 28) holds weakly
-//   poisson     the end velocity v^{n+1} = u* + k P M^-1 A q (k = l5 dt / W1L6, u* the end velocity of
-//               abar_v, P the wall/collider projection, A q = sum_p V_p p_p grad w_ip the pressure
-//               force) is divergence free in the weak sense A^T v^{n+1} = 0:
-//                   A^T P M^-1 P A q = -A^T u* / k              (eq. 26, discrete)
+//   poisson     the end velocity v^{n+1} = u* + k P E (E^T M E)^-1 E^T P A q (k = l5 dt / W1L6, u* the
+//               end velocity of abar_v, P the wall/collider projection, E the wall ghosts' mirror,
+//               A q = sum_p V_p p_p grad w_ip the pressure force) is divergence free in the weak sense:
+//                   L q = A^T P E (E^T M E)^-1 E^T P A q = -A^T u* / k       (eq. 26, discrete)
 //               SPD with a free surface; in a closed container singular (the constant), solved on the
-//               mean-free subspace; matrix free, CG with the (exact) Jacobi preconditioner
-//   finish      abar = abar_v + P A q / m on the nodes (boundaries, G2P and positions run unchanged);
-//               the particles' pressure p_p; the density stays (incompressible)
+//               mean-free subspace; matrix free, CG with Jacobi or a two-level multigrid cycle
+//   finish      abar = abar_v + the pressure's part on the nodes; the particles' pressure p_p; the
+//               density stays (incompressible)
+//   volume      L s = sum_p N V (1 - J det(I + grad f)): a gradient field added to the displacement f
+//               that moves the particles and updates F, so that their volume is kept (a position
+//               projection; the velocities are not changed)
 #include <omp.h>
 
 #include <algorithm>
@@ -179,6 +182,112 @@ void Solver::pressure_velocity_change(std::vector<Real>& f) const {
   if (ghosts) mirror_ghosts(f);
 }
 
+// The multigrid part of the Poisson solve's preconditioner (pressure_poisson): L acts like
+// -V div(1/rho grad q) on the pressure lattice (spacing h = pressure_step() dx), which a 7-point Laplacian
+// approximates at low frequencies: per unknown kappa_d = (sum_p N V_p)^2 / (sum_p N m_p h^2), h / rho in a
+// full cell; a face between two unknowns weighs the harmonic mean of their kappa (a nearly empty surface
+// cell does not take its full neighbour's). A lattice neighbour that holds no unknown is the free surface
+// (q = 0 beyond it: Dirichlet, its face on the diagonal) unless the step there enters a wall or collider
+// (Neumann: no face). Its coarse levels give the coarse-grid correction; L's own wider B-spline stencil
+// (its diagonal is 0.2 of the Laplacian's) is left to the Jacobi smoothing of L.
+void Solver::pressure_multigrid_setup() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nq = int64_t(P.node_of.size());
+  const int step = pressure_step();
+  P.vol.assign(nq, 0);
+  P.mass.assign(nq, 0);
+  for_each_block_colored([&](uint32_t p) {
+    const PressureStencil ls = pressure_stencil(p);
+    for (int i = 0; i < ls.corners; ++i)
+      for (int j = 0; j < ls.corners; ++j)
+        for (int k = 0; k < ls.corners; ++k) {
+          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
+          if (d < 0) continue;
+          const Real N = corner_weight(ls, i, j, k);
+          P.vol[d] += N * w.vol[p];
+          P.mass[d] += N * particles.mass[p];
+        }
+  });
+  lattice_box(P.node_of, P.box, P.box_of, step);
+  const size_t nb = P.box.size();
+  MgLevel& L = P.mg.fine();
+  std::copy(P.box.n, P.box.n + 3, L.n);
+  L.active.assign(nb, 0);
+  L.fixed.assign(nb, 0);
+  L.free.assign(nb, 0);
+  L.diag0.assign(nb, 0);
+  L.w.assign(3 * nb, 0);
+  const Real h = step * grid_.dx;
+  const auto kappa = [&](int64_t d) { return P.mass[d] > 0 ? P.vol[d] * P.vol[d] / (P.mass[d] * h * h) : Real(0); };
+  const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nq; ++d) {
+    const int64_t b = P.box_of[d];
+    L.active[b] = L.free[b] = 1;
+    const size_t node = P.node_of[d];
+    const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+    for (int dir = 0; dir < 3; ++dir)
+      for (int side = -1; side <= 1; side += 2) {
+        const int at = c[dir] + side * step;
+        if (at < 0 || at >= n_[dir]) continue;  // the padding: beyond every wall
+        const size_t nb_node = size_t(int64_t(node) + side * step * stride[dir]);
+        const int32_t e = P.dof_of[nb_node];
+        if (e >= 0) {
+          if (side > 0) {
+            const Real kd = kappa(d), ke = kappa(e);
+            L.w[3 * size_t(b) + dir] = kd + ke > 0 ? 2 * kd * ke / (kd + ke) : Real(0);
+          }
+        } else if (!enters_solid(node, nb_node)) {
+          L.diag0[b] += kappa(d);
+        }
+      }
+  }
+  pressure_multigrid_calibrate(L);
+  GridMultigrid::assemble_diagonal(L);
+  P.mg.build();
+  P.box_r.assign(nb, 0);
+  P.box_z.assign(nb, 0);
+}
+
+// L's diagonal is a fixed fraction c0 of the Laplacian's inside the liquid (0.2 at 8 particles per cell:
+// its B-spline stencil is wider), but not at the free surface, where the surface nodes' small masses make
+// it larger than the surface faces' kappa says. With c0 the median over the cells with six neighbours,
+// each cell's Dirichlet term becomes L_jj / c0 less its faces (measured on a falling block: 20 % fewer
+// iterations than the kappa faces alone at 16 cells). No cell has six neighbours (a one-cell-thick
+// scene): the kappa faces as they are.
+void Solver::pressure_multigrid_calibrate(MgLevel& L) const {
+  const PressureWork& P = pressure_;
+  const int64_t nq = int64_t(P.node_of.size());
+  const GridIndex gi(L.n);
+  const auto faces = [&](int64_t b, int* count) {
+    int c[3];
+    gi.coords(size_t(b), c);
+    Real sum = 0;
+    *count = 0;
+    for (int dir = 0; dir < 3; ++dir) {
+      if (c[dir] + 1 < L.n[dir] && L.active[b + gi.s[dir]]) sum += L.w[3 * b + dir], ++*count;
+      if (c[dir] > 0 && L.active[b - gi.s[dir]]) sum += L.w[3 * (b - gi.s[dir]) + dir], ++*count;
+    }
+    return sum;
+  };
+  std::vector<Real> ratios;
+  for (int64_t d = 0; d < nq; ++d) {
+    int count;
+    const Real f = faces(P.box_of[d], &count);
+    if (count == 6 && L.diag0[P.box_of[d]] == 0 && f > 0) ratios.push_back(1 / (P.diag_inv[d] * f));
+  }
+  if (ratios.empty()) return;
+  std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+  const Real c0 = ratios[ratios.size() / 2];
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nq; ++d) {
+    int count;
+    const int64_t b = P.box_of[d];
+    L.diag0[b] = std::max(Real(0), 1 / (P.diag_inv[d] * c0) - faces(b, &count));
+  }
+}
+
 // The exact diagonal L_jj = sum_i |P_i (A e_j)_i|^2 / m_i of the Poisson operator: per pressure node,
 // the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of the stencil cells that hold it
 // as a corner, accumulated on the velocity nodes it reaches (once per step; for the cell pressure the
@@ -292,6 +401,7 @@ bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& re
   P.rhs.resize(nq);
   pressure_masses();
   pressure_jacobi_diagonal();
+  if (use_pressure_multigrid()) pressure_multigrid_setup();
   pressure_apply_divergence(u, P.rhs);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nq; ++d) P.rhs[d] = -P.rhs[d] / k;
@@ -326,9 +436,44 @@ bool Solver::pressure_poisson(StepReport& report, Real abs_floor) {
   };
   P.q.assign(nq, 0);
   remove_mean(P.rhs);
-  const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
+  const auto jacobi = [&](const std::vector<Real>& r, std::vector<Real>& z, Real omega) {
 #pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nq; ++d) z[d] = P.diag_inv[d] * r[d];
+    for (int64_t d = 0; d < nq; ++d) z[d] = omega * P.diag_inv[d] * r[d];
+  };
+  // Multigrid: the symmetric two-level cycle z = S (pre), z += 2 C (r - L z), z += S (r - L z) with S the
+  // damped Jacobi of L itself and C the coarse-grid correction of the 7-point Laplacian
+  // (pressure_multigrid_setup; GridMultigrid::add_coarse_correction, a V-cycle from level 1). Two more
+  // products with L per iteration. kSmoothing * lambda_max(D^-1 L) stays below 2 (measured 1.5 in the
+  // one-cell-thick column, 2.4 - 2.9 in 3D), so the cycle is symmetric positive definite.
+  constexpr Real kSmoothing = Real(0.5), kCoarseScale = 2;
+  const bool multigrid = use_pressure_multigrid();
+  if (multigrid) {
+    P.mg_z.resize(nq);
+    P.mg_t.resize(nq);
+  }
+  const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
+    if (!multigrid) {
+      jacobi(r, z, 1);
+      remove_mean(z);
+      return;
+    }
+    jacobi(r, P.mg_z, kSmoothing);
+    apply_L(P.mg_z, P.mg_t);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.box_r[P.box_of[d]] = r[d] - P.mg_t[d];
+    std::fill(P.box_z.begin(), P.box_z.end(), Real(0));
+    P.mg.add_coarse_correction(P.box_r, P.box_z);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.mg_t[d] = P.box_z[P.box_of[d]];
+    remove_mean(P.mg_t);  // a closed container: the singular Laplacian's correction may carry a constant
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.mg_z[d] += kCoarseScale * P.mg_t[d];
+    apply_L(P.mg_z, P.mg_t);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.mg_t[d] = r[d] - P.mg_t[d];
+    jacobi(P.mg_t, z, kSmoothing);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) z[d] += P.mg_z[d];
     remove_mean(z);
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));

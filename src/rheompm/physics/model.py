@@ -88,7 +88,7 @@ class Model:
     emitters: tuple = ()  # rheompm.sources.emitter.EmitterModel
     fixed_dt: float = 0.0  # > 0: every step this long (solver.dt), else the adaptive rule
     linear: dict = field(default_factory=lambda: dict(tol=1e-4, max_iter=500, preconditioner="multigrid",
-                                                      pressure_space="cell"))
+                                                      pressure_space="cell", pressure_preconditioner="jacobi"))
 
     @property
     def implicit(self) -> bool:
@@ -135,7 +135,8 @@ class Model:
         return dict(tol=float(self.linear["tol"]), max_iter=int(self.linear["max_iter"]),
                     preconditioner=PRECONDITIONER_CODES[self.linear["preconditioner"]],
                     partitioned=self.scheme == "partitioned-gs4",
-                    pressure_space=PRESSURE_SPACE_CODES[self.linear.get("pressure_space", "cell")])
+                    pressure_space=PRESSURE_SPACE_CODES[self.linear.get("pressure_space", "cell")],
+                    pressure_preconditioner=PRECONDITIONER_CODES[self.linear.get("pressure_preconditioner", "jacobi")])
 
     def wall_boundaries(self) -> list[dict]:
         return list(self.boundaries)

@@ -103,6 +103,8 @@ class Solver(Section):
     free_surface_pressure: Literal["tait", "normal-stress"] = "tait"
     # The partitioned scheme's pressure: one per grid cell, or trilinear on every second node (docs/derivations.md).
     pressure_space: Literal["cell", "coarse-linear"] = "cell"
+    # The partitioned scheme's pressure solve: Jacobi, or Jacobi smoothing around a multigrid coarse correction.
+    pressure_preconditioner: Literal["jacobi", "multigrid"] = "jacobi"
 
     @model_validator(mode="after")
     def _flip_is_the_blends(self) -> Solver:
@@ -122,6 +124,13 @@ class Solver(Section):
         if self.pressure_space != "cell" and self.scheme != "partitioned-gs4":
             raise ValueError(f'pressure_space = "{self.pressure_space}" is the partitioned scheme\'s; scheme '
                              f'"{self.scheme}" has no pressure solve: remove the key or use scheme = "partitioned-gs4"')
+        return self
+
+    @model_validator(mode="after")
+    def _pressure_preconditioner_is_partitioned(self) -> Solver:
+        if self.pressure_preconditioner != "jacobi" and self.scheme != "partitioned-gs4":
+            raise ValueError(f'pressure_preconditioner = "{self.pressure_preconditioner}" is the partitioned scheme\'s; '
+                             f'scheme "{self.scheme}" has no pressure solve: remove the key or use scheme = "partitioned-gs4"')
         return self
 
     @model_validator(mode="after")
