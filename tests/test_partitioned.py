@@ -146,6 +146,50 @@ def test_normal_stress_surface_pressure_zeroes_the_resting_surface_layer():
     assert np.abs(runs["tait"]).max() > 10.0  # the EOS's noise the option removes
 
 
+def test_normal_stress_pressure_is_eq_28_not_the_printed_eq_29():
+    """p = n . sigma_v . n (eq. 28 with |n| = 1); the printed eq. (29) counts each sigma_ii n_i^2 twice (2 s_yy
+    for n = e_y; docs/derivations.md, "The free surface and eq. (29)")."""
+    from rheompm._core import mpm
+
+    rng = np.random.default_rng(3)
+    s = rng.normal(size=6)  # xx, yy, zz, xy, xz, yz
+    sigma = np.array([[s[0], s[3], s[4]], [s[3], s[1], s[5]], [s[4], s[5], s[2]]])
+    assert mpm.normal_stress_pressure(s, [0.0, 2.0, 0.0]) == pytest.approx(s[1])
+    n = rng.normal(size=3)
+    assert mpm.normal_stress_pressure(s, n) == pytest.approx(n @ sigma @ n / (n @ n))
+    assert mpm.normal_stress_pressure(s, [0.0, 0.0, 0.0]) == 0.0
+
+
+def test_normal_stress_surface_pressure_of_a_stretching_slab():
+    """A viscous block stretched along x and thinned along y, v = eps (x, -y, 0) about its centre (no gravity):
+    sigma_v = 2 mu D, so eq. (28) gives p = -2 mu eps on its top face and +2 mu eps on its side faces; the
+    printed eq. (29) would give twice that."""
+    mu, eps, cells = 1.0, 1.0, 32
+    dx = 1.0 / cells
+    mat = {"name": "l", "model": "newtonian", "mu": mu, "density": RHO, "sound_speed": 10.0}
+    d = {"domain": {"size": [1.0, 1.0, dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0], "time": {"end": 1.0, "fps": 10.0},
+         "solver": {"scheme": "explicit-gs4", "free_surface_pressure": "normal-stress", "transfer": "apic"},
+         "materials": [mat],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.5, 0.5, dx / 2], "size": [0.5, 0.5, dx],
+                     "particles_per_cell": 8}],
+         "boundaries": {n: {"type": "slip"} for n in ("z_min", "z_max")}, "output": {"preview": False}}
+    sim = make_sim(d)
+    p = sim.particles
+    rel = p["x"] - [0.5, 0.5, 0.0]
+    p["v"][:] = eps * np.stack([rel[:, 0], -rel[:, 1], 0 * rel[:, 2]], axis=1)
+    p["C"][:] = np.tile([eps, 0, 0, 0, -eps, 0, 0, 0, 0], (len(rel), 1))  # APIC: the affine field exactly
+    sim.step(1e-5)
+    x, pressure = sim.particles["x"] - [0.5, 0.5, 0.0], sim.particles["pressure"]
+    band = 0.25 - 0.5 * dx  # the outer particle layer carries the surface pressure
+    top = (x[:, 1] > band) & (np.abs(x[:, 0]) < 0.15)
+    side = (x[:, 0] > band) & (np.abs(x[:, 1]) < 0.15)
+    print("top", pressure[top].mean(), "side", pressure[side].mean())
+    assert top.sum() > 10 and side.sum() > 10
+    # measured -1.81 / +1.81: the one-cell-thick slab's mass gradient tilts n out of the plane by 0.3
+    assert np.median(pressure[top]) == pytest.approx(-2 * mu * eps, rel=0.15)
+    assert np.median(pressure[side]) == pytest.approx(2 * mu * eps, rel=0.15)
+
+
 def shear_slab(rho_inf: float, cells: int, dt: float) -> Simulation:
     """A slab 1 m thick on a sticky floor, free on top, 3 m long with free ends, one cell thick between slip
     walls, mu / rho = 1 m^2/s, in the shear mode u_x = U sin(pi y / 2H), which decays at lam = nu (pi/2H)^2.

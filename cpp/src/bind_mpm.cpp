@@ -201,6 +201,11 @@ void bind_mpm(nb::module_& root) {
   nb::module_ m = root.def_submodule("mpm", "Explicit GS4 MPM solver");
   m.def("set_num_threads", [](int n) { omp_set_num_threads(n); }, nb::arg("n"));
   m.def("max_threads", [] { return omp_get_max_threads(); });
+  m.def(
+      "normal_stress_pressure",
+      [](std::array<Real, 6> sigma_v, std::array<Real, 3> n) { return normal_stress_pressure(Sym3{{sigma_v[0], sigma_v[1], sigma_v[2], sigma_v[3], sigma_v[4], sigma_v[5]}}, n.data()); },
+      nb::arg("sigma_v"), nb::arg("n"),
+      "eq. (29) as derived from eq. (28): n . sigma_v . n / |n|^2 (sigma_v as xx, yy, zz, xy, xz, yz)");
   m.attr("STICKY") = int(kContactSticky);
   m.attr("SLIP") = int(kContactSlip);
   m.attr("SEPARATE") = int(kContactSeparate);
