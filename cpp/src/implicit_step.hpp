@@ -61,11 +61,11 @@ struct PressureWork {
   std::vector<int32_t> dof_of;          // per grid node: index of the unknown of the cell it is the base of
   std::vector<uint32_t> node_of;        // per unknown: its cell's base node
   // No free surface (a liquid filling a closed container): the Poisson matrix is singular, its null
-  // space the constant pressure; the solve then works on mean-free vectors (pressure_project).
+  // space the constant pressure; the solve then works on mean-free vectors (pressure_poisson).
   bool closed = false;
   std::vector<Real> diag_inv;           // Jacobi: 1 / L_jj
   std::vector<Real> rhs, q, tmp;        // per unknown
-  std::vector<Real> ubar, force;        // 3 per velocity unknown: end velocity without pressure; A q
+  std::vector<Real> ubar, force;        // 3 per velocity unknown: end velocity without pressure; A q (after pressure_finish: its abar increment)
   std::vector<Real> inv_mass;           // 3 per velocity unknown: (E^T M E)^-1, ghosts folded on their images
   std::vector<Real> shift;              // 3 per velocity unknown: the volume correction of the displacement
   // The multigrid preconditioner: a 7-point Laplacian on the unknowns' lattice (pressure_multigrid_setup).

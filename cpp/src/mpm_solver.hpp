@@ -326,10 +326,10 @@ class Solver {
   void pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r);
   bool partitioned_volume_correction(Real dt, StepReport& report);
   void partitioned_shift_displacement();
-  void pressure_masses();
+  void pressure_masses();                                   // pressure_.inv_mass
   void pressure_multigrid_setup();
   void pressure_multigrid_calibrate(MgLevel& L) const;
-  bool use_pressure_multigrid() const { return params.pressure_preconditioner == kPrecondMultigrid; }                                   // pressure_.inv_mass
+  bool use_pressure_multigrid() const { return params.pressure_preconditioner == kPrecondMultigrid; }
   void pressure_velocity_change(std::vector<Real>& f) const;  // f (a force) -> P E (E^T M E)^-1 E^T P f
   bool pressure_solve(Real dt, StepReport& report);
   Real pressure_at(size_t p, const std::vector<Real>& q) const;  // p_p = sum N q
