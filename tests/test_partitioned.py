@@ -55,6 +55,55 @@ def test_resting_column_is_hydrostatic_and_keeps_its_volume():
     assert all(r["pressure_iterations"] > 0 for r in reports)
 
 
+def closed_box(cells=8, extra_solver=None):
+    """A liquid filling a 1 m box whose six walls are sticky: no free surface, so the pressure is fixed only up
+    to a constant (the Poisson matrix is singular there)."""
+    dx = 1.0 / cells
+    d = {"domain": {"size": [1.0, 1.0, 1.0], "dx": dx}, "gravity": [0.0, -G, 0.0], "time": {"end": 1.0, "fps": 10.0},
+         "solver": {"scheme": "partitioned-gs4", **(extra_solver or {})},
+         "materials": [{"name": "l", "model": "newtonian", "mu": 1.0, "density": RHO, "sound_speed": 10.0}],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.5, 0.5, 0.5], "size": [1.0, 1.0, 1.0],
+                     "particles_per_cell": 8}],
+         "boundaries": {n: {"type": "sticky"} for n in ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")},
+         "output": {"preview": False}}
+    return make_sim(d)
+
+
+def test_closed_sticky_box_pressure_is_hydrostatic_with_a_free_level():
+    """The solve works on mean-free pressures (docs/derivations.md, "Partitioned GS4"): it converges in 14
+    iterations at 8 cells (with one cell pinned at q = 0 instead it took 77, 309 at 16 cells, past the default
+    500 iterations beyond about 20 cells), and the pressure's level is its mean, zero, not a corner cell's."""
+    sim = closed_box(extra_solver={"linear_max_iterations": 40})
+    reports = [sim.step(0.01) for _ in range(2)]
+    x, p = sim.particles["x"], sim.particles["pressure"]
+    assert abs(p.mean()) < 1e-6 * RHO * G
+    inner = (x.min(axis=1) > 0.25) & (x.max(axis=1) < 0.75)  # away from the walls' first cells
+    slope, _ = np.polyfit(x[inner, 1], p[inner], 1)
+    print("slope", -slope / (RHO * G), [r["pressure_iterations"] for r in reports])
+    assert abs(-slope / (RHO * G) - 1) < 0.1
+    assert all(0 < r["pressure_iterations"] < 40 for r in reports)
+
+
+def test_multigrid_pressure_iterations_stay_nearly_flat():
+    """pressure_preconditioner = "multigrid" (docs/derivations.md, "Multigrid preconditioner"): the resting
+    column's two Poisson solves took 11 / 13 / 14 / 17 iterations per step at 16 / 32 / 64 / 128 cells against
+    Jacobi's 22 / 35 / 64 / 120, for the same pressures."""
+    runs = {}
+    for cells in (16, 32):
+        for prec in ("jacobi", "multigrid"):
+            sim = column(cells=cells, extra_solver={"pressure_preconditioner": prec})
+            its = [sim.step(0.01)["pressure_iterations"] for _ in range(2)][-1]
+            runs[cells, prec] = its, sim.particles["pressure"].copy()
+    print({k: v[0] for k, v in runs.items()})
+    assert runs[32, "multigrid"][0] - runs[16, "multigrid"][0] <= 3
+    assert runs[32, "jacobi"][0] > 2 * runs[32, "multigrid"][0]
+    for cells in (16, 32):  # the same solution to the solve's tolerance
+        p_j, p_m = runs[cells, "jacobi"][1], runs[cells, "multigrid"][1]
+        assert np.abs(p_m - p_j).max() < 1e-2 * RHO * G * 0.5
+    with pytest.raises(InputError, match="pressure_preconditioner"):
+        column(scheme="semi-implicit-gs4", extra_solver={"pressure_preconditioner": "multigrid"})
+
+
 def test_explicit_column_at_the_same_sound_speed_compresses():
     """The contrast that makes the test above able to fail: the weakly compressible explicit scheme at
     c0 = 10 m/s compresses by about g H / (2 c0^2) of its height (2.5 %, 6 mm of mean height) and rings."""
@@ -95,6 +144,50 @@ def test_normal_stress_surface_pressure_zeroes_the_resting_surface_layer():
         runs[option] = p[x[:, 1] > x[:, 1].max() - 0.25 / 16]
     assert np.abs(runs["normal-stress"]).max() < 0.05 * np.abs(runs["tait"]).max() + 1.0
     assert np.abs(runs["tait"]).max() > 10.0  # the EOS's noise the option removes
+
+
+def test_normal_stress_pressure_is_eq_28_not_the_printed_eq_29():
+    """p = n . sigma_v . n (eq. 28 with |n| = 1); the printed eq. (29) counts each sigma_ii n_i^2 twice (2 s_yy
+    for n = e_y; docs/derivations.md, "The free surface and eq. (29)")."""
+    from rheompm._core import mpm
+
+    rng = np.random.default_rng(3)
+    s = rng.normal(size=6)  # xx, yy, zz, xy, xz, yz
+    sigma = np.array([[s[0], s[3], s[4]], [s[3], s[1], s[5]], [s[4], s[5], s[2]]])
+    assert mpm.normal_stress_pressure(s, [0.0, 2.0, 0.0]) == pytest.approx(s[1])
+    n = rng.normal(size=3)
+    assert mpm.normal_stress_pressure(s, n) == pytest.approx(n @ sigma @ n / (n @ n))
+    assert mpm.normal_stress_pressure(s, [0.0, 0.0, 0.0]) == 0.0
+
+
+def test_normal_stress_surface_pressure_of_a_stretching_slab():
+    """A viscous block stretched along x and thinned along y, v = eps (x, -y, 0) about its centre (no gravity):
+    sigma_v = 2 mu D, so eq. (28) gives p = -2 mu eps on its top face and +2 mu eps on its side faces; the
+    printed eq. (29) would give twice that."""
+    mu, eps, cells = 1.0, 1.0, 32
+    dx = 1.0 / cells
+    mat = {"name": "l", "model": "newtonian", "mu": mu, "density": RHO, "sound_speed": 10.0}
+    d = {"domain": {"size": [1.0, 1.0, dx], "dx": dx}, "gravity": [0.0, 0.0, 0.0], "time": {"end": 1.0, "fps": 10.0},
+         "solver": {"scheme": "explicit-gs4", "free_surface_pressure": "normal-stress", "transfer": "apic"},
+         "materials": [mat],
+         "bodies": [{"shape": "box", "material": "l", "center": [0.5, 0.5, dx / 2], "size": [0.5, 0.5, dx],
+                     "particles_per_cell": 8}],
+         "boundaries": {n: {"type": "slip"} for n in ("z_min", "z_max")}, "output": {"preview": False}}
+    sim = make_sim(d)
+    p = sim.particles
+    rel = p["x"] - [0.5, 0.5, 0.0]
+    p["v"][:] = eps * np.stack([rel[:, 0], -rel[:, 1], 0 * rel[:, 2]], axis=1)
+    p["C"][:] = np.tile([eps, 0, 0, 0, -eps, 0, 0, 0, 0], (len(rel), 1))  # APIC: the affine field exactly
+    sim.step(1e-5)
+    x, pressure = sim.particles["x"] - [0.5, 0.5, 0.0], sim.particles["pressure"]
+    band = 0.25 - 0.5 * dx  # the outer particle layer carries the surface pressure
+    top = (x[:, 1] > band) & (np.abs(x[:, 0]) < 0.15)
+    side = (x[:, 0] > band) & (np.abs(x[:, 1]) < 0.15)
+    print("top", pressure[top].mean(), "side", pressure[side].mean())
+    assert top.sum() > 10 and side.sum() > 10
+    # measured -1.81 / +1.81: the one-cell-thick slab's mass gradient tilts n out of the plane by 0.3
+    assert np.median(pressure[top]) == pytest.approx(-2 * mu * eps, rel=0.15)
+    assert np.median(pressure[side]) == pytest.approx(2 * mu * eps, rel=0.15)
 
 
 def shear_slab(rho_inf: float, cells: int, dt: float) -> Simulation:

@@ -1,6 +1,6 @@
 // The partitioned GS4 MPM scheme (paper sec. 5.3, eqs. 22-26, and the free surface of sec. 5.4;
 // derivation and deviations in docs/derivations.md, "Partitioned GS4"). It replaces the
-// explicit stress and grid-update phases, like the semi-implicit schemes, with two solves:
+// explicit stress and grid-update phases, like the semi-implicit schemes, with three solves:
 //
 //   viscous     the GS4 solve of implicit_step.cpp for the viscous and polymer stresses, without the
 //               Tait pressure: (c_m M + K_visc) w = ..., its nodal abar_v = g + f_visc(w) / m
@@ -9,13 +9,17 @@
 //               on every node admits a divergence-free checkerboard velocity with the quadratic
 //               B-splines (docs/derivations.md); the free surface is the natural boundary of the weak
 //               form, where n . sigma . n = 0 (eq. 28) holds weakly
-//   poisson     the end velocity v^{n+1} = u* + k P M^-1 A q (k = l5 dt / W1L6, u* the end velocity of
-//               abar_v, P the wall/collider projection, A q = sum_p V_p p_p grad w_ip the pressure
-//               force) is divergence free in the weak sense A^T v^{n+1} = 0:
-//                   A^T P M^-1 P A q = -A^T u* / k              (eq. 26, discrete)
-//               SPD with a free surface; matrix free, CG with the (exact) Jacobi preconditioner
-//   finish      abar = abar_v + P A q / m on the nodes (boundaries, G2P and positions run unchanged);
-//               the particles' pressure p_p; the density stays (incompressible)
+//   poisson     the end velocity v^{n+1} = u* + k P E (E^T M E)^-1 E^T P A q (k = l5 dt / W1L6, u* the
+//               end velocity of abar_v, P the wall/collider projection, E the wall ghosts' mirror,
+//               A q = sum_p V_p p_p grad w_ip the pressure force) is divergence free in the weak sense:
+//                   L q = A^T P E (E^T M E)^-1 E^T P A q = -A^T u* / k       (eq. 26, discrete)
+//               SPD with a free surface; in a closed container singular (the constant), solved on the
+//               mean-free subspace; matrix free, CG with Jacobi or a two-level multigrid cycle
+//   finish      abar = abar_v + the pressure's part on the nodes; the particles' pressure p_p; the
+//               density stays (incompressible)
+//   volume      L s = sum_p N V (1 - J det(I + grad f)): a gradient field added to the displacement f
+//               that moves the particles and updates F, so that their volume is kept (a position
+//               projection; the velocities are not changed)
 #include <omp.h>
 
 #include <algorithm>
@@ -75,11 +79,10 @@ void Solver::pressure_unknowns() {
   const int64_t nq = int64_t(P.node_of.size());
   // The free surface is the weak form's natural boundary: no boundary term, so the whole traction
   // sigma . n, and with it eq. (28) n . sigma . n = 0, vanishes there in the weak sense (docs/derivations.md).
-  P.pinned.assign(nq, 0);
   int64_t surfaces = 0;
 #pragma omp parallel for schedule(static) reduction(+ : surfaces)
   for (int64_t d = 0; d < nq; ++d) surfaces += on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; }, pressure_step());
-  if (surfaces == 0 && nq > 0) P.pinned[0] = 1;
+  P.closed = surfaces == 0;
 }
 
 Real Solver::pressure_at(size_t p, const std::vector<Real>& q) const {
@@ -144,6 +147,147 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
   });
 }
 
+// The velocity change of a nodal force on the unknowns that G2P will see: the walls' and colliders'
+// prescribed components drop out (P), and a ghost's mirrored components are not its own: after
+// apply_boundaries it holds sign * its image's velocity, so the pair moves as one unknown of mass
+// m_image + m_ghost under the sum of their forces (E^T folds, E mirrors; wall_ghosts). Without this the
+// solve made a velocity divergence free that apply_boundaries then replaced at the ghosts.
+void Solver::pressure_masses() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  P.inv_mass.resize(3 * nd);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) P.inv_mass[3 * d + a] = nodes_[w.node_of[d]].m;
+  for (size_t k = 0; k < w.ghost_dof.size(); ++k) {  // serial: two ghosts may share an image
+    const int32_t g = w.ghost_dof[k], im = w.ghost_image[k];
+    for (int a = 0; a < 3; ++a)
+      if (w.ghost_sign[3 * k + a] != 0 && im >= 0) P.inv_mass[3 * im + a] += nodes_[w.node_of[g]].m;
+  }
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < 3 * nd; ++i) P.inv_mass[i] = 1 / P.inv_mass[i];
+}
+
+void Solver::pressure_velocity_change(std::vector<Real>& f) const {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  const bool ghosts = !w.ghost_dof.empty();
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) project(w.fix[d], &w.normal[3 * d], &f[3 * d]);
+  if (ghosts) fold_ghosts(f);
+#pragma omp parallel for schedule(static)
+  for (int64_t i = 0; i < 3 * nd; ++i) f[i] *= P.inv_mass[i];
+  if (ghosts) mirror_ghosts(f);
+}
+
+// The multigrid part of the Poisson solve's preconditioner (pressure_poisson): L acts like
+// -V div(1/rho grad q) on the pressure lattice (spacing h = pressure_step() dx), which a 7-point Laplacian
+// approximates at low frequencies: per unknown kappa_d = (sum_p N V_p)^2 / (sum_p N m_p h^2), h / rho in a
+// full cell; a face between two unknowns weighs the harmonic mean of their kappa (a nearly empty surface
+// cell does not take its full neighbour's). A lattice neighbour that holds no unknown is the free surface
+// (q = 0 beyond it: Dirichlet, its face on the diagonal) unless the step there enters a wall or collider
+// (Neumann: no face). Its coarse levels give the coarse-grid correction; L's own wider B-spline stencil
+// (its diagonal is 0.2 of the Laplacian's) is left to the Jacobi smoothing of L.
+void Solver::pressure_multigrid_setup() {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nq = int64_t(P.node_of.size());
+  const int step = pressure_step();
+  P.vol.assign(nq, 0);
+  P.mass.assign(nq, 0);
+  for_each_block_colored([&](uint32_t p) {
+    const PressureStencil ls = pressure_stencil(p);
+    for (int i = 0; i < ls.corners; ++i)
+      for (int j = 0; j < ls.corners; ++j)
+        for (int k = 0; k < ls.corners; ++k) {
+          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
+          if (d < 0) continue;
+          const Real N = corner_weight(ls, i, j, k);
+          P.vol[d] += N * w.vol[p];
+          P.mass[d] += N * particles.mass[p];
+        }
+  });
+  lattice_box(P.node_of, P.box, P.box_of, step);
+  const size_t nb = P.box.size();
+  MgLevel& L = P.mg.fine();
+  std::copy(P.box.n, P.box.n + 3, L.n);
+  L.active.assign(nb, 0);
+  L.fixed.assign(nb, 0);
+  L.free.assign(nb, 0);
+  L.diag0.assign(nb, 0);
+  L.w.assign(3 * nb, 0);
+  const Real h = step * grid_.dx;
+  const auto kappa = [&](int64_t d) { return P.mass[d] > 0 ? P.vol[d] * P.vol[d] / (P.mass[d] * h * h) : Real(0); };
+  const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nq; ++d) {
+    const int64_t b = P.box_of[d];
+    L.active[b] = L.free[b] = 1;
+    const size_t node = P.node_of[d];
+    const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+    for (int dir = 0; dir < 3; ++dir)
+      for (int side = -1; side <= 1; side += 2) {
+        const int at = c[dir] + side * step;
+        if (at < 0 || at >= n_[dir]) continue;  // the padding: beyond every wall
+        const size_t nb_node = size_t(int64_t(node) + side * step * stride[dir]);
+        const int32_t e = P.dof_of[nb_node];
+        if (e >= 0) {
+          if (side > 0) {
+            const Real kd = kappa(d), ke = kappa(e);
+            L.w[3 * size_t(b) + dir] = kd + ke > 0 ? 2 * kd * ke / (kd + ke) : Real(0);
+          }
+        } else if (!enters_solid(node, nb_node)) {
+          L.diag0[b] += kappa(d);
+        }
+      }
+  }
+  pressure_multigrid_calibrate(L);
+  GridMultigrid::assemble_diagonal(L);
+  P.mg.build();
+  P.box_r.assign(nb, 0);
+  P.box_z.assign(nb, 0);
+}
+
+// L's diagonal is a fixed fraction c0 of the Laplacian's inside the liquid (0.2 at 8 particles per cell:
+// its B-spline stencil is wider), but not at the free surface, where the surface nodes' small masses make
+// it larger than the surface faces' kappa says. With c0 the median over the cells with six neighbours,
+// each cell's Dirichlet term becomes L_jj / c0 less its faces (measured on a falling block: 20 % fewer
+// iterations than the kappa faces alone at 16 cells). No cell has six neighbours (a one-cell-thick
+// scene): the kappa faces as they are.
+void Solver::pressure_multigrid_calibrate(MgLevel& L) const {
+  const PressureWork& P = pressure_;
+  const int64_t nq = int64_t(P.node_of.size());
+  const GridIndex gi(L.n);
+  const auto faces = [&](int64_t b, int* count) {
+    int c[3];
+    gi.coords(size_t(b), c);
+    Real sum = 0;
+    *count = 0;
+    for (int dir = 0; dir < 3; ++dir) {
+      if (c[dir] + 1 < L.n[dir] && L.active[b + gi.s[dir]]) sum += L.w[3 * b + dir], ++*count;
+      if (c[dir] > 0 && L.active[b - gi.s[dir]]) sum += L.w[3 * (b - gi.s[dir]) + dir], ++*count;
+    }
+    return sum;
+  };
+  std::vector<Real> ratios;
+  for (int64_t d = 0; d < nq; ++d) {
+    int count;
+    const Real f = faces(P.box_of[d], &count);
+    if (count == 6 && L.diag0[P.box_of[d]] == 0 && f > 0) ratios.push_back(1 / (P.diag_inv[d] * f));
+  }
+  if (ratios.empty()) return;
+  std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+  const Real c0 = ratios[ratios.size() / 2];
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nq; ++d) {
+    int count;
+    const int64_t b = P.box_of[d];
+    L.diag0[b] = std::max(Real(0), 1 / (P.diag_inv[d] * c0) - faces(b, &count));
+  }
+}
+
 // The exact diagonal L_jj = sum_i |P_i (A e_j)_i|^2 / m_i of the Poisson operator: per pressure node,
 // the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of the stencil cells that hold it
 // as a corner, accumulated on the velocity nodes it reaches (once per step; for the cell pressure the
@@ -174,10 +318,6 @@ void Solver::pressure_jacobi_diagonal() {
   const auto col = [&](int i, int j, int k) { return &col_store[3 * ((i * kWindow + j) * kWindow + k)]; };
 #pragma omp for schedule(dynamic, 64)
   for (int64_t d = 0; d < nq; ++d) {
-    if (P.pinned[d]) {
-      P.diag_inv[d] = 1;
-      continue;
-    }
     const size_t node = P.node_of[d];
     const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
     std::fill(col_store.begin(), col_store.end(), Real(0));
@@ -247,6 +387,7 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
     project(w.fix[d], &w.normal[3 * d], free_part);
     for (int a = 0; a < 3; ++a) u[a] -= t[a] - free_part[a];
   }
+  mirror_ghosts(P.ubar);
   return pressure_project(P.ubar, k, report);
 }
 
@@ -255,44 +396,90 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
 bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& report) {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
-  const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
-  P.force.resize(3 * nd);
+  const int64_t nq = int64_t(P.node_of.size());
+  P.force.resize(3 * w.node_of.size());
   P.rhs.resize(nq);
-  P.tmp.resize(nq);
-  pressure_apply_divergence(u, P.rhs);
-  // L x = A^T P M^-1 P A x; an identity row for a pinned unknown.
-  const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
-#pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nq; ++d) P.tmp[d] = P.pinned[d] ? Real(0) : x[d];
-    pressure_apply_gradient(P.tmp, P.force);
-#pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nd; ++d) {
-      Real* f = &P.force[3 * d];
-      project(w.fix[d], &w.normal[3 * d], f);
-      const Real inv_m = 1 / nodes_[w.node_of[d]].m;
-      for (int a = 0; a < 3; ++a) f[a] *= inv_m;
-    }
-    pressure_apply_divergence(P.force, y);
-  };
-  const auto constrained_apply = [&](const std::vector<Real>& x, std::vector<Real>& y) {
-    apply_L(x, y);
-#pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nq; ++d)
-      if (P.pinned[d]) y[d] = x[d];
-  };
-  // b = -A^T u / k; the pinned unknown (a container without free surface) keeps q = 0.
-  P.q.assign(nq, 0);
-#pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = P.pinned[d] ? Real(0) : -P.rhs[d] / k;
+  pressure_masses();
   pressure_jacobi_diagonal();
-  const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
+  if (use_pressure_multigrid()) pressure_multigrid_setup();
+  pressure_apply_divergence(u, P.rhs);
 #pragma omp parallel for schedule(static)
-    for (int64_t d = 0; d < nq; ++d) z[d] = P.diag_inv[d] * r[d];
+  for (int64_t d = 0; d < nq; ++d) P.rhs[d] = -P.rhs[d] / k;
+  return pressure_poisson(report, 0);
+}
+
+// Solves L q = b (b in pressure_.rhs, overwritten; L = A^T P E (E^T M E)^-1 E^T P A) for pressure_.q
+// with the masses and the diagonal of this step, to the linear tolerance or the residual abs_floor.
+// False (report filled) when CG does not converge.
+bool Solver::pressure_poisson(StepReport& report, Real abs_floor) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nq = int64_t(P.node_of.size());
+  P.tmp.resize(nq);
+  // In a closed container L has the constant pressure in its null space (its level is free, as in any
+  // incompressible flow without a free surface): b is projected onto the range (mean removed: the net
+  // divergence, a boundary flux that a closed box cannot have) and so is every operator and
+  // preconditioner output, so that CG stays in the mean-free subspace where L is definite. The pressure
+  // then has zero mean; nothing is pinned.
+  if (P.closed) std::fill(P.tmp.begin(), P.tmp.end(), Real(1));
+  const auto remove_mean = [&](std::vector<Real>& x) {
+    if (!P.closed || nq == 0) return;
+    const Real mean = deterministic_dot(x, P.tmp, P.krylov.partial) / Real(nq);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) x[d] -= mean;
+  };
+  const auto apply_L = [&](const std::vector<Real>& x, std::vector<Real>& y) {
+    pressure_apply_gradient(x, P.force);
+    pressure_velocity_change(P.force);
+    pressure_apply_divergence(P.force, y);
+    remove_mean(y);
+  };
+  P.q.assign(nq, 0);
+  remove_mean(P.rhs);
+  const auto jacobi = [&](const std::vector<Real>& r, std::vector<Real>& z, Real omega) {
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) z[d] = omega * P.diag_inv[d] * r[d];
+  };
+  // Multigrid: the symmetric two-level cycle z = S (pre), z += 2 C (r - L z), z += S (r - L z) with S the
+  // damped Jacobi of L itself and C the coarse-grid correction of the 7-point Laplacian
+  // (pressure_multigrid_setup; GridMultigrid::add_coarse_correction, a V-cycle from level 1). Two more
+  // products with L per iteration. kSmoothing * lambda_max(D^-1 L) stays below 2 (measured 1.5 in the
+  // one-cell-thick column, 2.4 - 2.9 in 3D), so the cycle is symmetric positive definite.
+  constexpr Real kSmoothing = Real(0.5), kCoarseScale = 2;
+  const bool multigrid = use_pressure_multigrid();
+  if (multigrid) {
+    P.mg_z.resize(nq);
+    P.mg_t.resize(nq);
+  }
+  const auto precondition = [&](const std::vector<Real>& r, std::vector<Real>& z) {
+    if (!multigrid) {
+      jacobi(r, z, 1);
+      remove_mean(z);
+      return;
+    }
+    jacobi(r, P.mg_z, kSmoothing);
+    apply_L(P.mg_z, P.mg_t);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.box_r[P.box_of[d]] = r[d] - P.mg_t[d];
+    std::fill(P.box_z.begin(), P.box_z.end(), Real(0));
+    P.mg.add_coarse_correction(P.box_r, P.box_z);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.mg_t[d] = P.box_z[P.box_of[d]];
+    remove_mean(P.mg_t);  // a closed container: the singular Laplacian's correction may carry a constant
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.mg_z[d] += kCoarseScale * P.mg_t[d];
+    apply_L(P.mg_z, P.mg_t);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) P.mg_t[d] = r[d] - P.mg_t[d];
+    jacobi(P.mg_t, z, kSmoothing);
+#pragma omp parallel for schedule(static)
+    for (int64_t d = 0; d < nq; ++d) z[d] += P.mg_z[d];
+    remove_mean(z);
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
-  const KrylovInfo info = pcg(constrained_apply, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
-                              Real(1e-13) * bnorm, P.krylov);
-  report.pressure_iterations = info.iterations;
+  const KrylovInfo info = pcg(apply_L, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
+                              std::max(abs_floor, Real(1e-13) * bnorm), P.krylov);
+  report.pressure_iterations += info.iterations;
   report.linear_iterations += info.iterations;
   report.linear_residual = std::max(report.linear_residual, info.residual);
   bool finite = true;
@@ -316,16 +503,93 @@ void Solver::pressure_finish() {
   const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   pressure_apply_gradient(P.q, P.force);
+  pressure_velocity_change(P.force);
 #pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nd; ++d) {
-    Node& n = nodes_[w.node_of[d]];
-    Real* f = &P.force[3 * d];
-    project(w.fix[d], &w.normal[3 * d], f);
-    for (int a = 0; a < 3; ++a) n.abar[a] += f[a] / n.m;
-  }
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) particles.pressure[p] = pressure_at(p, P.q);
+}
+
+// ---- phase: the volume correction of the displacement ------------------------------------------
+// r = per pressure unknown sum_p N V_p (1 / J_p - det(I + grad f_p)): what the displacement f (which
+// moves the particles and updates F) leaves of each particle's volume ratio from 1 at the step's end.
+void Solver::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r) {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  std::fill(r.begin(), r.end(), Real(0));
+  for_each_block_colored([&](uint32_t p) {
+    const Stencil s = transfer_stencil(p);
+    Mat3 dF = zero3();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
+          if (d < 0) continue;
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
+          for (int a = 0; a < 3; ++a)
+            for (int c = 0; c < 3; ++c) dF(a, c) += f[3 * d + a] * gw[c];
+        }
+    const Real c = w.vol[p] * (1 - particles.J[p] * det3(identity3() + dF));
+    const PressureStencil ls = pressure_stencil(p);
+    for (int i = 0; i < ls.corners; ++i)
+      for (int j = 0; j < ls.corners; ++j)
+        for (int k = 0; k < ls.corners; ++k) {
+          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
+          if (d >= 0) r[d] += corner_weight(ls, i, j, k) * c;
+        }
+  });
+}
+
+// The pressure makes v^{n+1} divergence free, but the particles move, and F is updated, by the GS4
+// displacement f = l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da, which also holds v^n and a^n: the P2G of the
+// particles' velocities, not divergence free (most at walls and on impact), and a straight-line step of a
+// divergence-free field still changes volume at second order (det(I + grad f) = 1 - |sym grad f|^2 / 2
+// + ...). A second Poisson solve with the same operator adds to f a gradient field P E (E^T M E)^-1 E^T P A s
+// that brings every cell's particles to J = 1 at the step's end, in the weak sense and linearized about f:
+// A^T df = sum_p N V (1 / J_p - det(I + grad f_p)); the velocities are not changed (a position projection,
+// as RATTLE's for position constraints, docs/derivations.md).
+bool Solver::partitioned_volume_correction(Real dt, StepReport& report) {
+  PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  const int64_t nd = int64_t(w.node_of.size());
+  // f of the final state: the history part plus l3 / l5 dt v^{n+1}, v^{n+1} = u* + k dv (dv = the pressure's
+  // abar increment in pressure_.force); with its prescribed components this is what prepare_transfer_back
+  // will compute after apply_boundaries.
+  const Real k = g.l5 * dt / g.W1L6;
+  const Real h1 = (g.l1 - g.l3 / g.l5) * dt, h2 = (g.l2 - g.l3 * g.l4 / g.l5) * dt * dt, e = g.l3 / g.l5 * dt;
+  P.shift.resize(3 * nd);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    const Node& n = nodes_[w.node_of[d]];
+    for (int a = 0; a < 3; ++a)
+      P.shift[3 * d + a] = h1 * n.v[a] + h2 * n.a[a] + e * (P.ubar[3 * d + a] + k * P.force[3 * d + a]);
+  }
+  pressure_volume_defect(P.shift, P.rhs);
+  // The defect is a volume per cell: a volume ratio within 1e-2 linear_tolerance of 1 (the rms over the
+  // cells) is as good as the solve can tell, and a liquid at rest has no more than round-off to correct.
+  // (||b|| of a defect eps in every cell is eps V / sqrt(cells), V the liquid's volume.)
+  Real volume = 0;
+  for (const Real v : w.vol) volume += v;
+  const Real floor = Real(1e-2) * params.linear_tol * volume / std::sqrt(std::max(Real(1), Real(P.node_of.size())));
+  if (!pressure_poisson(report, floor)) return false;
+  pressure_apply_gradient(P.q, P.shift);
+  pressure_velocity_change(P.shift);
+  return true;
+}
+
+// After prepare_transfer_back: the volume correction joins the displacement G2P reads.
+void Solver::partitioned_shift_displacement() {
+  const PressureWork& P = pressure_;
+  const ImplicitWork& w = implicit_;
+  const int64_t nd = int64_t(w.node_of.size());
+  if (P.shift.size() != size_t(3 * nd)) return;
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d)
+    for (int a = 0; a < 3; ++a) nodes_[w.node_of[d]].f[a] += P.shift[3 * d + a];
 }
 
 // Part of initialize_rates: a pressure-consistent start. The initial velocity is projected (its
@@ -343,17 +607,15 @@ void Solver::partitioned_initial_projection(StepReport& report) {
   for (int pass = 0; pass < 2; ++pass) {  // 0: the velocity, 1: the acceleration
     for (int64_t d = 0; d < nd; ++d)
       for (int a = 0; a < 3; ++a) u[3 * d + a] = pass == 0 ? nodes_[w.node_of[d]].v[a] : nodes_[w.node_of[d]].abar[a];
+    mirror_ghosts(u);
     if (!pressure_project(u, 1, report)) return;
     pressure_apply_gradient(P.q, P.force);
-    for (int64_t d = 0; d < nd; ++d) {
-      Node& n = nodes_[w.node_of[d]];
-      Real* f = &P.force[3 * d];
-      project(w.fix[d], &w.normal[3 * d], f);
+    pressure_velocity_change(P.force);
+    for (int64_t d = 0; d < nd; ++d)
       for (int a = 0; a < 3; ++a) {
-        if (pass == 0) dv[3 * d + a] = f[a] / n.m;
-        else n.abar[a] += f[a] / n.m;
+        if (pass == 0) dv[3 * d + a] = P.force[3 * d + a];
+        else nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
       }
-    }
   }
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(static)
@@ -380,8 +642,10 @@ void Solver::partitioned_stress_and_force(Real dt, StepReport& report) {
   if (!implicit_velocity_solve(dt, report)) return;
   implicit_finish(dt, false);
   pressure_unknowns();
+  pressure_.shift.clear();
   if (!pressure_solve(dt, report)) return;
   pressure_finish();
+  if (!partitioned_volume_correction(dt, report)) return;
 }
 
 }  // namespace rheompm
