@@ -285,11 +285,13 @@ class Solver {
       q_convect_[3 * p + r] = mat.thermal.tau > 0 ? Lpred(r, 0) * qp[0] + Lpred(r, 1) * qp[1] + Lpred(r, 2) * qp[2] : 0;
   }
   // The material's viscosity at the predicted temperature and strain rate: mu(T~) scales the whole
-  // viscosity, G0 with it, so the relaxation time lambda_b is kept.
+  // viscosity, G0 with it, so the relaxation time lambda_b is kept. The explicit scheme caps mu(T~) at
+  // the material's mu, which its step rule uses; the implicit ones take the law's value uncapped.
   ViscosityParams predicted_viscosity(const Material& mat, Real T_pred, const Sym3& D) const {
     ViscosityParams visc = mat.viscosity;
     if (heat_ && mat.thermal.law != kViscosityConstant && visc.mu > 0) {
-      const Real ratio = thermal_viscosity(mat.thermal, visc.mu, T_pred, shear_rate(D)) / visc.mu;
+      const Real cap = params.scheme == kSchemeExplicit ? visc.mu : std::numeric_limits<Real>::infinity();
+      const Real ratio = thermal_viscosity(mat.thermal, visc.mu, cap, T_pred, shear_rate(D)) / visc.mu;
       visc.mu *= ratio;
       visc.g0 *= ratio;
     }

@@ -29,29 +29,34 @@ struct ThermalMaterial {
   Real D1 = 0, A1 = 0, A2 = 0, T_star = 0, tau_star = 1, one_minus_n = 0;
 };
 
-// mu(T, shear rate), capped at mu_max (the material's mu, which also sets the time step).
-RHEOMPM_HD Real thermal_viscosity(const ThermalMaterial& m, Real mu_max, Real T, Real shear_rate) {
-  Real mu = mu_max;
+// mu(T, shear rate) of the law, bounded by the law itself (docs/derivations.md, "mu(T)"): the table is
+// constant beyond its ends; the Cross-WLF holds above its glass transition T* (where eta0 = D1), and a
+// glass below T* keeps eta0(T*) = D1, a finite bound short of the WLF shift's divergence at T* - A2.
+// mu_const: the material's mu, the value of the constant law.
+RHEOMPM_HD Real law_viscosity(const ThermalMaterial& m, Real mu_const, Real T, Real shear_rate) {
   if (m.law == kViscosityTable) {
     const int n = m.table_size;
-    if (T <= m.table_T[0]) {
-      mu = std::exp(m.table_log_mu[0]);
-    } else if (T >= m.table_T[n - 1]) {
-      mu = std::exp(m.table_log_mu[n - 1]);
-    } else {
-      int i = 0;
-      while (T > m.table_T[i + 1]) ++i;
-      const Real s = (T - m.table_T[i]) / (m.table_T[i + 1] - m.table_T[i]);
-      mu = std::exp(m.table_log_mu[i] + s * (m.table_log_mu[i + 1] - m.table_log_mu[i]));
-    }
-  } else if (m.law == kViscosityCrossWLF) {
-    const Real dT = T - m.T_star;
-    // Below T* - A2 the WLF shift diverges (glassy): the cap applies.
-    if (m.A2 + dT <= 0) return mu_max;
-    const Real eta0 = m.D1 * std::exp(-m.A1 * dT / (m.A2 + dT));
-    mu = eta0 / (1 + std::pow(eta0 * shear_rate / m.tau_star, m.one_minus_n));
+    if (T <= m.table_T[0]) return std::exp(m.table_log_mu[0]);
+    if (T >= m.table_T[n - 1]) return std::exp(m.table_log_mu[n - 1]);
+    int i = 0;
+    while (T > m.table_T[i + 1]) ++i;
+    const Real s = (T - m.table_T[i]) / (m.table_T[i + 1] - m.table_T[i]);
+    return std::exp(m.table_log_mu[i] + s * (m.table_log_mu[i + 1] - m.table_log_mu[i]));
   }
-  return std::isfinite(mu) ? std::min(mu, mu_max) : mu_max;
+  if (m.law == kViscosityCrossWLF) {
+    const Real dT = std::max(T - m.T_star, Real(0));
+    const Real eta0 = m.D1 * std::exp(-m.A1 * dT / (m.A2 + dT));
+    const Real eta = eta0 / (1 + std::pow(eta0 * shear_rate / m.tau_star, m.one_minus_n));
+    return std::isfinite(eta) ? eta : eta0;  // a non-finite rate: the zero-shear value
+  }
+  return mu_const;
+}
+
+// The viscosity a scheme uses: the law's, capped at cap. The explicit schemes pass the material's mu,
+// the viscosity their viscous step limit rho dx^2 / (2 mu) is set with; the implicit ones, whose step
+// does not depend on the viscosity, pass +inf (the law's own bound applies).
+RHEOMPM_HD Real thermal_viscosity(const ThermalMaterial& m, Real mu_const, Real cap, Real T, Real shear_rate) {
+  return std::min(law_viscosity(m, mu_const, T, shear_rate), cap);
 }
 
 // Shear rate sqrt(2 D:D) of the strain rate D.

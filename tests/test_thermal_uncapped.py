@@ -1,0 +1,103 @@
+"""mu(T) beyond the material's mu (issue 10): the implicit schemes take the viscosity law's value uncapped,
+up to the law's own glassy bound; the explicit schemes cap it at the material's mu, which sets their step."""
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from rheompm.scene import load_scene
+from rheompm.simulation import Simulation
+
+# A melt resting on the floor, at one temperature (no conduction), with a Cross-WLF law that gives
+# 1000 Pa s at and below T* = 0 and eta0(T) = 1000 exp(-10 T / (50 + T)) above; the material's mu is 1 Pa s.
+# tau* is so large that the shear thinning is below 1e-7 at these rates.
+WLF = dict(D1=1000.0, A1=10.0, A2=50.0, T_star=0.0, tau_star=1e12, one_minus_n=0.75)
+MELT = """
+[domain]
+size = [0.4, 0.4, 0.4]
+cells = 16
+
+[time]
+end = 0.2
+fps = 20
+
+[solver]
+scheme = "{scheme}"
+
+[thermal]
+
+[[materials]]
+name = "melt"
+{viscosity}
+density = 1000.0
+sound_speed = 20.0
+conductivity = 0.0
+heat_capacity = 1.0
+{law}
+
+[[bodies]]
+shape = "box"
+material = "melt"
+center = [0.2, 0.075, 0.2]
+size = [0.15, 0.15, 0.15]
+temperature = {T}
+velocity = [0.5, -0.5, 0.0]
+
+[output]
+preview = false
+"""
+MODELS = {"newtonian": 'model = "newtonian"\nmu = {mu}',
+          "xpp": 'model = "xpp"\nmu = {mu}\nfv = 0.3\nlambda_b = 0.05\nlambda_0s = 0.025\nalpha = 0.1\nq = 4.0'}
+
+
+def eta0(T: float) -> float:
+    dT = max(T - WLF["T_star"], 0.0)  # the documented glassy bound: eta0(T*) = D1 below T*
+    return WLF["D1"] * math.exp(-WLF["A1"] * dT / (WLF["A2"] + dT))
+
+
+def melt(tmp_path, scheme: str, model: str, mu: float, T: float, law: bool) -> Simulation:
+    text = MELT.format(scheme=scheme, viscosity=MODELS[model].format(mu=mu), T=T,
+                       law=('viscosity_law = "cross-wlf"\ncross_wlf = { '
+                            + ", ".join(f"{k} = {v}" for k, v in WLF.items()) + " }") if law else "")
+    path = tmp_path / f"{scheme}-{model}-{mu}-{T}-{law}.toml"
+    path.write_text(textwrap.dedent(text))
+    return Simulation.from_scene(load_scene(path))
+
+
+def stresses_after(sim: Simulation, dt: float, steps: int = 3) -> dict:
+    for _ in range(steps):
+        sim.step(dt)
+    return {k: sim.particles[k].copy() for k in ("sigma_l", "sigma_nl", "x")}
+
+
+@pytest.mark.parametrize("scheme", ["semi-implicit-gs4", "partitioned-gs4"])
+@pytest.mark.parametrize("model", ["newtonian", "xpp"])
+@pytest.mark.parametrize("T", [10.0, -5.0])  # 189 Pa s above T*; the glass bound D1 = 1000 Pa s below it
+def test_implicit_melt_takes_the_law_viscosity_beyond_the_material_mu(tmp_path, scheme, model, T):
+    # The law's melt (material mu = 1 Pa s) against a constant-viscosity melt of mu = eta0(T): with the
+    # default G0 rule G0 = (1 - Fv) mu / lambda_b, the XPP's G0 and its stretch follow mu(T) as well.
+    # With the cap of the explicit scheme the law's stresses were those of 1 Pa s, 189-1000x too small.
+    dt = 2e-3  # 25x the explicit viscous limit rho dx^2 / (2 * 189 Pa s) of the 189 Pa s melt
+    law = stresses_after(melt(tmp_path, scheme, model, 1.0, T, law=True), dt)
+    ref = stresses_after(melt(tmp_path, scheme, model, eta0(T), T, law=False), dt)
+    for key in ("sigma_l", "sigma_nl"):
+        assert np.all(np.isfinite(law[key])), key
+    scale = np.abs(ref["sigma_l"]).max()
+    assert scale > 0
+    assert np.abs(law["sigma_l"] - ref["sigma_l"]).max() <= 1e-5 * scale
+    if model == "xpp":
+        assert np.abs(ref["sigma_nl"]).max() > 0
+        assert np.abs(law["sigma_nl"] - ref["sigma_nl"]).max() <= 1e-5 * np.abs(ref["sigma_nl"]).max()
+    assert np.abs(law["x"] - ref["x"]).max() <= 1e-9
+
+
+def test_explicit_scheme_caps_the_law_at_the_material_mu_and_steps_by_it(tmp_path):
+    # Explicit GS4: mu(T) = 189 Pa s is capped at the material's mu = 2 Pa s, which the step rule uses:
+    # the law's melt steps and stresses exactly as a constant 2 Pa s melt.
+    law, ref = (melt(tmp_path, "explicit-gs4", "newtonian", 2.0, 10.0, law=flag) for flag in (True, False))
+    assert law.stable_dt() == ref.stable_dt()
+    dt = law.stable_dt()
+    a, b = stresses_after(law, dt), stresses_after(ref, dt)
+    assert np.abs(b["sigma_l"]).max() > 0
+    assert np.array_equal(a["sigma_l"], b["sigma_l"]) and np.array_equal(a["x"], b["x"])
