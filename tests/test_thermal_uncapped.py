@@ -2,10 +2,12 @@
 up to the law's own glassy bound; the explicit schemes cap it at the material's mu, which sets their step."""
 import math
 import textwrap
+import warnings
 
 import numpy as np
 import pytest
 
+from rheompm.errors import InputError
 from rheompm.scene import load_scene
 from rheompm.simulation import Simulation
 
@@ -95,9 +97,27 @@ def test_implicit_melt_takes_the_law_viscosity_beyond_the_material_mu(tmp_path, 
 def test_explicit_scheme_caps_the_law_at_the_material_mu_and_steps_by_it(tmp_path):
     # Explicit GS4: mu(T) = 189 Pa s is capped at the material's mu = 2 Pa s, which the step rule uses:
     # the law's melt steps and stresses exactly as a constant 2 Pa s melt.
-    law, ref = (melt(tmp_path, "explicit-gs4", "newtonian", 2.0, 10.0, law=flag) for flag in (True, False))
+    with pytest.warns(UserWarning, match="caps it"):
+        law = melt(tmp_path, "explicit-gs4", "newtonian", 2.0, 10.0, law=True)
+    ref = melt(tmp_path, "explicit-gs4", "newtonian", 2.0, 10.0, law=False)
     assert law.stable_dt() == ref.stable_dt()
     dt = law.stable_dt()
     a, b = stresses_after(law, dt), stresses_after(ref, dt)
     assert np.abs(b["sigma_l"]).max() > 0
     assert np.array_equal(a["sigma_l"], b["sigma_l"]) and np.array_equal(a["x"], b["x"])
+    assert not np.array_equal(a["sigma_l"], stresses_after(melt(tmp_path, "semi-implicit-gs4", "newtonian", 2.0, 10.0,
+                                                                 law=True), dt)["sigma_l"])
+
+
+def test_explicit_scheme_warns_where_the_law_rises_above_mu(tmp_path):
+    with pytest.warns(UserWarning, match=rf"viscosity_law: mu\(T\) reaches {eta0(10.0):.4g} Pa s at T = 10\b.*caps it"):
+        melt(tmp_path, "explicit-gs4", "newtonian", 2.0, 10.0, law=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no cap binds: mu = 1000 Pa s is the law's glass bound D1
+        melt(tmp_path, "explicit-gs4", "newtonian", 1000.0, -5.0, law=True)
+        melt(tmp_path, "semi-implicit-gs4", "newtonian", 2.0, 10.0, law=True)
+
+
+def test_a_viscosity_law_without_a_viscosity_names_the_field(tmp_path):
+    with pytest.raises(InputError, match=r"materials\[0\] \('melt'\)\.viscosity_law: 'cross-wlf' scales .* mu = 0"):
+        melt(tmp_path, "semi-implicit-gs4", "newtonian", 0.0, 10.0, law=True)

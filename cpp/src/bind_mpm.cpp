@@ -62,6 +62,38 @@ Real get(const nb::dict& d, const char* key) {
   return nb::cast<Real>(d[key]);
 }
 
+ThermalMaterial thermal_from_dict(const nb::dict& t) {
+  ThermalMaterial th;
+  th.k = get(t, "k");
+  th.c = get(t, "c");
+  th.ft = get(t, "ft");
+  th.tau = get(t, "tau");
+  th.has_solid = nb::cast<bool>(t["has_solid"]);
+  th.melting_point = get(t, "melting_point");
+  th.shear_modulus = get(t, "shear_modulus");
+  th.latent_heat = get(t, "latent_heat");
+  th.melting_range = get(t, "melting_range");
+  if (th.latent_heat < 0 || (th.latent_heat > 0 && !(th.melting_range > 0 && th.has_solid)))
+    throw std::invalid_argument("latent_heat must be >= 0; > 0 needs melting_range > 0 and a melting_point");
+  th.law = static_cast<int>(get(t, "law"));
+  const auto table_T = nb::cast<std::vector<Real>>(t["table_T"]);
+  const auto table_mu = nb::cast<std::vector<Real>>(t["table_mu"]);
+  if (table_T.size() != table_mu.size() || table_T.size() > size_t(kMaxTablePoints))
+    throw std::invalid_argument("viscosity table: T and mu need the same length, at most 16 points");
+  th.table_size = int(table_T.size());
+  for (size_t i = 0; i < table_T.size(); ++i) {
+    th.table_T[i] = table_T[i];
+    th.table_log_mu[i] = std::log(table_mu[i]);
+  }
+  th.D1 = get(t, "D1");
+  th.A1 = get(t, "A1");
+  th.A2 = get(t, "A2");
+  th.T_star = get(t, "T_star");
+  th.tau_star = get(t, "tau_star");
+  th.one_minus_n = get(t, "one_minus_n");
+  return th;
+}
+
 Material material_from_dict(const nb::dict& d) {
   Material m;
   m.viscosity.model = static_cast<int>(get(d, "model"));
@@ -75,37 +107,7 @@ Material material_from_dict(const nb::dict& d) {
   m.eos.rho0 = get(d, "rho0");
   m.eos.c0 = get(d, "c0");
   m.eos.gamma = get(d, "gamma");
-  if (d.contains("thermal")) {
-    const nb::dict t = nb::cast<nb::dict>(d["thermal"]);
-    ThermalMaterial& th = m.thermal;
-    th.k = get(t, "k");
-    th.c = get(t, "c");
-    th.ft = get(t, "ft");
-    th.tau = get(t, "tau");
-    th.has_solid = nb::cast<bool>(t["has_solid"]);
-    th.melting_point = get(t, "melting_point");
-    th.shear_modulus = get(t, "shear_modulus");
-    th.latent_heat = get(t, "latent_heat");
-    th.melting_range = get(t, "melting_range");
-    if (th.latent_heat < 0 || (th.latent_heat > 0 && !(th.melting_range > 0 && th.has_solid)))
-      throw std::invalid_argument("latent_heat must be >= 0; > 0 needs melting_range > 0 and a melting_point");
-    th.law = static_cast<int>(get(t, "law"));
-    const auto table_T = nb::cast<std::vector<Real>>(t["table_T"]);
-    const auto table_mu = nb::cast<std::vector<Real>>(t["table_mu"]);
-    if (table_T.size() != table_mu.size() || table_T.size() > size_t(kMaxTablePoints))
-      throw std::invalid_argument("viscosity table: T and mu need the same length, at most 16 points");
-    th.table_size = int(table_T.size());
-    for (size_t i = 0; i < table_T.size(); ++i) {
-      th.table_T[i] = table_T[i];
-      th.table_log_mu[i] = std::log(table_mu[i]);
-    }
-    th.D1 = get(t, "D1");
-    th.A1 = get(t, "A1");
-    th.A2 = get(t, "A2");
-    th.T_star = get(t, "T_star");
-    th.tau_star = get(t, "tau_star");
-    th.one_minus_n = get(t, "one_minus_n");
-  }
+  if (d.contains("thermal")) m.thermal = thermal_from_dict(nb::cast<nb::dict>(d["thermal"]));
   return m;
 }
 
@@ -201,6 +203,10 @@ void bind_mpm(nb::module_& root) {
   nb::module_ m = root.def_submodule("mpm", "Explicit GS4 MPM solver");
   m.def("set_num_threads", [](int n) { omp_set_num_threads(n); }, nb::arg("n"));
   m.def("max_threads", [] { return omp_get_max_threads(); });
+  m.def("law_viscosity",
+        [](const nb::dict& thermal, Real mu, Real T, Real rate) { return law_viscosity(thermal_from_dict(thermal), mu, T, rate); },
+        nb::arg("thermal"), nb::arg("mu"), nb::arg("T"), nb::arg("shear_rate"),
+        "mu(T, shear rate) of a material's viscosity law within the law's own bound (no scheme's cap)");
   m.attr("STICKY") = int(kContactSticky);
   m.attr("SLIP") = int(kContactSlip);
   m.attr("SEPARATE") = int(kContactSeparate);

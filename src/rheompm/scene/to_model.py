@@ -6,12 +6,13 @@ import dataclasses
 import warnings
 
 from ..geometry.colliders import collider_model
+from .._core import mpm as _mpm
 from ..errors import InputError
 from ..physics.materials import viscosity
 from .schema import CrossWLF, Thermal
 from ..sources.emitter import EmitterModel, clip_volume, gcode_knots
 from ..sources.gcode import ignored_summary, read_gcode
-from ..physics.model import BodyModel, MaterialModel, Model, as_vec3, box_walls, ground_plane
+from ..physics.model import IMPLICIT_SCHEMES, BodyModel, MaterialModel, Model, as_vec3, box_walls, ground_plane
 
 
 def material_model(index: int, material) -> MaterialModel:
@@ -40,7 +41,8 @@ VISCOSITY_LAWS = {"constant": 0, "table": 1, "cross-wlf": 2}
 
 
 def thermal_material(material) -> dict:
-    """The core's thermal material; the law's viscosity is capped at the material's mu."""
+    """The core's thermal material. The law's mu(T) scales the material's viscosity by mu(T) / mu; the
+    explicit schemes cap it at the material's mu (check_viscosity_laws)."""
     # Without a cross_wlf table the law takes the documented defaults (the paper's sec. 6.1 constants).
     wlf = (material.cross_wlf if material.cross_wlf is not None else CrossWLF()).model_dump()
     table = material.viscosity_table or []
@@ -71,6 +73,7 @@ def model_from_scene(scene) -> Model:
     ambient = (scene.thermal or Thermal()).ambient_temperature
     if thermal:
         warn_unreached_melting_points(scene)
+        check_viscosity_laws(scene, materials)
 
     def wall_thermal(w) -> dict:
         out = {} if w.temperature is None else {"temperature": float(w.temperature)}
@@ -131,6 +134,35 @@ def warn_unreached_melting_points(scene) -> None:
         warnings.warn(f"materials[{i}] ({m.name!r}).melting_point = {m.melting_point:g} lies outside every "
                       f"temperature in the scene ({lo:g} to {hi:g}: bodies, emitters, walls, colliders, ambient): "
                       f"the material stays {stays}", stacklevel=3)
+
+
+def check_viscosity_laws(scene, materials) -> None:
+    """A viscosity law scales the material's viscosity by mu(T) / mu, so it needs mu > 0. The explicit
+    schemes cap mu(T) at mu, the viscosity their step rule is set with (docs/scene-format.md, "Thermal"):
+    warn where the law rises above it at the scene's temperatures."""
+    temps = scene_temperatures(scene)
+    explicit = scene.solver.scheme not in IMPLICIT_SCHEMES
+    for i, (m, mm) in enumerate(zip(scene.materials, materials)):
+        if m.viscosity_law == "constant":
+            continue
+        where = f"materials[{i}] ({m.name!r}).viscosity_law"
+        if not mm.mu > 0:
+            raise InputError(f"{where}: {m.viscosity_law!r} scales the material's viscosity, which is mu = "
+                             f"{mm.mu:g}: give mu > 0 (the viscosity mu(T) is measured against) or use "
+                             'viscosity_law = "constant"')
+        if not explicit or not temps:
+            continue
+        lo, hi = min(temps), max(temps)
+        # The largest zero-shear mu(T) over [lo, hi]: the Cross-WLF falls with T; the table's log mu is
+        # piecewise linear in T, so its maximum lies on a knot or an end.
+        knots = [t for t, _ in m.viscosity_table or [] if lo < t < hi]
+        T_peak, mu_peak = max(((T, _mpm.law_viscosity(mm.thermal, mm.mu, T, 0.0)) for T in [lo, hi, *knots]),
+                              key=lambda pair: pair[1])
+        if mu_peak > mm.mu * (1 + 1e-12):
+            warnings.warn(f"{where}: mu(T) reaches {mu_peak:.4g} Pa s at T = {T_peak:g}, above the material's "
+                          f"mu = {mm.mu:.4g} Pa s; scheme {scene.solver.scheme!r} caps it there (its time step "
+                          "is set with mu): use an implicit solver.scheme (semi-implicit-gs4) for the law's "
+                          "viscosity, or raise mu (the explicit step shrinks as 1 / mu)", stacklevel=3)
 
 
 def thermal_settings(t) -> dict:
