@@ -32,15 +32,19 @@ def main() -> None:
     set_threads(args.threads)
     sim = Simulation.from_scene(load_scene(resolve_scene(args.scene), overrides))
     print(f"{args.scene} {overrides}: {sim.num_particles} particles")
-    print("frame  t[s]   steps  CG/step  CPU s  fluid  max|v|")
+    print("frame  t[s]   steps  CG/step  CPU s  fluid  max|v|  mean|v|  min J  V_J/V0  V_rho/V0")
     for _ in range(args.frames):
         cpu = time.process_time()
         stats = sim.advance_frame()
         cpu = time.process_time() - cpu
-        fluid = float(np.mean(sim.phase() == 0)) if sim.num_particles else 1.0
-        speed = float(np.linalg.norm(sim.particles["v"], axis=1).max()) if sim.num_particles else 0.0
+        p, n = sim.particles, sim.num_particles
+        fluid = float(np.mean(sim.phase() == 0)) if n else 1.0
+        speeds = np.linalg.norm(p["v"], axis=1) if n else np.zeros(1)
+        min_J = float(p["J"].min()) if n else 1.0
+        volume = float(np.sum(p["volume0"] * p["J"]) / np.sum(p["volume0"])) if n else 1.0  # sum V0 J / V0
+        volume_rho = float(np.sum(p["mass"] / p["density"]) / np.sum(p["volume0"])) if n else 1.0  # sum m / rho / V0
         print(f"{stats.frame:5d}  {stats.t:.3f}  {stats.substeps:5d}  {stats.linear_iterations / stats.substeps:7.1f}"
-              f"  {cpu:5.2f}  {fluid:.2f}  {speed:.3f}")
+              f"  {cpu:5.2f}  {fluid:.2f}  {speeds.max():.3f}  {speeds.mean():.3f}  {min_J:.3f}  {volume:.3f}  {volume_rho:.3f}")
 
 
 if __name__ == "__main__":

@@ -32,7 +32,8 @@ WLF = CUBE.replace('model = "newtonian"\nmu = 0.5',
 def test_cross_wlf_without_a_table_uses_the_documented_defaults(tmp_path):
     path = tmp_path / "scene.toml"
     path.write_text(textwrap.dedent(WLF))
-    model = model_from_scene(load_scene(path))
+    with pytest.warns(UserWarning, match="caps it"):  # explicit: mu(150) = 1.6e5 Pa s is capped at mu = 0.5
+        model = model_from_scene(load_scene(path))
     thermal = model.materials[0].thermal
     for key, value in CrossWLF().model_dump().items():
         assert thermal[key] == value, key
