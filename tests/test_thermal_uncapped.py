@@ -121,3 +121,31 @@ def test_explicit_scheme_warns_where_the_law_rises_above_mu(tmp_path):
 def test_a_viscosity_law_without_a_viscosity_names_the_field(tmp_path):
     with pytest.raises(InputError, match=r"materials\[0\] \('melt'\)\.viscosity_law: 'cross-wlf' scales .* mu = 0"):
         melt(tmp_path, "semi-implicit-gs4", "newtonian", 0.0, 10.0, law=True)
+
+
+def test_implicit_solve_holds_a_cold_melt_next_to_a_hot_one(tmp_path):
+    # The paper's Cross-WLF constants: a box at T = 400 (eta0 = 110 Pa s, slumping in mu / (rho g H) ~ 0.08 s)
+    # beside one at T = 150 (1.6e5 Pa s, ~100 s): a contrast of 1.5e3 in one implicit solve. The multigrid
+    # PCG still converges in a few dozen iterations (docs/validation.md), and the cold box
+    # stands while the hot one slumps.
+    boxes = "\n".join(f"""
+[[bodies]]
+shape = "box"
+material = "melt"
+center = [{x}, 0.075, 0.16]
+size = [0.15, 0.15, 0.15]
+temperature = {T}
+""" for x, T in ((0.165, 400.0), (0.315, 150.0)))
+    text = textwrap.dedent(MELT).replace("size = [0.4, 0.4, 0.4]", "size = [0.48, 0.32, 0.32]").format(
+        scheme="semi-implicit-gs4", viscosity=MODELS["newtonian"].format(mu=1.0), T=0.0, law='viscosity_law = "cross-wlf"')
+    text = text[:text.index("[[bodies]]")] + boxes + "\n[output]\npreview = false\n"
+    path = tmp_path / "contrast.toml"
+    path.write_text(text)
+    sim = Simulation.from_scene(load_scene(path))
+    hot = sim.particles["x"][:, 0] < 0.24
+    top0 = [sim.particles["x"][box, 1].max() for box in (hot, ~hot)]
+    iterations = [sim.step(5e-3)["linear_iterations"] for _ in range(20)]
+    drop_hot, drop_cold = (t0 - sim.particles["x"][box, 1].max() for t0, box in zip(top0, (hot, ~hot)))
+    assert max(iterations) <= 80, iterations  # 42-48 measured (uniform 110 Pa s: about 10)
+    assert drop_hot > 0.01  # the hot box's top slumps by over a centimetre in 0.1 s
+    assert drop_cold < 0.1 * drop_hot  # the cold one's settles by its Tait compression only
