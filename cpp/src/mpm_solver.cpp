@@ -1076,6 +1076,8 @@ void Solver::apply_boundaries(Real dt) {
 // With the FLIP fraction alpha and the nodal increment da = (abar - a)/W1L6:
 //   v <- (1 - alpha) v^{n+1},  a <- (1 - alpha) a^{n+1}   (the PIC parts, eq. 42)
 //   f <- u = l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da          (the displacement whose gradient updates F)
+//   abar <- d = u - (W1L1 dt v^n + W2L2 dt^2 a^n)         (APIC, which reads no abar in G2P: the node's
+//           displacement from the transfer configuration x~ to t_{n+1}, for the positions and C)
 void Solver::prepare_transfer_back(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
@@ -1090,12 +1092,14 @@ void Solver::prepare_transfer_back(Real dt) {
   const bool with_increment = params.transfer == kTransferApic, symplectic = g.W1L4 == 0;
   const Real c4 = (with_increment && symplectic ? g.l4 : g.W1L4) * dt;
   const Real c5 = with_increment ? (symplectic ? g.l5 : g.W2L5) * dt : Real(0);
+  const Real c_pred1 = g.W1L1 * dt, c_pred2 = g.W2L2 * dt * dt;  // the prediction x~ - x^n of eq. (30)
   for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     for (int a = 0; a < 3; ++a) {
       const Real da = gs4_acceleration_increment(g, n.abar[a], n.a[a]);
       if (continuity) n.v_density[a] = n.v[a] + c4 * n.a[a] + c5 * da;
       n.f[a] = c1 * n.v[a] + c2 * n.a[a] + c3 * da;
+      if (with_increment) n.abar[a] = n.f[a] - c_pred1 * n.v[a] - c_pred2 * n.a[a];
       n.v[a] = pic * (n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * da);
       n.a[a] = pic * (n.a[a] + da);
     }
@@ -1128,9 +1132,9 @@ void Solver::g2p(Real dt, StepReport& report) {
 #pragma omp parallel for schedule(dynamic, kParticleChunk) reduction(max : max_speed2, max_c, max_eta, max_move2) reduction(min : min_J, bad, far)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = transfer_stencil(p);
-    Lanes gv = {}, ga = {}, gabar = {}, dF_col[3] = {};  // sums of w v, w a, w abar; dF by column
-    Real gu[3] = {0, 0, 0};
+    Lanes gv = {}, ga = {}, gabar = {}, dF_col[3] = {};  // sums of w v, w a, w abar (APIC: w d); dF by column
     Mat3 B = zero3();                // B = sum w v_i^{n+1} (x_i - x~_p)^T (APIC)
+    Mat3 Vd = zero3();               // sum w v_i^{n+1} d_i^T (APIC)
     Real off[3][3], eta_sum = 0;     // eta_sum = sum (w / m_i) grad w . (x_i - x~_p) (APIC)
     Real div_v = 0;                  // div of the velocity the continuity takes (v_density)
     if (apic)
@@ -1153,11 +1157,11 @@ void Solver::g2p(Real dt, StepReport& report) {
           if (apic) {
             if (n.m > 0) eta_sum += w / n.m * (gw[0] * off[0][i] + gw[1] * off[1][j] + gw[2] * off[2][k]);
             for (int r = 0; r < 3; ++r) {
-              gu[r] += w * n.f[r];
               const Real wv = w * n.v[r];
               B(r, 0) += wv * off[0][i];
               B(r, 1) += wv * off[1][j];
               B(r, 2) += wv * off[2][k];
+              for (int c = 0; c < 3; ++c) Vd(r, c) += wv * n.abar[c];
             }
           }
         }
@@ -1166,6 +1170,16 @@ void Solver::g2p(Real dt, StepReport& report) {
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) dF(r, c) = dF_col[c][r];
     if (apic) {
+      // Jiang et al. (2015, eq. 19 there): the rotation part of B from the offsets at t_{n+1},
+      // x_i + d_i - x_p^{n+1} = (x_i - x~_p) + (d_i - sum w d), so that G2P hands the particles the angular
+      // momentum sum m_i (x_i + d_i) x v_i^{n+1} of the moved nodes (docs/derivations.md, "APIC"). With
+      // symplectic Euler d_i = dt v_i^{n+1} and the correction vanishes.
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < r; ++c) {
+          const Real spin = Real(0.5) * ((Vd(r, c) - gv[r] * gabar[c]) - (Vd(c, r) - gv[c] * gabar[r]));
+          B(r, c) += spin;
+          B(c, r) -= spin;
+        }
       for (int e = 0; e < 9; ++e) particles.C[9 * p + e] = c_apic * B.m[e];
       max_eta = std::max(max_eta, particles.mass[p] * eta_sum / 3);
     }
@@ -1177,10 +1191,10 @@ void Solver::g2p(Real dt, StepReport& report) {
     for (int r = 0; r < 3; ++r) {
       // The particle's own GS4 increment: its algorithmic equation a~_p = G2P(abar) (see
       // docs/derivations.md: interpolating the nodal increments instead breaks second order).
-      const Real da = gs4_acceleration_increment(g, gabar[r], acc[r]);
-      // eq. 45 on the particle's state; APIC moves the particle with the grid's displacement (the one
-      // whose gradient updates F), the G2P of eq. 45's nodal terms (docs/derivations.md, "APIC").
-      const Real move = apic ? gu[r] : c1 * v[r] + c2 * acc[r] + c3 * da;
+      const Real da = apic ? Real(0) : gs4_acceleration_increment(g, gabar[r], acc[r]);
+      // eq. 45 on the particle's state; APIC carries the particle from its transfer position x~ with the
+      // grid's motion from there, x^{n+1} = x~ + sum w d (docs/derivations.md, "APIC").
+      const Real move = apic ? x_pred_[3 * p + r] + gabar[r] - x[r] : c1 * v[r] + c2 * acc[r] + c3 * da;
       x[r] += move;
       move2 += move * move;
       v[r] = gv[r] + alpha * (v[r] + g.l4 * dt * acc[r] + g.l5 * dt * da);  // eqs. 42-44
