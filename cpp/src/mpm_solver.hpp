@@ -366,7 +366,8 @@ class Solver {
   // Grid node, two cache lines: P2G writes only the first (mass, v^n, a^n). The second holds the
   // internal force (then the displacement whose gradient updates F) and, in turn, the predicted
   // velocity v~ = v + W1L4 dt a (read by the stress phase) and abar = f/m + g, the acceleration the
-  // algorithmic equation asks for (from the grid update on).
+  // algorithmic equation asks for (from the grid update on; with APIC, prepare_transfer_back replaces it by
+  // the node's displacement d from the transfer configuration, which G2P reads).
   struct alignas(64) Node {
     Real m, v[3], a[3];
     Real f[3];
