@@ -1077,7 +1077,8 @@ void Solver::apply_boundaries(Real dt) {
 //   v <- (1 - alpha) v^{n+1},  a <- (1 - alpha) a^{n+1}   (the PIC parts, eq. 42)
 //   f <- u = l1 dt v^n + l2 dt^2 a^n + l3 dt^2 da          (the displacement whose gradient updates F)
 //   abar <- d = u - (W1L1 dt v^n + W2L2 dt^2 a^n)         (APIC, which reads no abar in G2P: the node's
-//           displacement from the transfer configuration x~ to t_{n+1}, for the positions and C)
+//           displacement from the transfer configuration x~ to t_{n+1}, for the positions and C; d = u
+//           where APIC moves particles from x^n, apic_from_prediction())
 void Solver::prepare_transfer_back(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
@@ -1092,7 +1093,8 @@ void Solver::prepare_transfer_back(Real dt) {
   const bool with_increment = params.transfer == kTransferApic, symplectic = g.W1L4 == 0;
   const Real c4 = (with_increment && symplectic ? g.l4 : g.W1L4) * dt;
   const Real c5 = with_increment ? (symplectic ? g.l5 : g.W2L5) * dt : Real(0);
-  const Real c_pred1 = g.W1L1 * dt, c_pred2 = g.W2L2 * dt * dt;  // the prediction x~ - x^n of eq. (30)
+  const bool from_prediction = apic_from_prediction();  // the prediction x~ - x^n of eq. (30)
+  const Real c_pred1 = from_prediction ? g.W1L1 * dt : Real(0), c_pred2 = from_prediction ? g.W2L2 * dt * dt : Real(0);
   for_each_active_node([&](size_t, Node& n) {
     if (n.m <= 0) return;
     for (int a = 0; a < 3; ++a) {
@@ -1119,7 +1121,7 @@ void Solver::g2p(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kG2P);
   const Gs4Second& g = params.dynamics;
   const Real alpha = flip_fraction();
-  const bool apic = params.transfer == kTransferApic;
+  const bool apic = params.transfer == kTransferApic, from_prediction = apic_from_prediction();
   const Real c_apic = 4 * inv_dx_ * inv_dx_;  // D_p^-1 of the quadratic B-spline, D_p = dx^2/4 I
   const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt;
   // The explicit step's continuity (GS4-I with the rate at the velocity v_density of the step, see
@@ -1161,7 +1163,8 @@ void Solver::g2p(Real dt, StepReport& report) {
               B(r, 0) += wv * off[0][i];
               B(r, 1) += wv * off[1][j];
               B(r, 2) += wv * off[2][k];
-              for (int c = 0; c < 3; ++c) Vd(r, c) += wv * n.abar[c];
+              if (from_prediction)
+                for (int c = 0; c < 3; ++c) Vd(r, c) += wv * n.abar[c];
             }
           }
         }
@@ -1174,7 +1177,7 @@ void Solver::g2p(Real dt, StepReport& report) {
       // x_i + d_i - x_p^{n+1} = (x_i - x~_p) + (d_i - sum w d), so that G2P hands the particles the angular
       // momentum sum m_i (x_i + d_i) x v_i^{n+1} of the moved nodes (docs/derivations.md, "APIC"). With
       // symplectic Euler d_i = dt v_i^{n+1} and the correction vanishes.
-      for (int r = 0; r < 3; ++r)
+      for (int r = 0; r < 3 && from_prediction; ++r)
         for (int c = 0; c < r; ++c) {
           const Real spin = Real(0.5) * ((Vd(r, c) - gv[r] * gabar[c]) - (Vd(c, r) - gv[c] * gabar[r]));
           B(r, c) += spin;
@@ -1193,8 +1196,9 @@ void Solver::g2p(Real dt, StepReport& report) {
       // docs/derivations.md: interpolating the nodal increments instead breaks second order).
       const Real da = apic ? Real(0) : gs4_acceleration_increment(g, gabar[r], acc[r]);
       // eq. 45 on the particle's state; APIC carries the particle from its transfer position x~ with the
-      // grid's motion from there, x^{n+1} = x~ + sum w d (docs/derivations.md, "APIC").
-      const Real move = apic ? x_pred_[3 * p + r] + gabar[r] - x[r] : c1 * v[r] + c2 * acc[r] + c3 * da;
+      // grid's motion from there, x^{n+1} = x~ + sum w d (docs/derivations.md, "APIC"), or from x^n by sum w u.
+      const Real move = !apic ? c1 * v[r] + c2 * acc[r] + c3 * da
+                              : (from_prediction ? x_pred_[3 * p + r] - x[r] : Real(0)) + gabar[r];
       x[r] += move;
       move2 += move * move;
       v[r] = gv[r] + alpha * (v[r] + g.l4 * dt * acc[r] + g.l5 * dt * da);  // eqs. 42-44

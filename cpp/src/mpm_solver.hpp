@@ -236,6 +236,11 @@ class Solver {
   Real flip_fraction() const { return params.transfer == kTransferApic ? Real(0) : params.flip; }
   // The explicit schemes advance the continuity density in G2P, after the grid update (the
   // semi-implicit ones in their solve; the partitioned one keeps it at rest: its pressure holds the volume).
+  // APIC in the explicit schemes carries a particle from its transfer position x~ with the grid's motion from
+  // there, and takes C's rotation part from the moved offsets (docs/derivations.md, "APIC"); the semi-implicit
+  // schemes, whose large steps make a particle's own prediction differ from the grid's at walls, move it by
+  // the grid's displacement from x^n.
+  bool apic_from_prediction() const { return params.transfer == kTransferApic && params.scheme == kSchemeExplicit; }
   bool continuity_after_update() const {
     return params.density_mode == kDensityContinuity && params.scheme == kSchemeExplicit;
   }
