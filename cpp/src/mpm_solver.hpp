@@ -299,6 +299,11 @@ class Solver {
   Real flip_fraction() const { return params.transfer == kTransferApic ? Real(0) : params.flip; }
   // The explicit schemes advance the continuity density in G2P, after the grid update (the
   // semi-implicit ones in their solve; the partitioned one keeps it at rest: its pressure holds the volume).
+  // APIC in the explicit schemes carries a particle from its transfer position x~ with the grid's motion from
+  // there, and takes C's rotation part from the moved offsets (docs/derivations.md, "APIC"); the semi-implicit
+  // schemes, whose large steps make a particle's own prediction differ from the grid's at walls, move it by
+  // the grid's displacement from x^n.
+  bool apic_from_prediction() const { return params.transfer == kTransferApic && params.scheme == kSchemeExplicit; }
   bool continuity_after_update() const {
     return params.density_mode == kDensityContinuity && params.scheme == kSchemeExplicit;
   }
@@ -440,7 +445,8 @@ class Solver {
   // Grid node, two cache lines: P2G writes only the first (mass, v^n, a^n). The second holds the
   // internal force (then the displacement whose gradient updates F) and, in turn, the predicted
   // velocity v~ = v + W1L4 dt a (read by the stress phase) and abar = f/m + g, the acceleration the
-  // algorithmic equation asks for (from the grid update on).
+  // algorithmic equation asks for (from the grid update on; with APIC, prepare_transfer_back replaces it by
+  // the node's displacement d from the transfer configuration, which G2P reads).
   struct alignas(64) Node {
     Real m, v[3], a[3];
     Real f[3];
