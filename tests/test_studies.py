@@ -58,6 +58,7 @@ def test_droplet_spreads_and_resolutions_agree(tmp_path):
         assert coarse["max_diff_to_finest_over_D"] < 1.0 / coarse["D_over_dx"], (case, coarse)
 
 
+@pytest.mark.long  # 35 s: the default suite stays within its 4 minutes on 2 cores
 def test_efficiency_times_every_scene(tmp_path):
     from rheompm.scene import load_scene
     from rheompm.scene.library import scenes_dir

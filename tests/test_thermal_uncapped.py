@@ -73,9 +73,12 @@ def stresses_after(sim: Simulation, dt: float, steps: int = 3) -> dict:
     return {k: sim.particles[k].copy() for k in ("sigma_l", "sigma_nl", "x")}
 
 
-@pytest.mark.parametrize("scheme", ["semi-implicit-gs4", "partitioned-gs4"])
-@pytest.mark.parametrize("model", ["newtonian", "xpp"])
-@pytest.mark.parametrize("T", [10.0, -5.0])  # 189 Pa s above T*; the glass bound D1 = 1000 Pa s below it
+# Each scheme, model and temperature once (half of the full product: the default suite's time budget).
+# T = 10: 189 Pa s above T*; T = -5: the glass bound D1 = 1000 Pa s below it.
+@pytest.mark.parametrize("scheme, model, T", [
+    ("semi-implicit-gs4", "newtonian", 10.0), ("semi-implicit-gs4", "xpp", -5.0),
+    ("partitioned-gs4", "xpp", 10.0), ("partitioned-gs4", "newtonian", -5.0),
+])
 def test_implicit_melt_takes_the_law_viscosity_beyond_the_material_mu(tmp_path, scheme, model, T):
     # The law's melt (material mu = 1 Pa s) against a constant-viscosity melt of mu = eta0(T): with the
     # default G0 rule G0 = (1 - Fv) mu / lambda_b, the XPP's G0 and its stretch follow mu(T) as well.
