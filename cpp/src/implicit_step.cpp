@@ -35,7 +35,6 @@
 namespace rheompm {
 
 namespace {
-constexpr int kBlock = 4;  // nodes per block edge, as in mpm_solver.cpp
 // Below this ratio of the viscous operator's diagonal to the mass term's, "multigrid" is block Jacobi
 // (measured: equal iterations at a ratio of 6, a third fewer at 23; the droplet scenes run at 3-4).
 constexpr Real kMultigridStiffness = 8;

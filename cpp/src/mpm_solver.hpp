@@ -29,6 +29,16 @@ namespace rheompm {
 // phase, so stored in single precision like the frames that carry them (docs/outputs.md).
 using OutputReal = float;
 
+// The grid's blocks and loop chunks (every translation unit of the Solver uses them).
+constexpr int kBlock = 4;  // cells per block edge; >= 2 keeps same-colour stencils disjoint
+constexpr int kPad = 2;    // grid cells outside each wall
+// The step's loops hand out work in chunks as threads ask for it (dynamic schedule), not in one share per
+// thread: a thread descheduled by another process on its core delays the others by at most a chunk at
+// the phase's barrier. Each iteration writes only its own particle or block, and the reductions are min,
+// max and integer sums, so the results do not depend on which thread takes which chunk.
+constexpr int kParticleChunk = 2048;
+constexpr int kBlockChunk = 8;  // blocks of 4^3 nodes
+
 // Structure of arrays; vector quantities are stored per particle (x of particle p at 3p..3p+2).
 // Arrays a scene does not use stay empty (docs/outputs.md, "Arrays a scene does not carry"): the solver
 // sets the carries_* flags before the particles are sized, and every phase that reads such an array
@@ -542,6 +552,23 @@ class Solver {
     return grid_origin_[a] + Real(c) * grid_.dx;
   }
 };
+
+template <class Body>
+inline void Solver::for_each_node_of_block(uint32_t b, Body&& body) const {
+  const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
+  for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
+    for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
+      for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) body(node_index(i, j, k));
+}
+
+template <class Body>
+inline void Solver::for_each_active_node(Body&& body) {
+  const int64_t count = int64_t(active_blocks_.size());
+#pragma omp parallel for schedule(dynamic, kBlockChunk)
+  for (int64_t t = 0; t < count; ++t) {
+    for_each_node_of_block(active_blocks_[t], [&](size_t idx) { body(idx, nodes_[idx]); });
+  }
+}
 
 // The colour passes over the block-sorted particles: blocks of one colour are two apart on every axis,
 // so no two threads scatter into one node (mpm_solver.cpp and implicit_step.cpp both scatter this way).

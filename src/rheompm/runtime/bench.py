@@ -145,7 +145,7 @@ LINE = 64  # a grid node is two cache lines: m, v, a, p_m; then f and v~ (later 
 def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     """The memory traffic of each phase of the explicit step, as (bytes per particle, bytes per node of the
     blocks the step visits): every array element a phase reads and every one it writes counted once, as the
-    triad counts its arrays (cpp/src/mpm_solver.cpp has the loops). It is the traffic of a phase that
+    triad counts its arrays (cpp/src/transfers.cpp and explicit_step.cpp have the loops). It is the traffic of a phase that
     streams its data once; with data beyond the caches a phase can only be slower (caches missed more than
     once, or arithmetic). Not modelled: the heat solve, the semi-implicit solves, colliders' fields, the
     wall nodes' own work."""
