@@ -338,6 +338,9 @@ void bind_mpm(nb::module_& root) {
            },
            nb::arg("dt"))
       .def("undo_step", &Solver::undo_step, "take back the last (successful) step: particles and step count")
+      .def_prop_rw("transactional", &Solver::transactional, &Solver::set_transactional,
+                   "steps back up the arrays they write and restore them on failure (undo_step); False frees the "
+                   "backup: a failed step leaves its writes, and the caller restores the state")
       .def("initialize_rates",
            [](Solver& s) {
              StepReport r;

@@ -92,15 +92,26 @@ template <class T>
 void permute_array(std::vector<T>& data, const std::vector<uint32_t>& order, size_t cols, std::vector<Real>& scratch) {
   static_assert(std::is_trivially_copyable<T>::value && alignof(T) <= alignof(Real), "scratch holds any particle array");
   if (data.empty()) return;  // not carried by this scene
-  const size_t words = (data.size() * sizeof(T) + sizeof(Real) - 1) / sizeof(Real);
-  if (scratch.size() < words) scratch.resize(words);  // reused between calls: fresh pages cost more than the copy
-  T* out = reinterpret_cast<T*>(scratch.data());
   const int64_t n = int64_t(order.size());
+  // Columns per pass: a pass reads and writes only its own columns, so they can go a few at a time.
+  const size_t column_words = (size_t(n) * sizeof(T) + sizeof(Real) - 1) / sizeof(Real);
+  if (scratch.size() < column_words) scratch.resize(column_words);  // reused: fresh pages cost more than the copy
+  const size_t width = std::min(cols, scratch.size() * sizeof(Real) / (size_t(n) * sizeof(T)));
+  T* out = reinterpret_cast<T*>(scratch.data());
+  for (size_t c0 = 0; c0 < cols; c0 += width) {
+    const size_t w = std::min(width, cols - c0);
 #pragma omp parallel for schedule(static)
-  for (int64_t q = 0; q < n; ++q)
-    for (size_t c = 0; c < cols; ++c) out[q * cols + c] = data[size_t(order[q]) * cols + c];
-  // Copy back rather than swap: the arrays keep their addresses, so numpy views stay valid.
-  std::memcpy(data.data(), out, data.size() * sizeof(T));
+    for (int64_t q = 0; q < n; ++q)
+      for (size_t c = 0; c < w; ++c) out[q * w + c] = data[size_t(order[q]) * cols + c0 + c];
+    // Copy back rather than swap: the arrays keep their addresses, so numpy views stay valid.
+    if (w == cols) {
+      std::memcpy(data.data(), out, data.size() * sizeof(T));
+    } else {
+#pragma omp parallel for schedule(static)
+      for (int64_t q = 0; q < n; ++q)
+        for (size_t c = 0; c < w; ++c) data[size_t(q) * cols + c0 + c] = out[q * w + c];
+    }
+  }
 }
 }  // namespace
 
@@ -1543,11 +1554,11 @@ StepReport Solver::step(Real dt) {
   if (particles.size() == 0) return StepReport{};
   reordered_ = false;
   if (steps % kReorderInterval == 0) reorder_by_block();
-  {
+  if (transactional_) {
     PhaseTimer timer(phase_seconds_, kBackup);
     for_each_step_array(particles, backup_, parallel_copy);
+    backup_steps_ = steps;
   }
-  backup_steps_ = steps;
   StepReport report = advance(dt);
   if (report.ok && report.max_speed > speed_limit) {
     report.ok = false;
@@ -1560,7 +1571,7 @@ StepReport Solver::step(Real dt) {
     report.quantity = "speed " + std::to_string(report.max_speed) + " m/s (above the runaway limit " +
                       std::to_string(speed_limit) + " m/s)";
   }
-  if (!report.ok) {
+  if (!report.ok && transactional_) {
     // The step may have begun with a reorder, which undo_step reverses: the failing particle's index after it.
     const int64_t failed_id =
         report.particle >= 0 && size_t(report.particle) < particles.size() ? particles.id[size_t(report.particle)] : -1;
@@ -1573,6 +1584,9 @@ StepReport Solver::step(Real dt) {
 }
 
 void Solver::undo_step() {
+  if (!transactional_)
+    throw std::logic_error("undo_step: the solver is not transactional (it keeps no backup): the caller restores "
+                           "the state (Simulation: undo = \"replay\")");
   if (backup_steps_ < 0) throw std::logic_error("undo_step: no step to take back");
   for_each_step_array(backup_, particles, parallel_copy);
   if (reordered_) {  // the inverse of the step's reorder: the memory order from before the call
@@ -1585,6 +1599,15 @@ void Solver::undo_step() {
   backup_steps_ = -1;
 }
 
+void Solver::set_transactional(bool on) {
+  transactional_ = on;
+  if (on) return;  // the backup is taken by the next step
+  backup_ = Particles{};  // the memory itself, not only the sizes
+  std::vector<uint32_t>().swap(reorder_);
+  backup_steps_ = -1;
+  reordered_ = false;
+}
+
 // Memory order = block order keeps the scatter/gather loops streaming through memory. Done at the start
 // of a step, before the backup, from the positions x_n, with the backup's largest buffer (free then) as
 // the scratch; a step that fails or is taken back (undo_step) permutes back with the inverse, and a
@@ -1594,12 +1617,14 @@ void Solver::reorder_by_block() {
   sort_by_block();
   PhaseTimer timer(phase_seconds_, kSort);
   particles.permute(order_, reorder_scratch());
+  if (!transactional_) return;  // nothing to undo
   reorder_.swap(order_);
   order_.resize(reorder_.size());
   reordered_ = true;
 }
 
 std::vector<Real>& Solver::reorder_scratch() {
+  if (!transactional_) return x_pred_;
   const Particles& p = particles;
   std::vector<Real>& widest = p.carries_C ? backup_.C : p.carries_F ? backup_.F : p.carries_sigma_nl ? backup_.sigma_nl : backup_.x;
   widest.resize(p.carries_C ? p.C.size() : p.carries_F ? p.F.size() : p.carries_sigma_nl ? p.sigma_nl.size() : p.x.size());

@@ -54,8 +54,8 @@ struct Particles {
   size_t size() const { return mass.size(); }
   void resize(size_t n);
   // Reorder every array so that new position q holds old particle order[q].
-  // scratch: any buffer (the solver lends one of its backup's, Solver::reorder_scratch), grown if too
-  // small; it holds each array in turn, whatever its element type.
+  // scratch: any buffer (the solver lends one, Solver::reorder_scratch); it holds each array in turn,
+  // whatever its element type, as many columns at a time as fit (grown only if not even one does).
   void permute(const std::vector<uint32_t>& order, std::vector<Real>& scratch);
 };
 
@@ -262,12 +262,18 @@ class Solver {
   const std::vector<Collider>& colliders() const { return colliders_; }
 
   // One step, committed only when it succeeds: on failure (report.ok == false) every particle array
-  // and the step count are as before the call, so the caller can retry with a smaller dt.
+  // and the step count are as before the call, so the caller can retry with a smaller dt. Not
+  // transactional (set_transactional(false)): a failed step leaves what it wrote, and the caller restores
+  // the state itself (simulation.py: a snapshot and a replay of the steps since).
   StepReport step(Real dt);
   // Takes back the last step, which succeeded (the particles and the step count as before it), for a
   // caller whose own check of the result fails it (simulation.py: a step beyond the stability limit of the
-  // state it reached). Throws if there is no such step.
+  // state it reached). Throws if there is no such step, or if the solver is not transactional.
   void undo_step();
+  // Transactional steps keep a backup of the arrays a step writes (about 200 B per particle); false frees
+  // it and steps take none (docs/mpm.md, "Steps are transactional").
+  bool transactional() const { return transactional_; }
+  void set_transactional(bool on);
   // A step whose fastest particle exceeds this speed fails (a run that blew up); inf: no limit.
   Real speed_limit = std::numeric_limits<Real>::infinity();
   // Keeps buffers alive for the Python bindings' numpy views across growth (bind_mpm.cpp).
@@ -485,9 +491,13 @@ class Solver {
   bool nonlocal_stress_ = false;       // some material has a non-local stress sigma_NL
   void reorder_by_block();
   // The reorder's scratch: the backup's array for the widest particle array (C, F, sigma_NL or x), sized
-  // to it; free while the arrays are reordered (before the backup is taken, after it is restored).
+  // to it; free while the arrays are reordered (before the backup is taken, after it is restored). Without
+  // a backup, the predicted positions x~ (3 Reals per particle, free between the reorder's sort and the
+  // step's prediction): wider arrays are permuted a few columns at a time.
   std::vector<Real>& reorder_scratch();
-  std::vector<uint32_t> reorder_;      // the permutation of this step's reorder (memory index -> old index)
+  bool transactional_ = true;
+  // The permutation of this step's reorder (memory index -> old index); kept only for undo (transactional).
+  std::vector<uint32_t> reorder_;
   bool reordered_ = false;             // whether this step began with a reorder (undone with the step)
   StepReport advance(Real dt);         // the phases of step(), which makes them a transaction
 

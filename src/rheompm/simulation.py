@@ -98,12 +98,23 @@ class Simulation:
         self.last_affine_isolation = 0.0
         self.speed_limit = math.inf
         self.retries = 0  # failed steps retried with a smaller dt since the start (advance_frame)
+        # How a failed step is undone (docs/mpm.md, "Steps are transactional"): "copy" (the core backs up
+        # the arrays a step writes), "replay" (a snapshot in a spill file every REPLAY_INTERVAL steps, and
+        # the steps since re-run), "auto" (replay from AUTO_REPLAY_PARTICLES particles on).
+        self.undo = model.undo
+        self.undo_dir = None  # replay's spill file: here (rheompm run: the run's directory), else the temp dir
+        self._replay: _ReplayLog | None = None
         # Emitters: particles inserted so far by each, and the id the next inserted particle gets.
         self.emitted = [0] * len(model.emitters)
         self.next_id = 0
 
     #: advance_frame halves a failed step's dt this many times before it gives up.
     MAX_RETRIES = 4
+    #: undo = "auto" replays from this many particles on: the backup of the arrays a step writes (about
+    #: 200 B per particle) is then over 200 MB; below, copying it is cheaper than spilling a snapshot.
+    AUTO_REPLAY_PARTICLES = 1_000_000
+    #: undo = "replay": a snapshot every this many steps, so a failed step re-runs at most this many less one.
+    REPLAY_INTERVAL = 16
 
     @property
     def speed_limit(self) -> float:
@@ -256,14 +267,47 @@ class Simulation:
         refused = self._beyond_stability_limit(dt)
         if refused is not None:
             return refused
-        self._pose_colliders(self.time, self.time + dt)
+        replay = self._replaying()
+        if replay:
+            self._replay.before_step(self)
+        time = self.time
+        self._pose_colliders(time, time + dt)
         report = self.solver.step(dt)
         if not report["ok"]:
-            return report
+            return self._replay.take_back(self, time, report) if replay else report
         refused = self._beyond_stability_limit(dt, report)
         if refused is not None:
-            self.solver.undo_step()
+            if replay:
+                self._replay.take_back(self, time)
+            else:
+                self.solver.undo_step()
             return refused
+        self._commit(dt, report)
+        if replay:
+            self._replay.record(time, dt)
+        return report
+
+    @property
+    def undo_mode(self) -> str:
+        """How a failed step is being undone now: "copy" or "replay" (undo = "auto" switches to replay
+        once the run has AUTO_REPLAY_PARTICLES particles)."""
+        return "copy" if self.solver.transactional else "replay"
+
+    def _replaying(self) -> bool:
+        if self.solver.transactional and (self.undo == "replay" or (
+                self.undo == "auto" and self.num_particles >= self.AUTO_REPLAY_PARTICLES)):
+            self.solver.transactional = False  # frees the core's backup
+        if not self.solver.transactional and self._replay is None:
+            self._replay = _ReplayLog(self.undo_dir)
+        return not self.solver.transactional
+
+    def forget_replay(self) -> None:
+        """The state was set other than by steps (a checkpoint loaded): the next step takes a new snapshot."""
+        if self._replay is not None:
+            self._replay.forget()
+
+    def _commit(self, dt: float, report: dict) -> None:
+        """What a successful core step changes besides the particles: time, the maxima, emitted particles."""
         self.time += dt
         self.last_max_speed = float(report["max_speed"])
         self.last_sound_speed = float(report["max_sound_speed"])
@@ -272,7 +316,6 @@ class Simulation:
             a = self.particles["a"]
             self.last_max_accel = float(np.sqrt(np.max(np.sum(a * a, axis=1)))) if len(a) else 0.0
         self.emit()
-        return report
 
     def step(self, dt: float) -> dict:
         """One step of dt; a step that fails raises SimulationError (naming the time, particle and quantity)
@@ -436,3 +479,74 @@ class Simulation:
             px=float(momentum[0]), py=float(momentum[1]), pz=float(momentum[2]),
             max_speed=float(speed.max()) if len(speed) else 0.0,
         )
+
+
+class _ReplayLog:
+    """Undo by replay: a snapshot of the state (particle arrays in a spill file, the stepper's scalars)
+    and the steps committed since; a failed step restores the snapshot and re-runs them. Exact because a
+    step depends on nothing else (collider poses, emitters and the block reorder follow the time and the
+    step count: the property that makes a resumed run bit-identical)."""
+
+    SCALARS = ("last_max_speed", "last_sound_speed", "last_max_accel", "last_affine_isolation", "next_id")
+
+    def __init__(self, directory):
+        from .io.spill import SpillFile
+
+        self.spill = SpillFile(directory)
+        self.steps: list[tuple[float, float]] = []  # (time at its start, dt) of each step since the snapshot
+        self.state: dict | None = None
+
+    def forget(self) -> None:
+        self.state = None
+
+    def before_step(self, sim: Simulation) -> None:
+        """A new snapshot unless the current one is fresh and still the start of the recorded steps."""
+        if (self.state is None or len(self.steps) >= sim.REPLAY_INTERVAL
+                or int(sim.solver.steps) != self.state["steps"] + len(self.steps)):
+            self._snapshot(sim)
+
+    def _snapshot(self, sim: Simulation) -> None:
+        self.spill.save(np.asarray(view) for view in self._views(sim))
+        self.state = dict({k: getattr(sim, k) for k in self.SCALARS}, steps=int(sim.solver.steps),
+                          particles=sim.num_particles, emitted=list(sim.emitted))
+        self.steps = []
+
+    def record(self, time: float, dt: float) -> None:
+        self.steps.append((time, dt))
+
+    def take_back(self, sim: Simulation, time: float, report: dict | None = None) -> dict | None:
+        """The state from before the step that began at ``time``: the snapshot, then the steps since. A
+        failed core report's particle index is mapped to the restored memory order."""
+        failed_id = -1
+        if report is not None and 0 <= int(report["particle"]) < sim.num_particles:
+            failed_id = int(sim.particles["id"][int(report["particle"])])
+        st = self.state
+        sim.solver.resize(st["particles"])
+        self.spill.load(np.asarray(view) for view in self._views(sim))
+        sim.solver.steps = st["steps"]
+        for k in self.SCALARS:
+            setattr(sim, k, st[k])
+        sim.emitted = list(st["emitted"])
+        for t, dt in self.steps:
+            sim.time = t
+            sim._pose_colliders(t, t + dt)
+            replayed = sim.solver.step(dt)
+            if not replayed["ok"]:
+                raise SimulationError(f"replaying the step at t = {t:.6g} s (dt = {dt:.3g} s) failed where it had "
+                                      f"succeeded ({replayed['quantity']}): the run is not reproducible; use "
+                                      'solver.undo = "copy"')
+            sim._commit(dt, replayed)
+        sim.time = time
+        if self.steps:  # a retry from here (advance_frame halves dt) then re-runs nothing
+            self._snapshot(sim)
+        if report is None:
+            return None
+        report = dict(report)
+        if failed_id >= 0:
+            report["particle"] = int(np.flatnonzero(sim.particles["id"] == failed_id)[0])
+        return report
+
+    @staticmethod
+    def _views(sim: Simulation):
+        views = sim.particles
+        return [views[name] for name in sim.carried_arrays]

@@ -32,6 +32,9 @@ def register(sub):
     p.add_argument("--warmup", type=int, default=3, help="steps before the timed ones (default 3)")
     p.add_argument("--threads", type=int, help="OpenMP threads (default: the usable CPUs other processes leave "
                                                "idle; capped at the usable CPUs)")
+    p.add_argument("--undo", choices=("copy", "replay", "auto"),
+                   help="how a failed step is undone (solver.undo; default: the scene's, auto for the fixed block): "
+                        "a backup copy per step, or a snapshot spilled to a temporary file and the steps since replayed")
     p.add_argument("--allow-large-memory", action="store_true",
                    help="with --scene: run even when the memory estimate exceeds the available memory")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
@@ -53,11 +56,11 @@ def main(args) -> int:
             overrides.update(grid_override(args.grid))
         path = resolve_scene(args.scene)
         result = run_scene_bench(path, overrides, args.steps, choose_threads(args.threads), warmup=args.warmup,
-                                 allow_large_memory=args.allow_large_memory)
+                                 allow_large_memory=args.allow_large_memory, undo=args.undo)
         title = f"{path.stem}, {result['scheme']}"
     else:
         result = run_bench(args.model, args.particles, args.steps, choose_threads(args.threads), warmup=args.warmup,
-                           scheme=args.scheme)
+                           scheme=args.scheme, undo=args.undo or "auto")
         title = f"{result['model']}, {result['scheme']}"
     result["cpu"] = cpu_model()
     if args.json:
@@ -67,7 +70,8 @@ def main(args) -> int:
           f"{result['threads']} threads on {result['cpu']}")
     print(f"  {result['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s "
           f"({result['seconds'] / result['steps'] * 1e3:.1f} ms per step), "
-          f"peak RSS {result['peak_rss_bytes_per_particle']} bytes per particle (measured; grid included), "
+          f"peak RSS {result['peak_rss_bytes_per_particle']} bytes per particle (measured; grid included; "
+          f"undo by {result['undo']}), "
           f"dt = {result['dt']:.3g} s")
     print(f"  grid: {result['grid_nodes']} nodes, {result['active_block_nodes']} in the blocks the step visits, "
           f"{result['occupied_nodes']} with mass")

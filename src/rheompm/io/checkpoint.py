@@ -105,4 +105,5 @@ def load_checkpoint(sim: Simulation, path: Path) -> None:
     if len(emitted) != len(sim.emitted):
         raise InputError(f"{path}: the checkpoint has {len(emitted)} emitter(s), the scene {len(sim.emitted)}")
     sim.emitted = [int(k) for k in emitted]
+    sim.forget_replay()
     sim.next_id = int(meta["next_id"]) if "next_id" in meta else (int(views["id"].max()) + 1 if n else 0)

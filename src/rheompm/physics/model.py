@@ -99,6 +99,7 @@ class Model:
     smooth_pressure: bool = False
     wall_ghosts: bool = False
     free_surface_pressure: str = "tait"  # explicit schemes: or "normal-stress" (eq. 29 on surface particles)
+    undo: str = "auto"  # how a failed step is undone: "copy", "replay" or "auto" (Simulation.undo)
 
     @property
     def num_frames(self) -> int:

@@ -2,6 +2,7 @@
 Throughput is particle-steps per second over K steps after a warm-up, with seconds per phase."""
 from __future__ import annotations
 
+import dataclasses
 import os
 import resource
 import sys
@@ -29,7 +30,7 @@ class _MaterialFields:
         return dict(self.fields)
 
 
-def bench_model(model_name: str, particles: int, scheme: str = "explicit-gs4") -> Model:
+def bench_model(model_name: str, particles: int, scheme: str = "explicit-gs4", undo: str = "auto") -> Model:
     if model_name not in BENCH_MATERIALS:
         raise ValueError(f"--model must be one of {', '.join(BENCH_MATERIALS)}, got {model_name!r}")
     cells_per_side = max(2, round((particles / 8) ** (1 / 3)))
@@ -43,7 +44,7 @@ def bench_model(model_name: str, particles: int, scheme: str = "explicit-gs4") -
         origin=(0.0, 0.0, 0.0), size=(1.0, 1.0, 1.0), dx=dx, gravity=(0.0, -9.81, 0.0), scheme=scheme,
         rho_inf=0.5, rho_inf_s=0.5, design="designed", flip=0.95, cfl=0.5, max_dt=0.0, density_mode="continuity",
         frame_dt=1.0, end_time=1.0, materials=(material_model(0, _MaterialFields(model_name, BENCH_MATERIALS[model_name])),),
-        bodies=(body,), boundaries=tuple(walls),
+        bodies=(body,), boundaries=tuple(walls), undo=undo,
     )
 
 
@@ -63,21 +64,23 @@ def peak_resident_bytes() -> int:
 
 
 def run_bench(model_name: str = "newtonian", particles: int = 500_000, steps: int = 20, threads: int | None = None,
-              warmup: int = 3, scheme: str = "explicit-gs4") -> dict:
+              warmup: int = 3, scheme: str = "explicit-gs4", undo: str = "auto") -> dict:
     used = set_threads(threads)
     before = resident_bytes()
-    sim = Simulation.from_model(bench_model(model_name, particles, scheme))
+    sim = Simulation.from_model(bench_model(model_name, particles, scheme, undo))
     # The implicit schemes' adaptive step follows the flow (their first step, from rest, is far above the
     # impact's), so they take it every step; the explicit schemes' stays at the stable limit.
     result = time_steps(sim, steps, warmup, fixed_dt=None if sim.model.implicit else sim.stable_dt())
     memory = _memory(sim, before)  # before the triad's arrays raise the peak
-    return dict(model=model_name, scheme=scheme, threads=used, **result, **memory, bandwidth=bandwidth_model(sim, result))
+    return dict(model=model_name, scheme=scheme, threads=used, undo=sim.undo_mode, **result, **memory,
+                bandwidth=bandwidth_model(sim, result))
 
 
 def run_scene_bench(scene_path, overrides: dict | None = None, steps: int = 20, threads: int | None = None,
-                    warmup: int = 3, allow_large_memory: bool = False) -> dict:
+                    warmup: int = 3, allow_large_memory: bool = False, undo: str | None = None) -> dict:
     """Time a scene as `rheompm run` steps it (the stable step of each step, emitters, colliders; no
-    output files): ``warmup`` steps from its start, then ``steps`` timed ones."""
+    output files): ``warmup`` steps from its start, then ``steps`` timed ones. ``undo``: replaces the
+    scene's solver.undo."""
     from .memory import check_fits, estimate_scene
     from ..scene import load_scene
     from ..scene.to_model import model_from_scene
@@ -86,10 +89,11 @@ def run_scene_bench(scene_path, overrides: dict | None = None, steps: int = 20, 
     check_fits(estimate_scene(scene), allow_large_memory)
     used = set_threads(threads)
     before = resident_bytes()
-    sim = Simulation.from_model(model_from_scene(scene))
+    model = model_from_scene(scene)
+    sim = Simulation.from_model(dataclasses.replace(model, undo=undo) if undo else model)
     result = time_steps(sim, steps, warmup)
     memory = _memory(sim, before)  # before the triad's arrays raise the peak
-    return dict(scene=str(scene_path), scheme=scene.solver.scheme, threads=used, **result, **memory,
+    return dict(scene=str(scene_path), scheme=scene.solver.scheme, threads=used, undo=sim.undo_mode, **result, **memory,
                 bandwidth=bandwidth_model(sim, result))
 
 
@@ -173,7 +177,8 @@ def phase_traffic(sim: Simulation) -> dict[str, tuple[float, float]]:
     written = 7 * out + r * (12 + (9 if solid else 0) + (12 if nonlocal_stress else 0) + (9 if apic else 0)
                              + (2 if thermal else 0) + (6 if carries_q else 0))
     traffic = {
-        "backup": (2 * written, 0),  # read and copied
+        # read and copied; undo by replay takes no backup (its snapshots, every 16 steps, are outside the core)
+        "backup": (2 * written if sim.solver.transactional else 0, 0),
         "predict": (3 * vec + x_pred + 4 + smooth, 0),  # x, v, a -> x~, block index
         "sort": (3 * order + reorder, 0),  # counting sort; every 16 steps the arrays are permuted
         "p2g": (order + x_pred + r + 2 * vec + (mat if apic else 0) + smooth / 2, 2 * LINE + 2 * LINE),  # clear, then sum

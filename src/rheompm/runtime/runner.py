@@ -130,6 +130,7 @@ class Run:
         self.scene = scene
         self.out = Path(out_dir)
         self.sim = sim
+        sim.undo_dir = self.out  # undo by replay spills its snapshot next to the run's files
         self.scene_toml = scene_toml
         self.frames_dir = self.out / "frames"
         self.preview_dir = self.out / "preview"

@@ -103,6 +103,10 @@ class Solver(Section):
     free_surface_pressure: Literal["tait", "normal-stress"] = "tait"
     # The partitioned scheme's pressure: one per grid cell, or trilinear on every second node (docs/derivations.md).
     pressure_space: Literal["cell", "coarse-linear"] = "cell"
+    # How a failed step is undone (docs/mpm.md, "Steps are transactional"): a backup copy of the arrays a step
+    # writes (about 200 B per particle), or a snapshot spilled to a file in the run's directory every 16 steps
+    # and the steps since re-run; auto: replay from 1 M particles on.
+    undo: Literal["copy", "replay", "auto"] = "auto"
 
     @model_validator(mode="after")
     def _flip_is_the_blends(self) -> Solver:

@@ -97,7 +97,7 @@ def model_from_scene(scene) -> Model:
                         for i, c in enumerate(scene.colliders)),
         emitters=emitter_models(scene),
         transfer=s.transfer, smooth_pressure=s.smooth_pressure, wall_ghosts=s.wall_ghosts,
-        free_surface_pressure=s.free_surface_pressure,
+        free_surface_pressure=s.free_surface_pressure, undo=s.undo,
     )
 
 
