@@ -96,7 +96,7 @@ def test_a_solver_without_backup_cannot_undo_and_leaves_a_failed_step_to_the_cal
 def test_spill_file_round_trip_of_every_element_type(tmp_path):
     rng = np.random.default_rng(1)
     arrays = [rng.random((1000, 3)), rng.random(7).astype(np.float32), np.arange(5, dtype=np.int64),
-              np.arange(9, dtype=np.int32).reshape(3, 3)]
+              np.arange(9, dtype=np.int32).reshape(3, 3), np.zeros((0, 3))]
     spill = SpillFile(tmp_path)
     assert spill.save(arrays) == sum(a.nbytes for a in arrays)
     assert os.listdir(tmp_path) == []  # unnamed: nothing to clean up after a crash
@@ -126,3 +126,26 @@ def test_bench_reports_replay_and_its_smaller_peak_memory():
     assert replay["bandwidth"]["phases"]["backup"]["bytes_per_particle"] == 0
     saved = copy["peak_rss_bytes_per_particle"] - replay["peak_rss_bytes_per_particle"]
     assert 150 < saved < 250, saved
+
+
+def test_replay_follows_an_emitter_through_the_undone_steps():
+    # The nozzle inserts particles every step: a replay must re-insert the same ones (count, ids, state).
+    from test_emitter import scene
+
+    runs = {}
+    for undo in ("copy", "replay"):
+        data = scene(dict(rate=3e-3, start=0.0, end=0.2, path=[dict(t=0.0, position=[0.2, 0.3, 0.2])]),
+                     solver=dict(undo=undo))
+        sim = Simulation.from_scene(scene_from_dict(data))
+        core_checks_only(sim)
+        counts = []
+        for k in range(24):
+            if k % 5 == 4 and sim.num_particles:
+                before = state(sim)
+                assert not sim.try_step(500 * sim.stable_dt())["ok"]
+                assert_same(state(sim), before)
+            sim.step(sim.stable_dt())
+            counts.append(sim.num_particles)
+        assert counts[-1] > counts[len(counts) // 2] > 0  # emitted between the failures
+        runs[undo] = state(sim)
+    assert_same(runs["replay"], runs["copy"])

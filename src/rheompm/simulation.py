@@ -156,6 +156,7 @@ class Simulation:
 
     def initialize_rates(self) -> None:
         """Acceleration and stress/density rates consistent with the current state (GS4 needs them)."""
+        self.forget_replay()  # the state was set, not stepped to
         self._pose_colliders(self.time, self.time)
         report = self.solver.initialize_rates()
         if not report["ok"]:
@@ -302,7 +303,8 @@ class Simulation:
         return not self.solver.transactional
 
     def forget_replay(self) -> None:
-        """The state was set other than by steps (a checkpoint loaded): the next step takes a new snapshot."""
+        """The state was set other than by steps (a checkpoint loaded, arrays edited): the next step takes a
+        new snapshot, or a failed step would replay from the state before the change."""
         if self._replay is not None:
             self._replay.forget()
 

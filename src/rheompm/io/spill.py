@@ -28,7 +28,7 @@ class SpillFile:
         self._layout, written = [], 0
         for a in arrays:
             self._layout.append((a.shape, a.dtype))
-            data = memoryview(a).cast("B")
+            data = _bytes_of(a)
             while data:  # a raw write may write less than asked
                 try:
                     done = self._file.write(data)
@@ -46,7 +46,7 @@ class SpillFile:
             raise ValueError("the arrays to load into differ in shape or type from the ones saved")
         self._file.seek(0)
         for a in arrays:
-            data = memoryview(a).cast("B")
+            data = _bytes_of(a)
             while data:
                 done = self._file.readinto(data)
                 if not done:
@@ -55,3 +55,8 @@ class SpillFile:
 
     def close(self) -> None:
         self._file.close()
+
+
+def _bytes_of(a: np.ndarray) -> memoryview:
+    """The array's own buffer as bytes (a C-contiguous array; empty ones have nothing to cast)."""
+    return memoryview(a).cast("B") if a.size else memoryview(b"")
