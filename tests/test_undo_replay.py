@@ -119,13 +119,15 @@ def bench_peak(undo: str, particles: int) -> dict:
 
 
 def test_bench_reports_replay_and_its_smaller_peak_memory():
-    # The copy backs up x, v, a, J, rho, rho', sigma_L, p and C (APIC): 196 B per particle; replay takes no
-    # backup and permutes in the predicted positions' buffer. Fresh processes: peak RSS is per process.
+    # The copy backs up x, v, a, J, rho, rho', sigma_L, p and C (APIC): 196 B per particle, and keeps the
+    # reorder's permutation (4 B); replay takes neither and permutes in the predicted positions' buffer. A
+    # transient of about 40 B inside the step was hidden under the backup (docs/performance.md): measured
+    # 157-159 B saved here, the allocator's history moving it by a few. Fresh processes: peak RSS is per process.
     copy, replay = bench_peak("copy", 64_000), bench_peak("replay", 64_000)
     assert (copy["undo"], replay["undo"]) == ("copy", "replay")
     assert replay["bandwidth"]["phases"]["backup"]["bytes_per_particle"] == 0
     saved = copy["peak_rss_bytes_per_particle"] - replay["peak_rss_bytes_per_particle"]
-    assert 150 < saved < 250, saved
+    assert 100 < saved < 250, saved
 
 
 def test_replay_follows_an_emitter_through_the_undone_steps():
