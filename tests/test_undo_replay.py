@@ -111,10 +111,22 @@ def test_spill_file_round_trip_of_every_element_type(tmp_path):
     spill.close()
 
 
+SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
+
+
+def test_bench_reports_the_undo_mode_and_no_backup_traffic_with_replay():
+    from rheompm.runtime.bench import run_bench
+
+    copy, replay = (run_bench(particles=4096, steps=1, warmup=1, threads=1, undo=u) for u in ("copy", "replay"))
+    assert (copy["undo"], replay["undo"]) == ("copy", "replay")
+    assert copy["bandwidth"]["phases"]["backup"]["bytes_per_particle"] > 150
+    assert replay["bandwidth"]["phases"]["backup"]["bytes_per_particle"] == 0 and replay["phases"]["backup"] == 0
+
+
 def bench_peak(undo: str, particles: int) -> dict:
     out = subprocess.run([sys.executable, "-m", "rheompm", "bench", "--particles", str(particles), "--steps", "1",
                           "--warmup", "1", "--threads", "1", "--undo", undo, "--json"],
-                         capture_output=True, text=True, check=True, env=dict(os.environ, PYTHONPATH="src"))
+                         capture_output=True, text=True, check=True, env=dict(os.environ, PYTHONPATH=SRC))
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -122,10 +134,10 @@ def test_bench_reports_replay_and_its_smaller_peak_memory():
     # The copy backs up x, v, a, J, rho, rho', sigma_L, p and C (APIC): 196 B per particle, and keeps the
     # reorder's permutation (4 B); replay takes neither and permutes in the predicted positions' buffer. A
     # transient of about 40 B inside the step was hidden under the backup (docs/performance.md): measured
-    # 157-159 B saved here, the allocator's history moving it by a few. Fresh processes: peak RSS is per process.
+    # 157-159 B saved here, the allocator's history moving it by a few. Fresh processes: peak RSS is per process
+    # (VmHWM: getrusage's peak would carry this test process's size at the fork into the child).
     copy, replay = bench_peak("copy", 64_000), bench_peak("replay", 64_000)
     assert (copy["undo"], replay["undo"]) == ("copy", "replay")
-    assert replay["bandwidth"]["phases"]["backup"]["bytes_per_particle"] == 0
     saved = copy["peak_rss_bytes_per_particle"] - replay["peak_rss_bytes_per_particle"]
     assert 100 < saved < 250, saved
 

@@ -58,7 +58,16 @@ def resident_bytes() -> int:
 
 
 def peak_resident_bytes() -> int:
-    """Peak resident memory of this process (getrusage: kB on Linux, bytes on macOS)."""
+    """Peak resident memory of this process: Linux /proc/self/status VmHWM (getrusage's ru_maxrss keeps the
+    parent's resident size at the fork across exec, so a bench started from a large process read that);
+    else getrusage (kB on Linux, bytes on macOS)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak if sys.platform == "darwin" else peak * 1024
 
