@@ -105,6 +105,10 @@ class Solver(Section):
     pressure_space: Literal["cell", "coarse-linear"] = "cell"
     # The partitioned scheme's pressure solve: Jacobi, or Jacobi smoothing around a multigrid coarse correction.
     pressure_preconditioner: Literal["jacobi", "multigrid"] = "jacobi"
+    # How a failed step is undone (docs/mpm.md, "Steps are transactional"): a backup copy of the arrays a step
+    # writes (about 200 B per particle), or a snapshot spilled to a file in the run's directory every 16 steps
+    # and the steps since re-run; auto: replay from 1 M particles on.
+    undo: Literal["copy", "replay", "auto"] = "auto"
 
     @model_validator(mode="after")
     def _flip_is_the_blends(self) -> Solver:
