@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+import rheompm
 from rheompm.io.spill import SpillFile
 from rheompm.scene import scene_from_dict
 from rheompm.simulation import PARTICLE_ARRAYS, Simulation
@@ -111,7 +112,8 @@ def test_spill_file_round_trip_of_every_element_type(tmp_path):
     spill.close()
 
 
-SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
+# The child imports the package this test imported (an installed one in CI, src/ in a checkout).
+PACKAGE_PARENT = os.path.dirname(os.path.dirname(os.path.abspath(rheompm.__file__)))
 
 
 def test_bench_reports_the_undo_mode_and_no_backup_traffic_with_replay():
@@ -126,7 +128,7 @@ def test_bench_reports_the_undo_mode_and_no_backup_traffic_with_replay():
 def bench_peak(undo: str, particles: int) -> dict:
     out = subprocess.run([sys.executable, "-m", "rheompm", "bench", "--particles", str(particles), "--steps", "1",
                           "--warmup", "1", "--threads", "1", "--undo", undo, "--json"],
-                         capture_output=True, text=True, check=True, env=dict(os.environ, PYTHONPATH=SRC))
+                         capture_output=True, text=True, check=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join([PACKAGE_PARENT, os.environ.get("PYTHONPATH", "")])))
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
