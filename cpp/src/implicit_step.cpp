@@ -306,28 +306,21 @@ void Solver::implicit_unknowns(Real dt) {
     const Real V = w.vol[p], mu = w.mu[p], lam = w.bulk[p];
     const Real* s0 = &w.s0[6 * p];
     const Real S[3][3] = {{s0[0], s0[3], s0[4]}, {s0[3], s0[1], s0[5]}, {s0[4], s0[5], s0[2]}};
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
-          if (d < 0) continue;
-          Real gw[3];
-          weight_gradient(s, i, j, k, gw);
-          for (int r = 0; r < 3; ++r) w.rhs[3 * d + r] -= V * (S[r][0] * gw[0] + S[r][1] * gw[1] + S[r][2] * gw[2]);
-          const Real g2 = gw[0] * gw[0] + gw[1] * gw[1] + gw[2] * gw[2], ml = V * (mu + lam);
-          Real* B = &blk[6 * d];
-          B[0] += V * mu * g2 + ml * gw[0] * gw[0];
-          B[1] += V * mu * g2 + ml * gw[1] * gw[1];
-          B[2] += V * mu * g2 + ml * gw[2] * gw[2];
-          B[3] += ml * gw[0] * gw[1];
-          B[4] += ml * gw[0] * gw[2];
-          B[5] += ml * gw[1] * gw[2];
-          if (multigrid) {
-            const Real N = s.w[0][i] * s.w[1][j] * s.w[2][k];
-            w.viscosity[2 * d] += N * V * mu;
-            w.viscosity[2 * d + 1] += N * ml;
-          }
-        }
+    for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real N) {
+      for (int r = 0; r < 3; ++r) w.rhs[3 * d + r] -= V * (S[r][0] * gw[0] + S[r][1] * gw[1] + S[r][2] * gw[2]);
+      const Real g2 = gw[0] * gw[0] + gw[1] * gw[1] + gw[2] * gw[2], ml = V * (mu + lam);
+      Real* B = &blk[6 * d];
+      B[0] += V * mu * g2 + ml * gw[0] * gw[0];
+      B[1] += V * mu * g2 + ml * gw[1] * gw[1];
+      B[2] += V * mu * g2 + ml * gw[2] * gw[2];
+      B[3] += ml * gw[0] * gw[1];
+      B[4] += ml * gw[0] * gw[2];
+      B[5] += ml * gw[1] * gw[2];
+      if (multigrid) {
+        w.viscosity[2 * d] += N * V * mu;
+        w.viscosity[2 * d + 1] += N * ml;
+      }
+    });
   });
   const bool block_jacobi = params.linear_preconditioner != kPrecondJacobi;  // multigrid adds to block Jacobi
   // The coarse correction pays only where the viscous part of the operator outweighs its mass term
@@ -609,16 +602,10 @@ void Solver::implicit_finish(Real dt, bool update_density) {
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = transfer_stencil(p);
     Mat3 L = zero3();
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
-          if (d < 0) continue;
-          Real gw[3];
-          weight_gradient(s, i, j, k, gw);
-          for (int r = 0; r < 3; ++r)
-            for (int c = 0; c < 3; ++c) L(r, c) += w.x[3 * d + r] * gw[c];
-        }
+    for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) L(r, c) += w.x[3 * d + r] * gw[c];
+    });
     const Sym3 D = sym_part(L);
     const Real div = trace(D);
     if (!density_from_J && update_density)

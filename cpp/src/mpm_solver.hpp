@@ -421,6 +421,19 @@ class Solver {
   bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);
   void partitioned_initial_projection(StepReport& report);
   void pressure_finish();
+  // body(d, grad w, w) for each node of stencil s that is an unknown d of the semi-implicit solves.
+  template <class Body>
+  void for_each_unknown_of_stencil(const Stencil& s, Body&& body) const {
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) {
+          const int32_t d = implicit_.dof_of[corner_node(s, i, j, k)];
+          if (d < 0) continue;
+          Real gw[3];
+          weight_gradient(s, i, j, k, gw);
+          body(d, gw, s.w[0][i] * s.w[1][j] * s.w[2][k]);
+        }
+  }
   size_t corner_node(const Stencil& s, int i, int j, int k) const {
     return node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
   }

@@ -107,15 +107,9 @@ void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Rea
     if (pp == 0) return;
     const Real c = w.vol[p] * pp;
     const Stencil s = transfer_stencil(p);
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
-          if (d < 0) continue;
-          Real gw[3];
-          weight_gradient(s, i, j, k, gw);
-          for (int a = 0; a < 3; ++a) f[3 * d + a] += c * gw[a];
-        }
+    for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
+      for (int a = 0; a < 3; ++a) f[3 * d + a] += c * gw[a];
+    });
   });
 }
 
@@ -127,15 +121,9 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     Real div = 0;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
-          if (d < 0) continue;
-          Real gw[3];
-          weight_gradient(s, i, j, k, gw);
-          div += u[3 * d] * gw[0] + u[3 * d + 1] * gw[1] + u[3 * d + 2] * gw[2];
-        }
+    for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
+      div += u[3 * d] * gw[0] + u[3 * d + 1] * gw[1] + u[3 * d + 2] * gw[2];
+    });
     const Real c = w.vol[p] * div;
     const PressureStencil ls = pressure_stencil(p);
     for (int i = 0; i < ls.corners; ++i)
@@ -522,16 +510,10 @@ void Solver::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     Mat3 dF = zero3();
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
-          if (d < 0) continue;
-          Real gw[3];
-          weight_gradient(s, i, j, k, gw);
-          for (int a = 0; a < 3; ++a)
-            for (int c = 0; c < 3; ++c) dF(a, c) += f[3 * d + a] * gw[c];
-        }
+    for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
+      for (int a = 0; a < 3; ++a)
+        for (int c = 0; c < 3; ++c) dF(a, c) += f[3 * d + a] * gw[c];
+    });
     const Real c = w.vol[p] * (1 - particles.J[p] * det3(identity3() + dF));
     const PressureStencil ls = pressure_stencil(p);
     for (int i = 0; i < ls.corners; ++i)
