@@ -196,12 +196,7 @@ void GridMultigrid::coarsen(size_t l) {
   for (int d = 0; d < 3; ++d) cn[d] = (F.n[d] + 1) / 2;
   const size_t nc = size_t(cn[0]) * cn[1] * cn[2];
   if (!std::equal(cn, cn + 3, C.n) || C.active.size() != nc) {
-    std::copy(cn, cn + 3, C.n);
-    C.active.assign(nc, 0);
-    C.fixed.assign(nc, 0);
-    C.free.assign(nc, 0);
-    C.diag0.assign(nc, 0);
-    C.w.assign(3 * nc, 0);
+    C.reset(cn);
     C.diag.assign(nc, 0);
     C.x.assign(nc, 0);
     C.r.assign(nc, 0);

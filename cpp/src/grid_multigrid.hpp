@@ -47,6 +47,16 @@ struct MgLevel {
   std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.), red ones first
   std::vector<Real> x, r, tmp;
   size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
+  // nodes[a] nodes per axis, all inactive, without faces or diagonal terms: to be filled before a build.
+  void reset(const int nodes[3]) {
+    for (int a = 0; a < 3; ++a) n[a] = nodes[a];
+    const size_t m = size();
+    active.assign(m, 0);
+    fixed.assign(m, 0);
+    free.assign(m, 0);
+    diag0.assign(m, 0);
+    w.assign(3 * m, 0);
+  }
 };
 
 // A box of lattice points, lo + [0, n) per axis, indexed as GridIndex.

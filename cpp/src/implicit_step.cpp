@@ -453,12 +453,7 @@ void Solver::implicit_multigrid_setup() {
   const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
   for (int a = 0; a < 3; ++a) {
     MgLevel& L = w.mg[a].fine();
-    std::copy(w.box.n, w.box.n + 3, L.n);
-    L.active.assign(nb, 0);
-    L.fixed.assign(nb, 0);
-    L.free.assign(nb, 0);
-    L.diag0.assign(nb, 0);
-    L.w.assign(3 * nb, 0);
+    L.reset(w.box.n);
 #pragma omp parallel for schedule(static)
     for (int64_t d = 0; d < nd; ++d) {  // each free node: its faces towards +e_dir, its Dirichlet faces
       const int64_t b = w.box_of[d];

@@ -421,6 +421,8 @@ class Solver {
   bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);
   void partitioned_initial_projection(StepReport& report);
   void pressure_finish();
+  template <class Body>
+  void for_each_pressure_unknown(const PressureStencil& ls, Body&& body) const;  // body(d, N): partitioned_step.cpp
   // body(d, grad w, w) for each node of stencil s that is an unknown d of the semi-implicit solves.
   template <class Body>
   void for_each_unknown_of_stencil(const Stencil& s, Body&& body) const {

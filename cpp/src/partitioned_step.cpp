@@ -37,6 +37,17 @@ namespace {
 inline Real corner_weight(const PressureStencil& s, int i, int j, int k) { return s.w[0][i] * s.w[1][j] * s.w[2][k]; }
 }  // namespace
 
+// body(d, N) for each corner of the pressure stencil ls that is a pressure unknown d, N its weight.
+template <class Body>
+void Solver::for_each_pressure_unknown(const PressureStencil& ls, Body&& body) const {
+  for (int i = 0; i < ls.corners; ++i)
+    for (int j = 0; j < ls.corners; ++j)
+      for (int k = 0; k < ls.corners; ++k) {
+        const int32_t d = pressure_.dof_of[corner_node(ls, i, j, k)];
+        if (d >= 0) body(d, corner_weight(ls, i, j, k));
+      }
+}
+
 bool Solver::enters_solid(size_t node, size_t nb) const {
   const Real xi[3] = {node_position(nb, 0), node_position(nb, 1), node_position(nb, 2)};
   const Real x0[3] = {node_position(node, 0), node_position(node, 1), node_position(node, 2)};
@@ -88,18 +99,12 @@ void Solver::pressure_unknowns() {
 Real Solver::pressure_at(size_t p, const std::vector<Real>& q) const {
   const PressureStencil ls = pressure_stencil(p);
   Real pp = 0;
-  for (int i = 0; i < ls.corners; ++i)
-    for (int j = 0; j < ls.corners; ++j)
-      for (int k = 0; k < ls.corners; ++k) {
-        const int32_t d = pressure_.dof_of[corner_node(ls, i, j, k)];
-        if (d >= 0) pp += corner_weight(ls, i, j, k) * q[d];
-      }
+  for_each_pressure_unknown(ls, [&](int32_t d, Real N) { pp += N * q[d]; });
   return pp;
 }
 
 // f = A q: the pressure force sum_p V_p p_p grad w_ip on the velocity unknowns, p_p = sum_j N_j q_j.
 void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f) {
-  const PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   std::fill(f.begin(), f.end(), Real(0));
   for_each_block_colored([&](uint32_t p) {
@@ -115,7 +120,6 @@ void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Rea
 
 // r = A^T u: the particles' divergence of the nodal velocity, N V-weighted onto the pressure unknowns.
 void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r) {
-  const PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   std::fill(r.begin(), r.end(), Real(0));
   for_each_block_colored([&](uint32_t p) {
@@ -125,13 +129,7 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
       div += u[3 * d] * gw[0] + u[3 * d + 1] * gw[1] + u[3 * d + 2] * gw[2];
     });
     const Real c = w.vol[p] * div;
-    const PressureStencil ls = pressure_stencil(p);
-    for (int i = 0; i < ls.corners; ++i)
-      for (int j = 0; j < ls.corners; ++j)
-        for (int k = 0; k < ls.corners; ++k) {
-          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
-          if (d >= 0) r[d] += corner_weight(ls, i, j, k) * c;
-        }
+    for_each_pressure_unknown(pressure_stencil(p), [&](int32_t d, Real N) { r[d] += N * c; });
   });
 }
 
@@ -186,26 +184,15 @@ void Solver::pressure_multigrid_setup() {
   P.vol.assign(nq, 0);
   P.mass.assign(nq, 0);
   for_each_block_colored([&](uint32_t p) {
-    const PressureStencil ls = pressure_stencil(p);
-    for (int i = 0; i < ls.corners; ++i)
-      for (int j = 0; j < ls.corners; ++j)
-        for (int k = 0; k < ls.corners; ++k) {
-          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
-          if (d < 0) continue;
-          const Real N = corner_weight(ls, i, j, k);
-          P.vol[d] += N * w.vol[p];
-          P.mass[d] += N * particles.mass[p];
-        }
+    for_each_pressure_unknown(pressure_stencil(p), [&](int32_t d, Real N) {
+      P.vol[d] += N * w.vol[p];
+      P.mass[d] += N * particles.mass[p];
+    });
   });
   lattice_box(P.node_of, P.box, P.box_of, step);
   const size_t nb = P.box.size();
   MgLevel& L = P.mg.fine();
-  std::copy(P.box.n, P.box.n + 3, L.n);
-  L.active.assign(nb, 0);
-  L.fixed.assign(nb, 0);
-  L.free.assign(nb, 0);
-  L.diag0.assign(nb, 0);
-  L.w.assign(3 * nb, 0);
+  L.reset(P.box.n);
   const Real h = step * grid_.dx;
   const auto kappa = [&](int64_t d) { return P.mass[d] > 0 ? P.vol[d] * P.vol[d] / (P.mass[d] * h * h) : Real(0); };
   const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
@@ -504,7 +491,6 @@ void Solver::pressure_finish() {
 // r = per pressure unknown sum_p N V_p (1 / J_p - det(I + grad f_p)): what the displacement f (which
 // moves the particles and updates F) leaves of each particle's volume ratio from 1 at the step's end.
 void Solver::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r) {
-  const PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   std::fill(r.begin(), r.end(), Real(0));
   for_each_block_colored([&](uint32_t p) {
@@ -515,13 +501,7 @@ void Solver::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real
         for (int c = 0; c < 3; ++c) dF(a, c) += f[3 * d + a] * gw[c];
     });
     const Real c = w.vol[p] * (1 - particles.J[p] * det3(identity3() + dF));
-    const PressureStencil ls = pressure_stencil(p);
-    for (int i = 0; i < ls.corners; ++i)
-      for (int j = 0; j < ls.corners; ++j)
-        for (int k = 0; k < ls.corners; ++k) {
-          const int32_t d = P.dof_of[corner_node(ls, i, j, k)];
-          if (d >= 0) r[d] += corner_weight(ls, i, j, k) * c;
-        }
+    for_each_pressure_unknown(pressure_stencil(p), [&](int32_t d, Real N) { r[d] += N * c; });
   });
 }
 
