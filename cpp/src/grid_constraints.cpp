@@ -23,7 +23,7 @@ namespace rheompm {
 // The same for the nodes inside a collider (after mark_collider_nodes): v^n relative to the solid's
 // velocity and a^n (the solid's acceleration taken as zero) lose what the contact forbids, so a sticky
 // node's displacement is the solid's own, l1 dt v_s.
-void Solver::constrain_collider_state(Real dt) {
+void MpmState::constrain_collider_state(Real dt) {
   if (colliders_.empty()) return;
   const Real c_v = params.dynamics.W1L4 * dt;
   for_each_active_node([&](size_t i, Node& n) {
@@ -49,7 +49,7 @@ void Solver::constrain_collider_state(Real dt) {
 // friction: that acts in the update), ghosts mirror their images. Otherwise the stress phase sees a
 // velocity through the wall, and the wall nodes move by 0.47 dt v_n (rho_inf = 0.5) while their new
 // velocity is held at zero.
-void Solver::constrain_grid_state(Real dt) {
+void MpmState::constrain_grid_state(Real dt) {
   if (boundaries_.empty()) return;
   const Real c_v = params.dynamics.W1L4 * dt;
   for_each_active_node([&](size_t i, Node& n) {
@@ -94,7 +94,7 @@ void Collider::velocity_at(const Real x[3], Real out[3]) const {
   out[2] = v[2] + omega[0] * r[1] - omega[1] * r[0];
 }
 
-size_t Solver::add_collider(Collider c) {
+size_t MpmState::add_collider(Collider c) {
   if (colliders_.size() >= 254) throw std::invalid_argument("at most 254 colliders");
   colliders_.push_back(std::move(c));
   for (Collider& col : colliders_) col.attach_data();  // the vector may have moved them
@@ -102,7 +102,7 @@ size_t Solver::add_collider(Collider c) {
   return colliders_.size() - 1;
 }
 
-void Solver::set_collider_pose(size_t index, const Real R[9], const Real t[3], const Real v[3],
+void MpmState::set_collider_pose(size_t index, const Real R[9], const Real t[3], const Real v[3],
                                const Real omega[3]) {
   if (index >= colliders_.size()) throw std::out_of_range("no collider " + std::to_string(index));
   Collider& c = colliders_[index];
@@ -113,7 +113,7 @@ void Solver::set_collider_pose(size_t index, const Real R[9], const Real t[3], c
 }
 
 // Part of normalize: each node with mass takes the first collider whose solid contains it (phi <= 0).
-void Solver::mark_collider_nodes() {
+void MpmState::mark_collider_nodes() {
   if (colliders_.empty()) return;
   for_each_active_node([&](size_t i, Node& n) {
     collider_of_[i] = 0;
@@ -142,7 +142,7 @@ void Solver::mark_collider_nodes() {
 // is no longer reproduced, the first particles move faster than the wall allows, APIC's C_p there is
 // too small, and the error recurs each step, so it acts as a viscosity growing as 1/dt
 // (docs/derivations.md, "Walls").
-void Solver::find_ghost_nodes() {
+void MpmState::find_ghost_nodes() {
   ghost_of_.reset(n_);
   ghosts_.clear();
   const auto outside = [&](const Boundary& w, const int c[3], int& axis, int& plane) {
@@ -196,7 +196,7 @@ void Solver::find_ghost_nodes() {
 }
 
 // The velocity (or acceleration) v of node i projected onto what every wall containing it allows.
-void Solver::constrain_node(size_t i, bool with_friction, Real v[3]) const {
+void MpmState::constrain_node(size_t i, bool with_friction, Real v[3]) const {
   const uint16_t set = wall_set_of_[i];
   const uint32_t first = wall_set_start_[set], count = wall_set_start_[set + 1] - first;
   int type[kMaxWallsPerNode];
@@ -215,7 +215,7 @@ void Solver::constrain_node(size_t i, bool with_friction, Real v[3]) const {
 // replaced by the value that produces the constrained velocity, so that every particle update
 // (PIC, FLIP, positions) sees the wall. A collider constrains the velocity relative to its own
 // velocity at the node, with its outward normal there, after the walls.
-void Solver::apply_boundaries(Real dt) {
+void MpmState::apply_boundaries(Real dt) {
   PhaseTimer timer(phase_seconds_, kBoundaries);
   if (boundaries_.empty() && colliders_.empty()) return;
   const Gs4Second& g = params.dynamics;
@@ -256,7 +256,7 @@ void Solver::apply_boundaries(Real dt) {
 }
 
 // ---- phase: keep particles inside the domain; count the clamps ---------------------------------
-void Solver::clamp_to_domain(StepReport& report) {
+void MpmState::clamp_to_domain(StepReport& report) {
   PhaseTimer timer(phase_seconds_, kCollide);
   const size_t np = particles.size();
   int64_t clamped = 0;
@@ -280,7 +280,7 @@ void Solver::clamp_to_domain(StepReport& report) {
 
 // Part of collide: a particle that ended inside a collider goes to its surface along the normal, and
 // its velocity relative to the solid loses what points into it (sticky: takes the solid's velocity).
-int64_t Solver::push_out_of_colliders() {
+int64_t MpmState::push_out_of_colliders() {
   if (colliders_.empty()) return 0;
   PhaseTimer timer(phase_seconds_, kCollide);
   const int64_t np = int64_t(particles.size());

@@ -26,7 +26,7 @@ namespace rheompm {
 // enters as the heat power m c_eff T' (so that sum rho_c_i T'_i h^3 is the particles' power).
 // The filled volume fraction sum w V_p / h^3 scales the faces' conduction (a partly filled surface
 // node would otherwise conduct as if full: docs/derivations.md, "surface-node conduction").
-void Solver::p2g_heat(Real dt) {
+void MpmState::p2g_heat(Real dt) {
   HeatGrid& h = *heat_;
   for_each_listed(heat_nodes_, [&](size_t i) { clear_heat_node(i); });
   find_heat_nodes();
@@ -80,7 +80,7 @@ void Solver::p2g_heat(Real dt) {
 // face stencil, shifted down by half a cell, reaches one node layer lower). Blocks sorted by
 // (bx, by, bz) give it per x-slab of blocks and node layer i, per row of blocks (one by) and node
 // row j, as the blocks' runs of k.
-void Solver::find_heat_nodes() {
+void MpmState::find_heat_nodes() {
   std::vector<uint32_t> blocks = active_blocks_;
   if (carries_q_) {
     const size_t stride[3] = {size_t(blocks_[1]) * blocks_[2], size_t(blocks_[2]), 1};
@@ -114,7 +114,7 @@ void Solver::find_heat_nodes() {
 }
 
 // Node i to the state of a node no particle reaches: no heat capacity (inactive), no material, no flux.
-void Solver::clear_heat_node(size_t i) {
+void MpmState::clear_heat_node(size_t i) {
   HeatGrid& h = *heat_;
   h.rho_c[i] = h.T[i] = h.T_rate[i] = h.k[i] = h.ft[i] = h.tau[i] = h.fill[i] = h.source[i] = h.h_conv[i] = 0;
   h.T_amb[i] = 0;
@@ -126,7 +126,7 @@ void Solver::clear_heat_node(size_t i) {
 }
 
 // Face d of node i sits at x_i + (h/2) e_d, so its B-spline weight at X is the node weight at X - e_d/2.
-void Solver::p2g_heat_source() {
+void MpmState::p2g_heat_source() {
   HeatGrid& h = *heat_;
   for_each_listed(heat_nodes_, [&](size_t i) { h.source[i] = 0; });
   if (!params.viscous_heating) return;
@@ -145,7 +145,7 @@ void Solver::p2g_heat_source() {
 // Normalized nodal T, T' and material; nodes with heat capacity are active (the rest insulate);
 // active nodes of a fixed-temperature wall hold its T (Dirichlet); faces of active nodes towards
 // empty nodes lose heat by convection when surface_h > 0, and so do convective walls.
-void Solver::heat_grid_from_particles() {
+void MpmState::heat_grid_from_particles() {
   HeatGrid& h = *heat_;
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
   for_each_listed(heat_nodes_, [&](size_t i) {
@@ -228,7 +228,7 @@ void Solver::heat_grid_from_particles() {
 // order in dt (docs/derivations.md, "Temperature on the particles"). The source sums to zero over
 // the free nodes, so heat is still conserved. The repeated solve reuses the system
 // (HeatGrid::step_again): only its right-hand side changes, by the change of this source.
-void Solver::transfer_defect_source() {
+void MpmState::transfer_defect_source() {
   HeatGrid& h = *heat_;
   const Real W1L6 = params.heat.W1L6;
   heat_rbar_.resize(h.size());
@@ -266,7 +266,7 @@ void Solver::transfer_defect_source() {
 }
 
 // The nodal T, T', q_NL, q_NL' as heat_grid_from_particles left them (before the first solve).
-void Solver::restore_heat_state() {
+void MpmState::restore_heat_state() {
   HeatGrid& h = *heat_;
   for_each_listed(heat_nodes_, [&](size_t i) {
     h.T[i] = heat_T0_[i];
@@ -280,7 +280,7 @@ void Solver::restore_heat_state() {
 }
 
 // ---- phase: the semi-implicit GS4-I C-F heat solve on the nodes (sec. 6.1.2, docs/heat.md) ------
-void Solver::solve_heat(Real dt, StepReport& report) {
+void MpmState::solve_heat(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kHeat);
   p2g_heat_source();
   heat_grid_from_particles();

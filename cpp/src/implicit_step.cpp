@@ -28,11 +28,24 @@
 #include <string>
 
 #include "mpm_solver.hpp"
+#include "steppers.hpp"
 #include "rheompm/bspline.hpp"
 #include "rheompm/heat.hpp"
 #include "rheompm/stress_step.hpp"
 
 namespace rheompm {
+
+// ---- the semi-implicit step (BE or GS4) as its phases (paper secs. 5.1-5.2, appendix D) --------
+void SemiImplicitStepper::advance(Real dt, StepReport& report) {
+  state.grid_from_particles(dt);          // predict x~, sort, P2G, v~ on the nodes
+  implicit_stress_and_force(dt, report);  // the linear solve for the algorithmic velocity; abar on the nodes
+  if (!report.ok) return;
+  if (state.heat_) state.solve_heat(dt, report);
+  if (!report.ok) return;
+  state.apply_boundaries(dt);
+  state.prepare_transfer_back(dt);        // the nodal GS4-II update
+  state.particles_from_grid(dt, report);  // G2P, collide, clamp
+}
 
 namespace {
 // Below this ratio of the viscous operator's diagonal to the mass term's, "multigrid" is block Jacobi
@@ -57,9 +70,9 @@ inline void invert_sym3(const Real m[6], Real out[6]) {
 // ---- phase: per-particle coefficients of the linearized algorithmic stress -------------------
 // Returns false (and fills report) when a non-local stress rate cannot be evaluated. Without the
 // pressure (the partitioned scheme, whose pressure comes from its Poisson solve) bulk = p0 = 0.
-bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& report) {
+bool SemiImplicitStepper::implicit_coefficients(Real dt, bool with_pressure, StepReport& report) {
   ImplicitWork& w = implicit_;
-  const size_t np = particles.size();
+  const size_t np = state.particles.size();
   w.vol.resize(np);
   w.mu.resize(np);
   w.bulk.resize(np);
@@ -69,27 +82,27 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
   w.ds_gain.resize(np);
   w.mu_local.resize(np);
   w.solid.resize(np);
-  const Gs4Second& g = params.dynamics;
-  const Gs4First& gs = params.stress;
-  const bool density_from_J = params.density_mode == kDensityFromJ;
+  const Gs4Second& g = state.params.dynamics;
+  const Gs4First& gs = state.params.stress;
+  const bool density_from_J = state.params.density_mode == kDensityFromJ;
   const Real c_x1 = g.W1L1 * dt, c_x2 = g.W2L2 * dt * dt;
-  const HeatStepCoeffs heat_coeffs = heat_step_coeffs(params.heat, dt);
+  const HeatStepCoeffs heat_coeffs = heat_step_coeffs(state.params.heat, dt);
   // The algorithmic value of a GS4-I quantity is u~ = u_pred + W2L5 dt du', du' = (rate - u'_n) / W1L6.
   const Real s_gain = gs.W2L5 * dt;
   int64_t bad = std::numeric_limits<int64_t>::max();
   std::string bad_what;
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < int64_t(np); ++p) {
-    const Stencil s = transfer_stencil(p);
-    const Material& mat = materials_[particles.material[p]];
-    const Real T_pred = predicted_temperature(p, heat_coeffs);
-    const bool solid = heat_ && is_solid(mat.thermal, T_pred);
+    const Stencil s = state.transfer_stencil(p);
+    const Material& mat = state.materials_[state.particles.material[p]];
+    const Real T_pred = state.predicted_temperature(p, heat_coeffs);
+    const bool solid = state.heat_ && is_solid(mat.thermal, T_pred);
     const bool need_dF = density_from_J || solid;
     Mat3 Lpred = zero3(), dF = zero3();
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const Node& n = nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const Node& n = state.nodes_[state.node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           Real gw[3];
           weight_gradient(s, i, j, k, gw);
           for (int r = 0; r < 3; ++r)
@@ -98,19 +111,19 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
               if (need_dF) dF(r, c) += (c_x1 * n.v[r] + c_x2 * n.a[r]) * gw[c];
             }
         }
-    if (carries_q_) store_heat_flux_convection(p, mat, Lpred, heat_coeffs);
+    if (state.carries_q_) state.store_heat_flux_convection(p, mat, Lpred, heat_coeffs);
     // Density at the algorithmic state, linear in div w: rho~ = rho_a - beta div w, about the
     // prediction rho_e (within O(dt^2) of rho~, so V = m / rho_e and the EOS is expanded there).
     const Real div_pred = Lpred(0, 0) + Lpred(1, 1) + Lpred(2, 2);
     Real rho_e, rho_a, beta;
     if (!density_from_J) {
       // Continuity, GS4-I as in the explicit step: drho' = (-rho_pred div w - rho'_n) / W1L6.
-      rho_e = gs4_predict(gs, particles.density[p], particles.density_rate[p], dt);
-      rho_a = rho_e - s_gain * particles.density_rate[p] / gs.W1L6;
+      rho_e = gs4_predict(gs, state.particles.density[p], state.particles.density_rate[p], dt);
+      rho_a = rho_e - s_gain * state.particles.density_rate[p] / gs.W1L6;
       beta = s_gain * rho_e / gs.W1L6;
     } else {
       // J~ grows with the displacement W3L3 dt^2 da = (W3L3 dt / W2L5)(w - v~) beyond the prediction.
-      rho_e = mat.eos.rho0 / (det3(identity3() + dF) * particles.J[p]);
+      rho_e = mat.eos.rho0 / (det3(identity3() + dF) * state.particles.J[p]);
       const Real gamma = g.W3L3 * dt / g.W2L5;
       rho_a = rho_e * (1 + gamma * div_pred);
       beta = rho_e * gamma;
@@ -118,11 +131,11 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
     const Real c = with_pressure ? tait_sound_speed(mat.eos, rho_e) : Real(0);
     const Real p0 = with_pressure ? tait_pressure(mat.eos, rho_e) + c * c * (rho_a - rho_e) : Real(0);
     const Sym3 D = sym_part(Lpred);
-    const ViscosityParams visc = predicted_viscosity(mat, T_pred, D);
+    const ViscosityParams visc = state.predicted_viscosity(mat, T_pred, D);
     Real mu_eff = solid ? Real(0) : visc.fv * visc.mu;
     Sym3 s0 = solid ? neo_hookean_deviatoric(matmul(identity3() + dF, [&] {
       Mat3 F;
-      for (int e = 0; e < 9; ++e) F.m[e] = particles.F[9 * p + e];
+      for (int e = 0; e < 9; ++e) F.m[e] = state.particles.F[9 * p + e];
       return F;
     }()), mat.thermal.shear_modulus)
                     : zero_sym();
@@ -134,8 +147,8 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
       // anisotropy and stretch terms) explicit at the prediction.
       Sym3 sn, rn;
       for (int q = 0; q < 6; ++q) {
-        sn.s[q] = particles.sigma_nl[6 * p + q];
-        rn.s[q] = particles.sigma_nl_rate[6 * p + q];
+        sn.s[q] = state.particles.sigma_nl[6 * p + q];
+        rn.s[q] = state.particles.sigma_nl_rate[6 * p + q];
       }
       const Sym3 spred = gs4_predict(gs, sn, rn, dt);
       Sym3 rate;
@@ -168,7 +181,7 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
       s0 = spred + s_gain * ds0;
       mu_eff += s_gain * visc.g0 / den;
     }
-    w.vol[p] = particles.mass[p] / rho_e;
+    w.vol[p] = state.particles.mass[p] / rho_e;
     w.mu[p] = mu_eff;
     w.mu_local[p] = solid ? Real(0) : visc.fv * visc.mu;
     w.solid[p] = solid;
@@ -191,19 +204,19 @@ bool Solver::implicit_coefficients(Real dt, bool with_pressure, StepReport& repo
 }
 
 // ---- phase: the unknowns, their constraints and the preconditioner blocks --------------------
-void Solver::implicit_unknowns(Real dt) {
+void SemiImplicitStepper::implicit_unknowns(Real dt) {
   ImplicitWork& w = implicit_;
-  const Gs4Second& g = params.dynamics;
-  if (w.dof_of.size() != nodes_.size()) w.dof_of.assign(nodes_.size(), -1);
+  const Gs4Second& g = state.params.dynamics;
+  if (w.dof_of.size() != state.nodes_.size()) w.dof_of.assign(state.nodes_.size(), -1);
   for (const uint32_t i : w.node_of) w.dof_of[i] = -1;
   w.node_of.clear();
-  for (const uint32_t b : active_blocks_) {  // serial: the numbering is the same for any thread count
-    const int bz = int(b % blocks_[2]), by = int((b / blocks_[2]) % blocks_[1]), bx = int(b / (size_t(blocks_[2]) * blocks_[1]));
-    for (int i = bx * kBlock; i < std::min(n_[0], (bx + 1) * kBlock); ++i)
-      for (int j = by * kBlock; j < std::min(n_[1], (by + 1) * kBlock); ++j)
-        for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k) {
-          const size_t idx = node_index(i, j, k);
-          if (nodes_[idx].m > 0) {
+  for (const uint32_t b : state.active_blocks_) {  // serial: the numbering is the same for any thread count
+    const int bz = int(b % state.blocks_[2]), by = int((b / state.blocks_[2]) % state.blocks_[1]), bx = int(b / (size_t(state.blocks_[2]) * state.blocks_[1]));
+    for (int i = bx * kBlock; i < std::min(state.n_[0], (bx + 1) * kBlock); ++i)
+      for (int j = by * kBlock; j < std::min(state.n_[1], (by + 1) * kBlock); ++j)
+        for (int k = bz * kBlock; k < std::min(state.n_[2], (bz + 1) * kBlock); ++k) {
+          const size_t idx = state.node_index(i, j, k);
+          if (state.nodes_[idx].m > 0) {
             w.dof_of[idx] = int32_t(w.node_of.size());
             w.node_of.push_back(uint32_t(idx));
           }
@@ -222,12 +235,12 @@ void Solver::implicit_unknowns(Real dt) {
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     const size_t i = w.node_of[d];
-    const Node& n = nodes_[i];
+    const Node& n = state.nodes_[i];
     w.mass[d] = c_m * n.m;
     Real* x = &w.x[3 * d];
     for (int a = 0; a < 3; ++a) x[a] = n.v_pred[a];
-    const int b = ghost_of_[i] ? 0 : constrained_[i];  // a ghost mirrors its image (below), as in apply_boundaries
-    const int c = colliders_.empty() || ghost_of_[i] ? 0 : collider_of_[i];
+    const int b = state.ghost_of_[i] ? 0 : state.constrained_[i];  // a ghost mirrors its image (below), as in apply_boundaries
+    const int c = state.colliders_.empty() || state.ghost_of_[i] ? 0 : state.collider_of_[i];
     if (!b && !c) continue;
     // The collider (checked after the wall in apply_boundaries) decides where both act; where walls
     // meet, every wall of the node's set acts (as in apply_boundaries): a sticky one fixes all, two
@@ -239,16 +252,16 @@ void Solver::implicit_unknowns(Real dt) {
       return (n.v_pred[0] - vs[0]) * nv[0] + (n.v_pred[1] - vs[1]) * nv[1] + (n.v_pred[2] - vs[2]) * nv[2] < 0;
     };
     if (c) {
-      const Collider& col = colliders_[c - 1];
-      const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
-      col.sdf(xi, Real(0.5) * grid_.dx, normal);
+      const Collider& col = state.colliders_[c - 1];
+      const Real xi[3] = {state.node_position(i, 0), state.node_position(i, 1), state.node_position(i, 2)};
+      col.sdf(xi, Real(0.5) * state.grid_.dx, normal);
       col.velocity_at(xi, vs);
       type = col.type;
       if (type != kContactSeparate || closing(normal)) fix = type == kContactSticky ? 2 : 1;
     } else {
-      const uint16_t set = wall_set_of_[i];
-      for (uint32_t q = wall_set_start_[set]; q < wall_set_start_[set + 1] && fix != 2; ++q) {
-        const Boundary& wall = boundaries_[wall_set_walls_[q]];
+      const uint16_t set = state.wall_set_of_[i];
+      for (uint32_t q = state.wall_set_start_[set]; q < state.wall_set_start_[set + 1] && fix != 2; ++q) {
+        const Boundary& wall = state.boundaries_[state.wall_set_walls_[q]];
         if (wall.type == kContactSeparate && !closing(wall.normal)) continue;
         if (wall.type == kContactSticky) {
           fix = 2;
@@ -286,23 +299,23 @@ void Solver::implicit_unknowns(Real dt) {
   w.ghost_dof.clear();
   w.ghost_image.clear();
   w.ghost_sign.clear();
-  if (!ghosts_.empty())
+  if (!state.ghosts_.empty())
     for (int64_t d = 0; d < nd; ++d) {  // serial: few, and two ghosts may share an image
-      const uint32_t gi = ghost_of_[w.node_of[d]];
+      const uint32_t gi = state.ghost_of_[w.node_of[d]];
       if (!gi) continue;
-      const Ghost& gh = ghosts_[gi - 1];
+      const Ghost& gh = state.ghosts_[gi - 1];
       w.ghost_dof.push_back(int32_t(d));
-      w.ghost_image.push_back(nodes_[gh.mirror].m > 0 ? w.dof_of[gh.mirror] : -1);
+      w.ghost_image.push_back(state.nodes_[gh.mirror].m > 0 ? w.dof_of[gh.mirror] : -1);
       for (int a = 0; a < 3; ++a) w.ghost_sign.push_back(gh.sign[a]);
     }
   // Right-hand side c_m m v~ + m (g - a) - sum_p V s0 grad w, and the preconditioner's blocks
   // c_m m I + sum_p V (mu |grad w|^2 I + (mu + bulk) grad w grad w^T).
   std::vector<Real>& blk = w.block;
   blk.assign(6 * nd, 0);
-  const bool multigrid = params.linear_preconditioner == kPrecondMultigrid;
+  const bool multigrid = state.params.linear_preconditioner == kPrecondMultigrid;
   if (multigrid) w.viscosity.assign(2 * nd, 0);
-  for_each_block_colored([&](uint32_t p) {
-    const Stencil s = transfer_stencil(p);
+  state.for_each_block_colored([&](uint32_t p) {
+    const Stencil s = state.transfer_stencil(p);
     const Real V = w.vol[p], mu = w.mu[p], lam = w.bulk[p];
     const Real* s0 = &w.s0[6 * p];
     const Real S[3][3] = {{s0[0], s0[3], s0[4]}, {s0[3], s0[1], s0[5]}, {s0[4], s0[5], s0[2]}};
@@ -322,7 +335,7 @@ void Solver::implicit_unknowns(Real dt) {
       }
     });
   });
-  const bool block_jacobi = params.linear_preconditioner != kPrecondJacobi;  // multigrid adds to block Jacobi
+  const bool block_jacobi = state.params.linear_preconditioner != kPrecondJacobi;  // multigrid adds to block Jacobi
   // The coarse correction pays only where the viscous part of the operator outweighs its mass term
   // (docs/derivations.md, "Multigrid preconditioner"): their diagonals' ratio decides, per step.
   w.multigrid_active = false;
@@ -336,8 +349,8 @@ void Solver::implicit_unknowns(Real dt) {
   }
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
-    const Node& n = nodes_[w.node_of[d]];
-    for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += w.mass[d] * n.v_pred[a] + n.m * (params.gravity[a] - n.a[a]);
+    const Node& n = state.nodes_[w.node_of[d]];
+    for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += w.mass[d] * n.v_pred[a] + n.m * (state.params.gravity[a] - n.a[a]);
     Real* B = &blk[6 * d];
     B[0] += w.mass[d];
     B[1] += w.mass[d];
@@ -393,7 +406,7 @@ void Solver::implicit_unknowns(Real dt) {
   if (w.multigrid_active) implicit_multigrid_setup();
 }
 
-void Solver::lattice_box(const std::vector<uint32_t>& nodes, LatticeBox& box, std::vector<int64_t>& box_of,
+void MpmState::lattice_box(const std::vector<uint32_t>& nodes, LatticeBox& box, std::vector<int64_t>& box_of,
                          int step) const {
   const auto coords = [&](size_t node, int* c) {
     c[0] = int(node / (size_t(n_[1]) * n_[2])) / step;
@@ -428,10 +441,10 @@ void Solver::lattice_box(const std::vector<uint32_t>& nodes, LatticeBox& box, st
 // weights on its neighbours' diagonal (diag0: the coarsening keeps such a term, lumped, where Dirichlet
 // nodes would make every coarse node over them Dirichlet, GridMultigrid::build); a component
 // mirrored symmetrically, and every node without mass (the free surface), is a Neumann boundary.
-void Solver::implicit_multigrid_setup() {
+void SemiImplicitStepper::implicit_multigrid_setup() {
   ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
-  lattice_box(w.node_of, w.box, w.box_of);
+  state.lattice_box(w.node_of, w.box, w.box_of);
   const size_t nb = w.box.size();
   // 0: inactive, 1: free, 2: Dirichlet, per unknown and component
   std::vector<uint8_t> kind(3 * nd, 1);
@@ -449,8 +462,8 @@ void Solver::implicit_multigrid_setup() {
       const Real sign = w.ghost_sign[3 * k + a];
       if (sign != 0) kind[3 * w.ghost_dof[k] + a] = sign > 0 && w.ghost_image[k] >= 0 ? 0 : 2;
     }
-  const Real inv_dx2 = inv_dx_ * inv_dx_;
-  const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
+  const Real inv_dx2 = state.inv_dx_ * state.inv_dx_;
+  const int64_t stride[3] = {int64_t(state.n_[1]) * state.n_[2], state.n_[2], 1};
   for (int a = 0; a < 3; ++a) {
     MgLevel& L = w.mg[a].fine();
     L.reset(w.box.n);
@@ -461,10 +474,10 @@ void Solver::implicit_multigrid_setup() {
       L.active[b] = L.free[b] = 1;
       L.diag0[b] = w.mass[d];
       const size_t node = w.node_of[d];
-      const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+      const int c[3] = {int(node / (size_t(state.n_[1]) * state.n_[2])), int((node / state.n_[2]) % state.n_[1]), int(node % state.n_[2])};
       for (int dir = 0; dir < 3; ++dir)
         for (int side = -1; side <= 1; side += 2) {
-          if (c[dir] + side < 0 || c[dir] + side >= n_[dir]) continue;
+          if (c[dir] + side < 0 || c[dir] + side >= state.n_[dir]) continue;
           const int32_t e = w.dof_of[int64_t(node) + side * stride[dir]];
           if (e < 0 || !kind[3 * e + a]) continue;
           const Real* vd = &w.viscosity[2 * d];
@@ -483,7 +496,7 @@ void Solver::implicit_multigrid_setup() {
 }
 
 // u_ghost = sign u_image on the mirrored components (the map E from the independent unknowns).
-void Solver::mirror_ghosts(std::vector<Real>& u) const {
+void SemiImplicitStepper::mirror_ghosts(std::vector<Real>& u) const {
   const ImplicitWork& w = implicit_;
   for (size_t k = 0; k < w.ghost_dof.size(); ++k) {
     const int32_t g = w.ghost_dof[k], im = w.ghost_image[k];
@@ -495,7 +508,7 @@ void Solver::mirror_ghosts(std::vector<Real>& u) const {
 }
 
 // E^T: a mirrored component's residual (force) belongs to its image; the ghost's row is left zero.
-void Solver::fold_ghosts(std::vector<Real>& y) const {
+void SemiImplicitStepper::fold_ghosts(std::vector<Real>& y) const {
   const ImplicitWork& w = implicit_;
   for (size_t k = 0; k < w.ghost_dof.size(); ++k) {
     const int32_t g = w.ghost_dof[k], im = w.ghost_image[k];
@@ -509,14 +522,14 @@ void Solver::fold_ghosts(std::vector<Real>& y) const {
 }
 
 // y = (c_m M + K) u: for each particle D(u) at its transfer position, then V (2 mu D + bulk tr D I) grad w.
-void Solver::implicit_apply(const std::vector<Real>& u, std::vector<Real>& y) {
+void SemiImplicitStepper::implicit_apply(const std::vector<Real>& u, std::vector<Real>& y) {
   ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d)
     for (int a = 0; a < 3; ++a) y[3 * d + a] = w.mass[d] * u[3 * d + a];
-  for_each_block_colored([&](uint32_t p) {
-    const Stencil s = transfer_stencil(p);
+  state.for_each_block_colored([&](uint32_t p) {
+    const Stencil s = state.transfer_stencil(p);
     int32_t dofs[27];
     Real gws[27][3];
     Mat3 L = zero3();
@@ -524,7 +537,7 @@ void Solver::implicit_apply(const std::vector<Real>& u, std::vector<Real>& y) {
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
           const int e = 9 * i + 3 * j + k;
-          const int32_t d = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          const int32_t d = w.dof_of[state.node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           dofs[e] = d;
           Real* gw = gws[e];
           gw[0] = s.dw[0][i] * s.w[1][j] * s.w[2][k];
@@ -552,12 +565,12 @@ void Solver::implicit_apply(const std::vector<Real>& u, std::vector<Real>& y) {
 // (S abar - a_i) / W1L6 with the smoothing S = P2G G2P = M^-1 M_consistent. The difference,
 // W2L5 dt (I - S) abar / W1L6, is O(dt) and makes the schemes first order in dt at a fixed grid
 // (docs/derivations.md, "Implicit schemes"). out = M (S - I) abar, the right-hand side's correction.
-void Solver::implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out) {
+void SemiImplicitStepper::implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out) {
   ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   out.assign(3 * nd, 0);
-  for_each_block_colored([&](uint32_t p) {
-    const Stencil s = transfer_stencil(p);
+  state.for_each_block_colored([&](uint32_t p) {
+    const Stencil s = state.transfer_stencil(p);
     Real u[3] = {0, 0, 0};
     int32_t dofs[27];
     Real ws[27];
@@ -565,37 +578,37 @@ void Solver::implicit_smoothing_defect(const std::vector<Real>& abar, std::vecto
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
           const int e = 9 * i + 3 * j + k;
-          dofs[e] = w.dof_of[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          dofs[e] = w.dof_of[state.node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
           ws[e] = s.w[0][i] * s.w[1][j] * s.w[2][k];
           if (dofs[e] >= 0)
             for (int a = 0; a < 3; ++a) u[a] += ws[e] * abar[3 * dofs[e] + a];
         }
-    const Real m = particles.mass[p];
+    const Real m = state.particles.mass[p];
     for (int e = 0; e < 27; ++e)
       if (dofs[e] >= 0)
         for (int a = 0; a < 3; ++a) out[3 * dofs[e] + a] += ws[e] * m * u[a];
   });
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
-    const Real m = nodes_[w.node_of[d]].m;
+    const Real m = state.nodes_[w.node_of[d]].m;
     for (int a = 0; a < 3; ++a) out[3 * d + a] -= m * abar[3 * d + a];
   }
 }
 
 // ---- phase: after the solve, abar on the nodes; stresses, density and outputs on the particles --
-void Solver::implicit_finish(Real dt, bool update_density) {
+void SemiImplicitStepper::implicit_finish(Real dt, bool update_density) {
   ImplicitWork& w = implicit_;
-  const Gs4Second& g = params.dynamics;
-  const Gs4First& gs = params.stress;
+  const Gs4Second& g = state.params.dynamics;
+  const Gs4First& gs = state.params.stress;
   const int64_t nd = int64_t(w.node_of.size());
   const Real inv = g.W1L6 / (g.W2L5 * dt);
-  const size_t np = particles.size();
-  const bool density_from_J = params.density_mode == kDensityFromJ;
+  const size_t np = state.particles.size();
+  const bool density_from_J = state.params.density_mode == kDensityFromJ;
   const Real s_gain = gs.W2L5 * dt;
   // sigma_NL, rho and the outputs first: they read w through the dof map, before abar overwrites v~.
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < int64_t(np); ++p) {
-    const Stencil s = transfer_stencil(p);
+    const Stencil s = state.transfer_stencil(p);
     Mat3 L = zero3();
     for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
       for (int r = 0; r < 3; ++r)
@@ -604,22 +617,22 @@ void Solver::implicit_finish(Real dt, bool update_density) {
     const Sym3 D = sym_part(L);
     const Real div = trace(D);
     if (!density_from_J && update_density)
-      continuity_update(gs, particles.density[p], particles.density_rate[p], div, dt);
-    particles.pressure[p] = w.p0[p] - w.bulk[p] * div;
+      continuity_update(gs, state.particles.density[p], state.particles.density_rate[p], div, dt);
+    state.particles.pressure[p] = w.p0[p] - w.bulk[p] * div;
     Sym3 snl_alg = zero_sym();
     if (w.ds_gain[p] != 0) {
       Sym3 sn, rn, ds;
       for (int q = 0; q < 6; ++q) {
-        sn.s[q] = particles.sigma_nl[6 * p + q];
-        rn.s[q] = particles.sigma_nl_rate[6 * p + q];
+        sn.s[q] = state.particles.sigma_nl[6 * p + q];
+        rn.s[q] = state.particles.sigma_nl_rate[6 * p + q];
         ds.s[q] = w.ds0[6 * p + q];
       }
       ds = ds + w.ds_gain[p] * D;
       snl_alg = gs4_predict(gs, sn, rn, dt) + s_gain * ds;
       gs4_update(gs, sn, rn, ds, dt);
       for (int q = 0; q < 6; ++q) {
-        particles.sigma_nl[6 * p + q] = sn.s[q];
-        particles.sigma_nl_rate[6 * p + q] = rn.s[q];
+        state.particles.sigma_nl[6 * p + q] = sn.s[q];
+        state.particles.sigma_nl_rate[6 * p + q] = rn.s[q];
       }
     }
     // The local viscous stress that acted (the solid's deviatoric stress is explicit, in s0).
@@ -630,13 +643,13 @@ void Solver::implicit_finish(Real dt, bool update_density) {
     } else {
       sl = (2 * w.mu_local[p]) * D;
     }
-    for (int q = 0; q < 6; ++q) particles.sigma_l[6 * p + q] = sl.s[q];
-    if (heat_ && params.viscous_heating) viscous_power_[p] = solid ? Real(0) : w.vol[p] * ddot(sl + snl_alg, D);
+    for (int q = 0; q < 6; ++q) state.particles.sigma_l[6 * p + q] = sl.s[q];
+    if (state.heat_ && state.params.viscous_heating) state.viscous_power_[p] = solid ? Real(0) : w.vol[p] * ddot(sl + snl_alg, D);
   }
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     // abar = g + F(w) / m: the correction moved w only, it is not a force.
-    Node& n = nodes_[w.node_of[d]];
+    Node& n = state.nodes_[w.node_of[d]];
     Real abar[3];
     for (int a = 0; a < 3; ++a)
       abar[a] = n.a[a] + inv * (w.x[3 * d + a] - n.v_pred[a]) - w.correction[3 * d + a] / n.m;
@@ -644,16 +657,16 @@ void Solver::implicit_finish(Real dt, bool update_density) {
   }
 }
 
-void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
+void SemiImplicitStepper::implicit_stress_and_force(Real dt, StepReport& report) {
   static const size_t stress_phase =
-      size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
-  ScopedSeconds timer(phase_seconds_[stress_phase]);
+      size_t(std::find(state.phase_names().begin(), state.phase_names().end(), "stress") - state.phase_names().begin());
+  ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, true, report)) return;
   if (implicit_velocity_solve(dt, report)) implicit_finish(dt, true);
 }
 
 // ---- phase: the unknowns and the two PCG solves for w (false, with report filled, on failure) ----
-bool Solver::implicit_velocity_solve(Real dt, StepReport& report) {
+bool SemiImplicitStepper::implicit_velocity_solve(Real dt, StepReport& report) {
   implicit_unknowns(dt);
   ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
@@ -773,7 +786,7 @@ bool Solver::implicit_velocity_solve(Real dt, StepReport& report) {
   // implicit solve (unlike an explicit estimate, whose stiff part (S - I) would amplify at free
   // surfaces), so the defect M (S - I) abar0 is a safe correction: solve 2 from w0 leaves an O(dt^2)
   // inconsistency in w, enough for second order.
-  const KrylovInfo first = pcg(constrained_apply, precondition, w.rhs, w.x, params.linear_tol, params.linear_max_iter,
+  const KrylovInfo first = pcg(constrained_apply, precondition, w.rhs, w.x, state.params.linear_tol, state.params.linear_max_iter,
                                Real(1e-13) * bnorm, w.krylov);
   report.linear_iterations = first.iterations;
   report.linear_residual = first.residual;
@@ -786,7 +799,7 @@ bool Solver::implicit_velocity_solve(Real dt, StepReport& report) {
   // lumped system is already what its particles carry: the defect would be an explicit force
   // -M (I - S) abar0, of the size of abar0 itself for the grid's rough modes (S ~ 0 there), and it
   // made the droplet blow up (docs/derivations.md, "The consistent-mass defect and APIC").
-  if (params.transfer == kTransferApic) {
+  if (state.params.transfer == kTransferApic) {
     w.correction.assign(3 * nd, 0);
     bool finite = true;
     for (int64_t e = 0; e < 3 * nd && finite; ++e) finite = std::isfinite(w.x[e]);
@@ -796,10 +809,10 @@ bool Solver::implicit_velocity_solve(Real dt, StepReport& report) {
     }
     return true;
   }
-  const Real c_m = params.dynamics.W1L6 / (params.dynamics.W2L5 * dt);
+  const Real c_m = state.params.dynamics.W1L6 / (state.params.dynamics.W2L5 * dt);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
-    const Node& n = nodes_[w.node_of[d]];
+    const Node& n = state.nodes_[w.node_of[d]];
     for (int a = 0; a < 3; ++a) w.ax[3 * d + a] = n.a[a] + c_m * (w.x[3 * d + a] - n.v_pred[a]);
   }
   implicit_smoothing_defect(w.ax, w.correction);
@@ -812,8 +825,8 @@ bool Solver::implicit_velocity_solve(Real dt, StepReport& report) {
     for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += c[a];
   }
   // Converged to the first solve's absolute tolerance: the correction is small, so this is cheap.
-  const KrylovInfo second = pcg(constrained_apply, precondition, w.rhs, w.x, Real(0), params.linear_max_iter,
-                                std::max(params.linear_tol * first.initial, Real(1e-13) * bnorm), w.krylov);
+  const KrylovInfo second = pcg(constrained_apply, precondition, w.rhs, w.x, Real(0), state.params.linear_max_iter,
+                                std::max(state.params.linear_tol * first.initial, Real(1e-13) * bnorm), w.krylov);
   report.linear_iterations += second.iterations;
   // Relative to solve 1's initial residual; a solve 2 that had nothing to do ends at its initial residual.
   const Real final_residual = second.iterations > 0 ? second.initial * second.residual : second.initial;

@@ -1,10 +1,10 @@
-// The Solver's state (particle arrays, the block sort, the step's transaction and its undo) and one step
-// as its list of named phases (Solver::advance, paper sec. 6.1 with the deviations in docs/derivations.md):
-//   predict -> sort -> P2G -> normalize -> stress+force -> [heat solve] -> grid update -> boundaries -> G2P -> clamp
-// Where the phases live: transfers.cpp (predict, P2G, normalize, G2P), explicit_step.cpp (the explicit
-// schemes' stress+force and grid update), implicit_step.cpp (semi-implicit BE / GS4) and partitioned_step.cpp
-// (partitioned GS4) in their place, heat_coupling.cpp (the heat solve), grid_constraints.cpp (walls,
-// ghosts, colliders, clamp and collide).
+// The Solver: the state's construction (MpmState: the grid, its walls and the arrays a scene carries), the
+// block sort, and the step as a transaction over the scheme's stepper (Solver::step: a backup or none,
+// the stepper's phases, the undo); the consistent initial rates.
+// Where each scheme's step is, as its list of named phases: explicit_step.cpp (explicit GS4 and symplectic
+// Euler), implicit_step.cpp (semi-implicit BE / GS4), partitioned_step.cpp (partitioned GS4); the phases
+// they share: transfers.cpp (predict, P2G, normalize, G2P), grid_constraints.cpp (walls, ghosts,
+// colliders, clamp and collide), heat_coupling.cpp (the heat solve).
 // Scatter phases run over 4^3-cell blocks in 8 colours so that no two threads write one node:
 // no atomics, and sums happen in a fixed order, so results do not depend on the thread count.
 #include "mpm_solver.hpp"
@@ -103,14 +103,14 @@ void Particles::permute(const std::vector<uint32_t>& order, std::vector<Real>& s
   permute_array(id, order, 1, scratch);
 }
 
-const std::vector<std::string>& Solver::phase_names() {
+const std::vector<std::string>& MpmState::phase_names() {
   static const std::vector<std::string> names = {"backup", "predict", "sort", "p2g", "normalize", "stress",
                                                  "heat_solve", "grid_update", "boundaries", "g2p", "collide"};
   return names;
 }
 
-Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material> materials,
-               std::vector<Boundary> boundaries)
+MpmState::MpmState(const GridSpec& grid, const SolverParams& p, std::vector<Material> materials,
+                   std::vector<Boundary> boundaries)
     : params(p), grid_(grid), materials_(std::move(materials)), boundaries_(std::move(boundaries)) {
   if (!(grid.dx > 0)) throw std::invalid_argument("grid spacing dx must be positive");
   if (boundaries_.size() > 254) throw std::invalid_argument("at most 254 boundaries");
@@ -185,10 +185,10 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
   particles.carries_q_nl = carries_q_;
 }
 
-void Solver::reset_timers() { std::fill(phase_seconds_.begin(), phase_seconds_.end(), 0.0); }
+void MpmState::reset_timers() { std::fill(phase_seconds_.begin(), phase_seconds_.end(), 0.0); }
 
 // ---- phase: counting sort of particles by block (stable, so the order is deterministic) -------
-void Solver::sort_by_block() {
+void MpmState::sort_by_block() {
   PhaseTimer timer(phase_seconds_, kSort);
   // Parallel counting sort: each thread counts and places a contiguous chunk of particles, and a
   // thread's particles go after those of lower threads in every block, so the order is the stable
@@ -241,16 +241,8 @@ void Solver::sort_by_block() {
 StepReport Solver::initialize_rates() {
   StepReport report;
   if (particles.size() == 0) return report;
-  initializing_ = true;
-  predict(0);
-  sort_by_block();
-  p2g(0);
-  normalize_grid(0);
-  if (params.smooth_pressure) smooth_pressures(0);
-  mark_collider_nodes();
-  if (params.wall_ghosts) constrain_collider_state(0);
-  stress_and_force(0, report);
-  initializing_ = false;
+  grid_from_particles(0);
+  explicit_.initial_force(report);
   if (!report.ok) return report;
   for_each_active_node([&](size_t i, Node& n) {
     if (n.m <= 0) return;
@@ -267,10 +259,8 @@ StepReport Solver::initialize_rates() {
     }
     for (int a = 0; a < 3; ++a) n.abar[a] = acc[a];
   });
-  if (params.scheme == kSchemePartitioned) {  // partitioned_step.cpp: the pressure's part of v_0 and a_0
-    partitioned_initial_projection(report);
-    if (!report.ok) return report;
-  }
+  stepper().initialize(report);  // the partitioned scheme: the pressure's part of v_0 and a_0
+  if (!report.ok) return report;
   if (!ghosts_.empty())
     for_each_active_node([&](size_t i, Node& n) {
       if (!ghost_of_[i] || n.m <= 0) return;
@@ -462,39 +452,25 @@ std::vector<Real>& Solver::reorder_scratch() {
 
 StepReport Solver::advance(Real dt) {
   StepReport report;
-  predict(dt);
-  sort_by_block();
   ++steps;
-  p2g(dt);
-  normalize_grid(dt);
-  if (params.smooth_pressure) smooth_pressures(dt);
-  mark_collider_nodes();
-  if (params.wall_ghosts) constrain_collider_state(dt);
-  // implicit_step.cpp, partitioned_step.cpp: abar from their solves
-  const bool semi_implicit = params.scheme != kSchemeExplicit;
-  if (params.scheme == kSchemeSemiImplicit)
-    implicit_stress_and_force(dt, report);
-  else if (params.scheme == kSchemePartitioned)
-    partitioned_stress_and_force(dt, report);
-  else
-    stress_and_force(dt, report);
-  if (!report.ok) return report;
-  if (heat_) {
-    solve_heat(dt, report);
-    if (!report.ok) return report;
-  }
-  if (!semi_implicit) grid_update(dt);
-  apply_boundaries(dt);
-  prepare_transfer_back(dt);
-  if (params.scheme == kSchemePartitioned) partitioned_shift_displacement();  // partitioned_step.cpp
-  g2p(dt, report);
-  if (!report.ok) return report;
-  report.pushed = push_out_of_colliders();
-  clamp_to_domain(report);
+  stepper().advance(dt, report);
   return report;
 }
 
-std::array<Real, 2> Solver::grid_mass_and_volume() {
+Stepper& Solver::stepper() {
+  if (stepper_scheme_ != params.scheme) {
+    if (params.scheme == kSchemeSemiImplicit)
+      stepper_ = std::make_unique<SemiImplicitStepper>(*this);
+    else if (params.scheme == kSchemePartitioned)
+      stepper_ = std::make_unique<PartitionedGs4Stepper>(*this);
+    else
+      stepper_.reset();
+    stepper_scheme_ = params.scheme;
+  }
+  return stepper_ ? *stepper_ : explicit_;
+}
+
+std::array<Real, 2> MpmState::grid_mass_and_volume() {
   const size_t np = particles.size();
   if (np == 0) return {0, 0};
   LazyZeroVector<Real> mass(nodes_.size()), rho_mass(nodes_.size());  // resident where particles are
@@ -522,7 +498,7 @@ std::array<Real, 2> Solver::grid_mass_and_volume() {
   return {total, vol};
 }
 
-int64_t Solver::occupied_nodes() const {
+int64_t MpmState::occupied_nodes() const {
   int64_t count = 0;
   for (const uint32_t b : active_blocks_) for_each_node_of_block(b, [&](size_t idx) { count += nodes_[idx].m > 0; });
   return count;

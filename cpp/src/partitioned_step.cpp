@@ -27,10 +27,24 @@
 #include <string>
 
 #include "mpm_solver.hpp"
+#include "steppers.hpp"
 #include "rheompm/bspline.hpp"
 #include "rheompm/eos.hpp"
 
 namespace rheompm {
+
+// ---- the partitioned GS4 step as its phases (paper sec. 5.3, eq. 26) ------------------------------
+void PartitionedGs4Stepper::advance(Real dt, StepReport& report) {
+  state.grid_from_particles(dt);             // predict x~, sort, P2G, v~ on the nodes
+  partitioned_stress_and_force(dt, report);  // viscous/polymer solve, then the pressure Poisson solves
+  if (!report.ok) return;
+  if (state.heat_) state.solve_heat(dt, report);
+  if (!report.ok) return;
+  state.apply_boundaries(dt);
+  state.prepare_transfer_back(dt);        // the nodal GS4-II update
+  partitioned_shift_displacement();       // the displacement's volume correction
+  state.particles_from_grid(dt, report);  // G2P, collide, clamp
+}
 
 namespace {
 // The weight of corner (i, j, k) of a pressure stencil.
@@ -39,16 +53,16 @@ inline Real corner_weight(const PressureStencil& s, int i, int j, int k) { retur
 
 // body(d, N) for each corner of the pressure stencil ls that is a pressure unknown d, N its weight.
 template <class Body>
-void Solver::for_each_pressure_unknown(const PressureStencil& ls, Body&& body) const {
+void PartitionedGs4Stepper::for_each_pressure_unknown(const PressureStencil& ls, Body&& body) const {
   for (int i = 0; i < ls.corners; ++i)
     for (int j = 0; j < ls.corners; ++j)
       for (int k = 0; k < ls.corners; ++k) {
-        const int32_t d = pressure_.dof_of[corner_node(ls, i, j, k)];
+        const int32_t d = pressure_.dof_of[state.corner_node(ls, i, j, k)];
         if (d >= 0) body(d, corner_weight(ls, i, j, k));
       }
 }
 
-bool Solver::enters_solid(size_t node, size_t nb) const {
+bool MpmState::enters_solid(size_t node, size_t nb) const {
   const Real xi[3] = {node_position(nb, 0), node_position(nb, 1), node_position(nb, 2)};
   const Real x0[3] = {node_position(node, 0), node_position(node, 1), node_position(node, 2)};
   for (const Boundary& b : boundaries_) {
@@ -66,19 +80,19 @@ bool Solver::enters_solid(size_t node, size_t nb) const {
 }
 
 // ---- phase: pressure unknowns (the nodes that some particle's pressure stencil reaches) ----------
-void Solver::pressure_unknowns() {
+void PartitionedGs4Stepper::pressure_unknowns() {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
-  if (P.dof_of.size() != nodes_.size()) P.dof_of.assign(nodes_.size(), -1);
+  if (P.dof_of.size() != state.nodes_.size()) P.dof_of.assign(state.nodes_.size(), -1);
   for (const uint32_t i : P.node_of) P.dof_of[i] = -1;
   P.node_of.clear();
   constexpr int32_t kReached = -2;
-  for_each_block_colored([&](uint32_t p) {
+  state.for_each_block_colored([&](uint32_t p) {
     const PressureStencil s = pressure_stencil(p);
     for (int i = 0; i < s.corners; ++i)
       for (int j = 0; j < s.corners; ++j)
         for (int k = 0; k < s.corners; ++k)
-          if (corner_weight(s, i, j, k) > 0) P.dof_of[corner_node(s, i, j, k)] = kReached;
+          if (corner_weight(s, i, j, k) > 0) P.dof_of[state.corner_node(s, i, j, k)] = kReached;
   });
   // A node within a cell of a particle has mass, so the velocity unknowns' order (serial, by block)
   // numbers the pressure unknowns too: the same for any thread count.
@@ -92,11 +106,11 @@ void Solver::pressure_unknowns() {
   // sigma . n, and with it eq. (28) n . sigma . n = 0, vanishes there in the weak sense (docs/derivations.md).
   int64_t surfaces = 0;
 #pragma omp parallel for schedule(static) reduction(+ : surfaces)
-  for (int64_t d = 0; d < nq; ++d) surfaces += on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; }, pressure_step());
+  for (int64_t d = 0; d < nq; ++d) surfaces += state.on_free_surface(P.node_of[d], [&](size_t nb) { return P.dof_of[nb] >= 0; }, pressure_step());
   P.closed = surfaces == 0;
 }
 
-Real Solver::pressure_at(size_t p, const std::vector<Real>& q) const {
+Real PartitionedGs4Stepper::pressure_at(size_t p, const std::vector<Real>& q) const {
   const PressureStencil ls = pressure_stencil(p);
   Real pp = 0;
   for_each_pressure_unknown(ls, [&](int32_t d, Real N) { pp += N * q[d]; });
@@ -104,14 +118,14 @@ Real Solver::pressure_at(size_t p, const std::vector<Real>& q) const {
 }
 
 // f = A q: the pressure force sum_p V_p p_p grad w_ip on the velocity unknowns, p_p = sum_j N_j q_j.
-void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f) {
+void PartitionedGs4Stepper::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Real>& f) {
   const ImplicitWork& w = implicit_;
   std::fill(f.begin(), f.end(), Real(0));
-  for_each_block_colored([&](uint32_t p) {
+  state.for_each_block_colored([&](uint32_t p) {
     const Real pp = pressure_at(p, q);
     if (pp == 0) return;
     const Real c = w.vol[p] * pp;
-    const Stencil s = transfer_stencil(p);
+    const Stencil s = state.transfer_stencil(p);
     for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
       for (int a = 0; a < 3; ++a) f[3 * d + a] += c * gw[a];
     });
@@ -119,11 +133,11 @@ void Solver::pressure_apply_gradient(const std::vector<Real>& q, std::vector<Rea
 }
 
 // r = A^T u: the particles' divergence of the nodal velocity, N V-weighted onto the pressure unknowns.
-void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r) {
+void PartitionedGs4Stepper::pressure_apply_divergence(const std::vector<Real>& u, std::vector<Real>& r) {
   const ImplicitWork& w = implicit_;
   std::fill(r.begin(), r.end(), Real(0));
-  for_each_block_colored([&](uint32_t p) {
-    const Stencil s = transfer_stencil(p);
+  state.for_each_block_colored([&](uint32_t p) {
+    const Stencil s = state.transfer_stencil(p);
     Real div = 0;
     for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
       div += u[3 * d] * gw[0] + u[3 * d + 1] * gw[1] + u[3 * d + 2] * gw[2];
@@ -138,24 +152,24 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
 // apply_boundaries it holds sign * its image's velocity, so the pair moves as one unknown of mass
 // m_image + m_ghost under the sum of their forces (E^T folds, E mirrors; wall_ghosts). Without this the
 // solve made a velocity divergence free that apply_boundaries then replaced at the ghosts.
-void Solver::pressure_masses() {
+void PartitionedGs4Stepper::pressure_masses() {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   P.inv_mass.resize(3 * nd);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d)
-    for (int a = 0; a < 3; ++a) P.inv_mass[3 * d + a] = nodes_[w.node_of[d]].m;
+    for (int a = 0; a < 3; ++a) P.inv_mass[3 * d + a] = state.nodes_[w.node_of[d]].m;
   for (size_t k = 0; k < w.ghost_dof.size(); ++k) {  // serial: two ghosts may share an image
     const int32_t g = w.ghost_dof[k], im = w.ghost_image[k];
     for (int a = 0; a < 3; ++a)
-      if (w.ghost_sign[3 * k + a] != 0 && im >= 0) P.inv_mass[3 * im + a] += nodes_[w.node_of[g]].m;
+      if (w.ghost_sign[3 * k + a] != 0 && im >= 0) P.inv_mass[3 * im + a] += state.nodes_[w.node_of[g]].m;
   }
 #pragma omp parallel for schedule(static)
   for (int64_t i = 0; i < 3 * nd; ++i) P.inv_mass[i] = 1 / P.inv_mass[i];
 }
 
-void Solver::pressure_velocity_change(std::vector<Real>& f) const {
+void PartitionedGs4Stepper::pressure_velocity_change(std::vector<Real>& f) const {
   const PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
@@ -176,36 +190,36 @@ void Solver::pressure_velocity_change(std::vector<Real>& f) const {
 // (q = 0 beyond it: Dirichlet, its face on the diagonal) unless the step there enters a wall or collider
 // (Neumann: no face). Its coarse levels give the coarse-grid correction; L's own wider B-spline stencil
 // (its diagonal is 0.2 of the Laplacian's) is left to the Jacobi smoothing of L.
-void Solver::pressure_multigrid_setup() {
+void PartitionedGs4Stepper::pressure_multigrid_setup() {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const int64_t nq = int64_t(P.node_of.size());
   const int step = pressure_step();
   P.vol.assign(nq, 0);
   P.mass.assign(nq, 0);
-  for_each_block_colored([&](uint32_t p) {
+  state.for_each_block_colored([&](uint32_t p) {
     for_each_pressure_unknown(pressure_stencil(p), [&](int32_t d, Real N) {
       P.vol[d] += N * w.vol[p];
-      P.mass[d] += N * particles.mass[p];
+      P.mass[d] += N * state.particles.mass[p];
     });
   });
-  lattice_box(P.node_of, P.box, P.box_of, step);
+  state.lattice_box(P.node_of, P.box, P.box_of, step);
   const size_t nb = P.box.size();
   MgLevel& L = P.mg.fine();
   L.reset(P.box.n);
-  const Real h = step * grid_.dx;
+  const Real h = step * state.grid_.dx;
   const auto kappa = [&](int64_t d) { return P.mass[d] > 0 ? P.vol[d] * P.vol[d] / (P.mass[d] * h * h) : Real(0); };
-  const int64_t stride[3] = {int64_t(n_[1]) * n_[2], n_[2], 1};
+  const int64_t stride[3] = {int64_t(state.n_[1]) * state.n_[2], state.n_[2], 1};
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nq; ++d) {
     const int64_t b = P.box_of[d];
     L.active[b] = L.free[b] = 1;
     const size_t node = P.node_of[d];
-    const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+    const int c[3] = {int(node / (size_t(state.n_[1]) * state.n_[2])), int((node / state.n_[2]) % state.n_[1]), int(node % state.n_[2])};
     for (int dir = 0; dir < 3; ++dir)
       for (int side = -1; side <= 1; side += 2) {
         const int at = c[dir] + side * step;
-        if (at < 0 || at >= n_[dir]) continue;  // the padding: beyond every wall
+        if (at < 0 || at >= state.n_[dir]) continue;  // the padding: beyond every wall
         const size_t nb_node = size_t(int64_t(node) + side * step * stride[dir]);
         const int32_t e = P.dof_of[nb_node];
         if (e >= 0) {
@@ -213,7 +227,7 @@ void Solver::pressure_multigrid_setup() {
             const Real kd = kappa(d), ke = kappa(e);
             L.w[3 * size_t(b) + dir] = kd + ke > 0 ? 2 * kd * ke / (kd + ke) : Real(0);
           }
-        } else if (!enters_solid(node, nb_node)) {
+        } else if (!state.enters_solid(node, nb_node)) {
           L.diag0[b] += kappa(d);
         }
       }
@@ -231,7 +245,7 @@ void Solver::pressure_multigrid_setup() {
 // each cell's Dirichlet term becomes L_jj / c0 less its faces (measured on a falling block: 20 % fewer
 // iterations than the kappa faces alone at 16 cells). No cell has six neighbours (a one-cell-thick
 // scene): the kappa faces as they are.
-void Solver::pressure_multigrid_calibrate(MgLevel& L) const {
+void PartitionedGs4Stepper::pressure_multigrid_calibrate(MgLevel& L) const {
   const PressureWork& P = pressure_;
   const int64_t nq = int64_t(P.node_of.size());
   const GridIndex gi(L.n);
@@ -267,20 +281,20 @@ void Solver::pressure_multigrid_calibrate(MgLevel& L) const {
 // the column A e_j = sum_p V_p N_j(x~_p) grad w_ip over the particles of the stencil cells that hold it
 // as a corner, accumulated on the velocity nodes it reaches (once per step; for the cell pressure the
 // cost of about one operator application, for coarse-linear of eight).
-void Solver::pressure_jacobi_diagonal() {
+void PartitionedGs4Stepper::pressure_jacobi_diagonal() {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
-  const size_t np = particles.size();
+  const size_t np = state.particles.size();
   // Particles by the base node of their pressure stencil: a serial counting sort.
-  P.cell_start.assign(nodes_.size() + 1, 0);
+  P.cell_start.assign(state.nodes_.size() + 1, 0);
   P.cell_order.resize(np);
   P.cell_of.resize(np);
   for (size_t p = 0; p < np; ++p) {
     const PressureStencil s = pressure_stencil(p);
-    P.cell_of[p] = uint32_t(node_index(s.base[0], s.base[1], s.base[2]));
+    P.cell_of[p] = uint32_t(state.node_index(s.base[0], s.base[1], s.base[2]));
     ++P.cell_start[P.cell_of[p] + 1];
   }
-  for (size_t c = 0; c < nodes_.size(); ++c) P.cell_start[c + 1] += P.cell_start[c];
+  for (size_t c = 0; c < state.nodes_.size(); ++c) P.cell_start[c + 1] += P.cell_start[c];
   P.cell_next.assign(P.cell_start.begin(), P.cell_start.end() - 1);
   for (size_t p = 0; p < np; ++p) P.cell_order[P.cell_next[P.cell_of[p]]++] = uint32_t(p);
   const int64_t nq = int64_t(P.node_of.size());
@@ -294,7 +308,7 @@ void Solver::pressure_jacobi_diagonal() {
 #pragma omp for schedule(dynamic, 64)
   for (int64_t d = 0; d < nq; ++d) {
     const size_t node = P.node_of[d];
-    const int c[3] = {int(node / (size_t(n_[1]) * n_[2])), int((node / n_[2]) % n_[1]), int(node % n_[2])};
+    const int c[3] = {int(node / (size_t(state.n_[1]) * state.n_[2])), int((node / state.n_[2]) % state.n_[1]), int(node % state.n_[2])};
     std::fill(col_store.begin(), col_store.end(), Real(0));
     const int step = pressure_step();
     for (int ci = 0; ci < corners; ++ci)  // the stencil bases of which the node is corner (ci, cj, ck)
@@ -302,14 +316,14 @@ void Solver::pressure_jacobi_diagonal() {
         for (int ck = 0; ck < corners; ++ck) {
           const int b[3] = {c[0] - step * ci, c[1] - step * cj, c[2] - step * ck};
           if (b[0] < 0 || b[1] < 0 || b[2] < 0) continue;
-          const size_t cell_index = node_index(b[0], b[1], b[2]);
+          const size_t cell_index = state.node_index(b[0], b[1], b[2]);
           for (uint32_t t = P.cell_start[cell_index]; t < P.cell_start[cell_index + 1]; ++t) {
             const uint32_t p = P.cell_order[t];
             const PressureStencil ls = pressure_stencil(p);
             const Real N = corner_weight(ls, ci, cj, ck);
             if (N == 0) continue;
             const Real VN = w.vol[p] * N;
-            const Stencil s = transfer_stencil(p);
+            const Stencil s = state.transfer_stencil(p);
             for (int i = 0; i < 3; ++i)
               for (int j = 0; j < 3; ++j)
                 for (int k = 0; k < 3; ++k) {
@@ -325,12 +339,12 @@ void Solver::pressure_jacobi_diagonal() {
       for (int j = 0; j < kWindow; ++j)
         for (int k = 0; k < kWindow; ++k) {
           const int at[3] = {c[0] + i - kHalf, c[1] + j - kHalf, c[2] + k - kHalf};
-          if (std::min({at[0], at[1], at[2]}) < 0 || at[0] >= n_[0] || at[1] >= n_[1] || at[2] >= n_[2]) continue;
-          const int32_t v = w.dof_of[node_index(at[0], at[1], at[2])];
+          if (std::min({at[0], at[1], at[2]}) < 0 || at[0] >= state.n_[0] || at[1] >= state.n_[1] || at[2] >= state.n_[2]) continue;
+          const int32_t v = w.dof_of[state.node_index(at[0], at[1], at[2])];
           if (v < 0) continue;
           Real* g = col(i, j, k);
           project(w.fix[v], &w.normal[3 * v], g);
-          diag += (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) / nodes_[w.node_of[v]].m;
+          diag += (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]) / state.nodes_[w.node_of[v]].m;
         }
     P.diag_inv[d] = diag > 0 ? 1 / diag : Real(1);
   }
@@ -338,10 +352,10 @@ void Solver::pressure_jacobi_diagonal() {
 }
 
 // ---- phase: the pressure Poisson solve (false, with report filled, when it does not converge) ---
-bool Solver::pressure_solve(Real dt, StepReport& report) {
+bool PartitionedGs4Stepper::pressure_solve(Real dt, StepReport& report) {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
-  const Gs4Second& g = params.dynamics;
+  const Gs4Second& g = state.params.dynamics;
   const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
   const Real k = g.l5 * dt / g.W1L6;  // v^{n+1} per unit abar
   const Real ratio = g.l5 / g.W2L5;   // v^{n+1} per unit w beyond v~ (implicit_unknowns' w prescriptions)
@@ -349,7 +363,7 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
   P.ubar.resize(3 * nd);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
-    const Node& n = nodes_[w.node_of[d]];
+    const Node& n = state.nodes_[w.node_of[d]];
     Real* u = &P.ubar[3 * d];
     Real t[3];
     for (int a = 0; a < 3; ++a) {
@@ -368,7 +382,7 @@ bool Solver::pressure_solve(Real dt, StepReport& report) {
 
 // Solves A^T P M^-1 P A q = -A^T u / k for pressure.q: the nodal velocity u + k P M^-1 A q is then
 // divergence free in the weak sense. False (report filled) when CG does not converge.
-bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& report) {
+bool PartitionedGs4Stepper::pressure_project(const std::vector<Real>& u, Real k, StepReport& report) {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const int64_t nq = int64_t(P.node_of.size());
@@ -386,7 +400,7 @@ bool Solver::pressure_project(const std::vector<Real>& u, Real k, StepReport& re
 // Solves L q = b (b in pressure_.rhs, overwritten; L = A^T P E (E^T M E)^-1 E^T P A) for pressure_.q
 // with the masses and the diagonal of this step, to the linear tolerance or the residual abs_floor.
 // False (report filled) when CG does not converge.
-bool Solver::pressure_poisson(StepReport& report, Real abs_floor) {
+bool PartitionedGs4Stepper::pressure_poisson(StepReport& report, Real abs_floor) {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const int64_t nq = int64_t(P.node_of.size());
@@ -452,7 +466,7 @@ bool Solver::pressure_poisson(StepReport& report, Real abs_floor) {
     remove_mean(z);
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
-  const KrylovInfo info = pcg(apply_L, precondition, P.rhs, P.q, params.linear_tol, params.linear_max_iter,
+  const KrylovInfo info = pcg(apply_L, precondition, P.rhs, P.q, state.params.linear_tol, state.params.linear_max_iter,
                               std::max(abs_floor, Real(1e-13) * bnorm), P.krylov);
   report.pressure_iterations += info.iterations;
   report.linear_iterations += info.iterations;
@@ -473,7 +487,7 @@ bool Solver::pressure_poisson(StepReport& report, Real abs_floor) {
 // The density is not integrated: the liquid is incompressible, and the continuity equation with the
 // particle divergence (which the solve holds at zero only in the weak, cell-summed sense) would drift
 // by tens of percent at free surfaces and walls, taking the quadrature volumes V = m / rho with it.
-void Solver::pressure_finish() {
+void PartitionedGs4Stepper::pressure_finish() {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
@@ -481,26 +495,26 @@ void Solver::pressure_finish() {
   pressure_velocity_change(P.force);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d)
-    for (int a = 0; a < 3; ++a) nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
-  const int64_t np = int64_t(particles.size());
+    for (int a = 0; a < 3; ++a) state.nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
+  const int64_t np = int64_t(state.particles.size());
 #pragma omp parallel for schedule(static)
-  for (int64_t p = 0; p < np; ++p) particles.pressure[p] = pressure_at(p, P.q);
+  for (int64_t p = 0; p < np; ++p) state.particles.pressure[p] = pressure_at(p, P.q);
 }
 
 // ---- phase: the volume correction of the displacement ------------------------------------------
 // r = per pressure unknown sum_p N V_p (1 / J_p - det(I + grad f_p)): what the displacement f (which
 // moves the particles and updates F) leaves of each particle's volume ratio from 1 at the step's end.
-void Solver::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r) {
+void PartitionedGs4Stepper::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real>& r) {
   const ImplicitWork& w = implicit_;
   std::fill(r.begin(), r.end(), Real(0));
-  for_each_block_colored([&](uint32_t p) {
-    const Stencil s = transfer_stencil(p);
+  state.for_each_block_colored([&](uint32_t p) {
+    const Stencil s = state.transfer_stencil(p);
     Mat3 dF = zero3();
     for_each_unknown_of_stencil(s, [&](int32_t d, const Real* gw, Real) {
       for (int a = 0; a < 3; ++a)
         for (int c = 0; c < 3; ++c) dF(a, c) += f[3 * d + a] * gw[c];
     });
-    const Real c = w.vol[p] * (1 - particles.J[p] * det3(identity3() + dF));
+    const Real c = w.vol[p] * (1 - state.particles.J[p] * det3(identity3() + dF));
     for_each_pressure_unknown(pressure_stencil(p), [&](int32_t d, Real N) { r[d] += N * c; });
   });
 }
@@ -513,10 +527,10 @@ void Solver::pressure_volume_defect(const std::vector<Real>& f, std::vector<Real
 // that brings every cell's particles to J = 1 at the step's end, in the weak sense and linearized about f:
 // A^T df = sum_p N V (1 / J_p - det(I + grad f_p)); the velocities are not changed (a position projection,
 // as RATTLE's for position constraints, docs/derivations.md).
-bool Solver::partitioned_volume_correction(Real dt, StepReport& report) {
+bool PartitionedGs4Stepper::partitioned_volume_correction(Real dt, StepReport& report) {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
-  const Gs4Second& g = params.dynamics;
+  const Gs4Second& g = state.params.dynamics;
   const int64_t nd = int64_t(w.node_of.size());
   // f of the final state: the history part plus l3 / l5 dt v^{n+1}, v^{n+1} = u* + k dv (dv = the pressure's
   // abar increment in pressure_.force); with its prescribed components this is what prepare_transfer_back
@@ -526,7 +540,7 @@ bool Solver::partitioned_volume_correction(Real dt, StepReport& report) {
   P.shift.resize(3 * nd);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
-    const Node& n = nodes_[w.node_of[d]];
+    const Node& n = state.nodes_[w.node_of[d]];
     for (int a = 0; a < 3; ++a)
       P.shift[3 * d + a] = h1 * n.v[a] + h2 * n.a[a] + e * (P.ubar[3 * d + a] + k * P.force[3 * d + a]);
   }
@@ -536,7 +550,7 @@ bool Solver::partitioned_volume_correction(Real dt, StepReport& report) {
   // (||b|| of a defect eps in every cell is eps V / sqrt(cells), V the liquid's volume.)
   Real volume = 0;
   for (const Real v : w.vol) volume += v;
-  const Real floor = Real(1e-2) * params.linear_tol * volume / std::sqrt(std::max(Real(1), Real(P.node_of.size())));
+  const Real floor = Real(1e-2) * state.params.linear_tol * volume / std::sqrt(std::max(Real(1), Real(P.node_of.size())));
   if (!pressure_poisson(report, floor)) return false;
   pressure_apply_gradient(P.q, P.shift);
   pressure_velocity_change(P.shift);
@@ -544,21 +558,21 @@ bool Solver::partitioned_volume_correction(Real dt, StepReport& report) {
 }
 
 // After prepare_transfer_back: the volume correction joins the displacement G2P reads.
-void Solver::partitioned_shift_displacement() {
+void PartitionedGs4Stepper::partitioned_shift_displacement() {
   const PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   if (P.shift.size() != size_t(3 * nd)) return;
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d)
-    for (int a = 0; a < 3; ++a) nodes_[w.node_of[d]].f[a] += P.shift[3 * d + a];
+    for (int a = 0; a < 3; ++a) state.nodes_[w.node_of[d]].f[a] += P.shift[3 * d + a];
 }
 
 // Part of initialize_rates: a pressure-consistent start. The initial velocity is projected (its
 // divergence, which the first step would otherwise remove in one dt-dependent impulse, removed at t = 0:
 // a particle takes the G2P of its node's correction), and the rest state's acceleration abar = f/m + g
 // gets the pressure that keeps it divergence free (eq. 26 at dt -> 0), so that a_0 holds the pressure's part.
-void Solver::partitioned_initial_projection(StepReport& report) {
+void PartitionedGs4Stepper::partitioned_initial_projection(StepReport& report) {
   if (!implicit_coefficients(0, false, report)) return;
   implicit_unknowns(1);  // only the numbering and the constraints are used, which do not depend on dt
   pressure_unknowns();
@@ -568,7 +582,7 @@ void Solver::partitioned_initial_projection(StepReport& report) {
   std::vector<Real> u(3 * nd), dv(3 * nd);
   for (int pass = 0; pass < 2; ++pass) {  // 0: the velocity, 1: the acceleration
     for (int64_t d = 0; d < nd; ++d)
-      for (int a = 0; a < 3; ++a) u[3 * d + a] = pass == 0 ? nodes_[w.node_of[d]].v[a] : nodes_[w.node_of[d]].abar[a];
+      for (int a = 0; a < 3; ++a) u[3 * d + a] = pass == 0 ? state.nodes_[w.node_of[d]].v[a] : state.nodes_[w.node_of[d]].abar[a];
     mirror_ghosts(u);
     if (!pressure_project(u, 1, report)) return;
     pressure_apply_gradient(P.q, P.force);
@@ -576,30 +590,30 @@ void Solver::partitioned_initial_projection(StepReport& report) {
     for (int64_t d = 0; d < nd; ++d)
       for (int a = 0; a < 3; ++a) {
         if (pass == 0) dv[3 * d + a] = P.force[3 * d + a];
-        else nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
+        else state.nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
       }
   }
-  const int64_t np = int64_t(particles.size());
+  const int64_t np = int64_t(state.particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) {
-    const Stencil s = transfer_stencil(p);
+    const Stencil s = state.transfer_stencil(p);
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const int32_t d = w.dof_of[corner_node(s, i, j, k)];
+          const int32_t d = w.dof_of[state.corner_node(s, i, j, k)];
           if (d < 0) continue;
           const Real wt = s.w[0][i] * s.w[1][j] * s.w[2][k];
-          for (int a = 0; a < 3; ++a) particles.v[3 * p + a] += wt * dv[3 * d + a];
+          for (int a = 0; a < 3; ++a) state.particles.v[3 * p + a] += wt * dv[3 * d + a];
         }
-    particles.pressure[p] = pressure_at(p, P.q);
-    particles.density_rate[p] = 0;  // incompressible (pressure_finish)
+    state.particles.pressure[p] = pressure_at(p, P.q);
+    state.particles.density_rate[p] = 0;  // incompressible (pressure_finish)
   }
 }
 
-void Solver::partitioned_stress_and_force(Real dt, StepReport& report) {
+void PartitionedGs4Stepper::partitioned_stress_and_force(Real dt, StepReport& report) {
   static const size_t stress_phase =
-      size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
-  ScopedSeconds timer(phase_seconds_[stress_phase]);
+      size_t(std::find(state.phase_names().begin(), state.phase_names().end(), "stress") - state.phase_names().begin());
+  ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, false, report)) return;
   if (!implicit_velocity_solve(dt, report)) return;
   implicit_finish(dt, false);

@@ -20,8 +20,27 @@
 
 namespace rheompm {
 
+// ---- the first phases of every step: the particles' state to the grid --------------------------
+void MpmState::grid_from_particles(Real dt) {
+  predict(dt);
+  sort_by_block();
+  p2g(dt);
+  normalize_grid(dt);
+  if (params.smooth_pressure) smooth_pressures(dt);
+  mark_collider_nodes();
+  if (params.wall_ghosts) constrain_collider_state(dt);
+}
+
+// ---- the last phases of every step: the grid's motion back to the particles ----------------------
+void MpmState::particles_from_grid(Real dt, StepReport& report) {
+  g2p(dt, report);
+  if (!report.ok) return;
+  report.pushed = push_out_of_colliders();
+  clamp_to_domain(report);
+}
+
 // ---- phase: predict the algorithmic position x~ (eq. 30) --------------------------------------
-void Solver::predict(Real dt) {
+void MpmState::predict(Real dt) {
   PhaseTimer timer(phase_seconds_, kPredict);
   const size_t np = particles.size();
   x_pred_.resize(3 * np);
@@ -48,7 +67,7 @@ void Solver::predict(Real dt) {
 // Part of normalize (smooth_pressure): each particle's force pressure is the grid's sum w p_i, with
 // p_i = sum w m p / m_i (a mass-weighted average over about two cells): the particle-scale pressure
 // noise of the weakly compressible liquid does not reach the forces (docs/validation.md, pressure).
-void Solver::smooth_pressures(Real) {
+void MpmState::smooth_pressures(Real) {
   const int64_t np = int64_t(particles.size());
 #pragma omp parallel for schedule(dynamic, kParticleChunk)
   for (int64_t p = 0; p < np; ++p) {
@@ -64,7 +83,7 @@ void Solver::smooth_pressures(Real) {
 
 // The transfer position of particle p (x~ in a step): kept within half a cell of the domain, since a
 // prediction may leave it by a fraction of a cell and the stencil must stay on the grid; and its block.
-void Solver::place_for_transfer(size_t p, const Real xp[3]) {
+void MpmState::place_for_transfer(size_t p, const Real xp[3]) {
   int blk[3];
   for (int a = 0; a < 3; ++a) {
     const Real lo = grid_.origin[a] - Real(0.5) * grid_.dx, hi = grid_.origin[a] + grid_.size[a] + Real(0.5) * grid_.dx;
@@ -75,7 +94,7 @@ void Solver::place_for_transfer(size_t p, const Real xp[3]) {
 }
 
 // ---- phase: P2G of m, m v^n, m a^n at the predicted weights (eq. 31) ----------------
-void Solver::p2g(Real dt) {
+void MpmState::p2g(Real dt) {
   PhaseTimer timer(phase_seconds_, kP2G);
   for_each_active_node([](size_t, Node& n) { std::memset(static_cast<void*>(&n), 0, sizeof(Node)); });
   const bool apic = params.transfer == kTransferApic;
@@ -119,7 +138,7 @@ void Solver::p2g(Real dt) {
 }
 
 // ---- phase: momentum sums to nodal v^n, a^n, and the predicted v~ ------------------------------
-void Solver::normalize_grid(Real dt) {
+void MpmState::normalize_grid(Real dt) {
   PhaseTimer timer(phase_seconds_, kNormalize);
   const Real c_v = params.dynamics.W1L4 * dt;
   for_each_active_node([&](size_t, Node& n) {
@@ -142,7 +161,7 @@ void Solver::normalize_grid(Real dt) {
 //   abar <- d = u - (W1L1 dt v^n + W2L2 dt^2 a^n)         (APIC, which reads no abar in G2P: the node's
 //           displacement from the transfer configuration x~ to t_{n+1}, for the positions and C; d = u
 //           where APIC moves particles from x^n, apic_from_prediction())
-void Solver::prepare_transfer_back(Real dt) {
+void MpmState::prepare_transfer_back(Real dt) {
   PhaseTimer timer(phase_seconds_, kGridUpdate);
   const Gs4Second& g = params.dynamics;
   const Real c1 = g.l1 * dt, c2 = g.l2 * dt * dt, c3 = g.l3 * dt * dt, pic = 1 - flip_fraction();
@@ -172,7 +191,7 @@ void Solver::prepare_transfer_back(Real dt) {
 }
 
 // ---- phase: G2P with PIC/FLIP blend, positions and F (eqs. 42-45) ------------------------------
-void Solver::g2p(Real dt, StepReport& report) {
+void MpmState::g2p(Real dt, StepReport& report) {
   PhaseTimer timer(phase_seconds_, kG2P);
   const Gs4Second& g = params.dynamics;
   const Real alpha = flip_fraction();
@@ -329,7 +348,7 @@ void Solver::g2p(Real dt, StepReport& report) {
 // neighbours' share (stripes, T far above the wall's). Fixed nodes mix H towards the wall's
 // (w_fixed = 1 gives exactly the wall's T). T' is the interpolated heat power per unit mass
 // sum w rho_c_i h^3 T'_i / M_i over the particle's new c_eff.
-void Solver::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
+void MpmState::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
   const HeatGrid& h = *heat_;
   const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
   const Real alpha = params.heat_flip;

@@ -19,7 +19,7 @@ BYTES_PER_NODE = 135
 BYTES_PER_HEAT_NODE = 340
 #: The interpreter, numpy, the core and the plotting libraries.
 BASE_BYTES = 260 * 2**20
-#: Nodes outside the domain on each side (kPad in cpp/src/mpm_solver.hpp).
+#: Nodes outside the domain on each side (kPad in cpp/src/mpm_state.hpp).
 GRID_PAD = 2
 OVERRIDE_ENV = "RHEOMPM_ALLOW_LARGE_MEMORY"
 
