@@ -33,6 +33,8 @@ inline Lanes load_lanes(const Real* p) {
   std::memcpy(&v, p, sizeof v);
   return v;
 }
+// p[0..3] = the lanes of v: p[3] must be a following field of the same node that may take v[3].
+inline void store_lanes(Real* p, Lanes v) { std::memcpy(p, &v, sizeof v); }
 
 struct PhaseTimer {
   std::vector<double>& acc;

@@ -103,12 +103,16 @@ void MpmState::p2g(Real dt) {
     const Stencil s = transfer_stencil(p);
     // Copied to locals: stores to nodes could alias the particle arrays and force reloads.
     const Real m = particles.mass[p];
-    const Real v[3] = {particles.v[3 * p], particles.v[3 * p + 1], particles.v[3 * p + 2]};
-    const Real acc[3] = {particles.a[3 * p], particles.a[3 * p + 1], particles.a[3 * p + 2]};
-    // APIC: the momentum of node i is m (v_p + C_p (x_i - x~_p)); off[a][c] = x_i - x~_p along a.
-    Real Cp[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0}, off[3][3];
+    // A node's m, v[3] and a[3] are contiguous: two 4-lane sums per node, m (v + C (x_i - x~_p)) after the
+    // mass and m a followed by a zero lane (f[0], which the stress phase writes after this one).
+    const Lanes mv1 = {Real(1), particles.v[3 * p], particles.v[3 * p + 1], particles.v[3 * p + 2]};
+    const Lanes acc = {particles.a[3 * p], particles.a[3 * p + 1], particles.a[3 * p + 2], Real(0)};
+    // APIC: the momentum of node i is m (v_p + C_p (x_i - x~_p)); off[a][c] = x_i - x~_p along a, and
+    // C_col[c] column c of C_p in the lanes of v.
+    Lanes C_col[3] = {};
+    Real off[3][3] = {};
     if (apic) {
-      for (int e = 0; e < 9; ++e) Cp[e] = particles.C[9 * p + e];
+      for (int c = 0; c < 3; ++c) C_col[c] = Lanes{Real(0), particles.C[9 * p + c], particles.C[9 * p + 3 + c], particles.C[9 * p + 6 + c]};
       for (int a = 0; a < 3; ++a)
         for (int c = 0; c < 3; ++c) off[a][c] = grid_origin_[a] + (s.base[a] + c) * grid_.dx - x_pred_[3 * p + a];
     }
@@ -116,21 +120,14 @@ void MpmState::p2g(Real dt) {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) {
         const Real wij = s.w[0][i] * s.w[1][j];
+        const Lanes mv_ij = mv1 + C_col[0] * off[0][i] + C_col[1] * off[1][j];
         Node* row = &nodes_[node_index(s.base[0] + i, s.base[1] + j, s.base[2])];
         for (int k = 0; k < 3; ++k) {
           const Real wm = wij * s.w[2][k] * m;
           Node& n = row[k];
-          Real va[3] = {v[0], v[1], v[2]};
-          if (apic)
-            for (int r = 0; r < 3; ++r) va[r] += Cp[3 * r] * off[0][i] + Cp[3 * r + 1] * off[1][j] + Cp[3 * r + 2] * off[2][k];
-          n.m += wm;
-          n.v[0] += wm * va[0];
-          n.v[1] += wm * va[1];
-          n.v[2] += wm * va[2];
+          store_lanes(&n.m, load_lanes(&n.m) + wm * (mv_ij + C_col[2] * off[2][k]));
+          store_lanes(n.a, load_lanes(n.a) + wm * acc);
           n.p_m += wij * s.w[2][k] * pm;
-          n.a[0] += wm * acc[0];
-          n.a[1] += wm * acc[1];
-          n.a[2] += wm * acc[2];
         }
       }
   });
@@ -209,8 +206,7 @@ void MpmState::g2p(Real dt, StepReport& report) {
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = transfer_stencil(p);
     Lanes gv = {}, ga = {}, gabar = {}, dF_col[3] = {};  // sums of w v, w a, w abar (APIC: w d); dF by column
-    Mat3 B = zero3();                // B = sum w v_i^{n+1} (x_i - x~_p)^T (APIC)
-    Mat3 Vd = zero3();               // sum w v_i^{n+1} d_i^T (APIC)
+    Lanes B_col[3] = {}, Vd_col[3] = {};  // by column: B = sum w v_i^{n+1} (x_i - x~_p)^T, sum w v_i^{n+1} d_i^T (APIC)
     Real off[3][3], eta_sum = 0;     // eta_sum = sum (w / m_i) grad w . (x_i - x~_p) (APIC)
     Real div_v = 0;                  // div of the velocity the continuity takes (v_density)
     if (apic)
@@ -232,14 +228,12 @@ void MpmState::g2p(Real dt, StepReport& report) {
           if (kinematic_density) div_v += n.v_density[0] * gw[0] + n.v_density[1] * gw[1] + n.v_density[2] * gw[2];
           if (apic) {
             if (n.m > 0) eta_sum += w / n.m * (gw[0] * off[0][i] + gw[1] * off[1][j] + gw[2] * off[2][k]);
-            for (int r = 0; r < 3; ++r) {
-              const Real wv = w * n.v[r];
-              B(r, 0) += wv * off[0][i];
-              B(r, 1) += wv * off[1][j];
-              B(r, 2) += wv * off[2][k];
-              if (from_prediction)
-                for (int c = 0; c < 3; ++c) Vd(r, c) += wv * n.abar[c];
-            }
+            const Lanes wv = w * load_lanes(n.v);
+            B_col[0] += wv * off[0][i];
+            B_col[1] += wv * off[1][j];
+            B_col[2] += wv * off[2][k];
+            if (from_prediction)
+              for (int c = 0; c < 3; ++c) Vd_col[c] += wv * n.abar[c];
           }
         }
       }
@@ -247,6 +241,9 @@ void MpmState::g2p(Real dt, StepReport& report) {
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) dF(r, c) = dF_col[c][r];
     if (apic) {
+      Mat3 B, Vd;
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) B(r, c) = B_col[c][r], Vd(r, c) = Vd_col[c][r];
       // Jiang et al. (2015, eq. 19 there): the rotation part of B from the offsets at t_{n+1},
       // x_i + d_i - x_p^{n+1} = (x_i - x~_p) + (d_i - sum w d), so that G2P hands the particles the angular
       // momentum sum m_i (x_i + d_i) x v_i^{n+1} of the moved nodes (docs/derivations.md, "APIC"). With
