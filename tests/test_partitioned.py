@@ -313,3 +313,23 @@ def test_nonconverging_pressure_solve_is_a_clear_error():
     from rheompm.errors import SimulationError
     with pytest.raises(SimulationError, match="pressure Poisson solve did not converge.*linear_max_iterations"):
         column(extra_solver={"linear_max_iterations": 1}, extra_material={"mu": 0.0})
+
+
+def test_viscous_block_on_a_sticky_floor_between_slip_walls_steps_at_100x_the_viscous_limit():
+    """The very viscous gravity current's first step (tests/test_gravity_currents.py, wall ghosts, sticky floor,
+    slip z walls one slab apart) at 100x rho dx^2 / (2 mu). It failed two ways (docs/derivations.md,
+    "Partitioned GS4", "Walls, ghosts and the Poisson operator"): the Poisson operator applied the walls'
+    projection before folding the ghosts' forces onto their images, so it was not symmetric (2 % of its
+    largest entry) and the volume solve's CG stalled at a relative residual of 1.6e-3 after 500 iterations;
+    and the ghosts on the floor's plane beyond the slip walls moved freely through the floor (a particle
+    inverted). Measured now: 78 iterations for both solves, sum V0 J = V0 to 2e-6."""
+    from test_gravity_currents import A0, H0, VISCOUS_DX, VISCOUS_MU, slab_scene
+    dt = 100 * RHO * VISCOUS_DX**2 / (2 * VISCOUS_MU)
+    sim = make_sim(slab_scene(A0, H0, 0.2, 0.06, VISCOUS_DX, VISCOUS_MU, 5.0, 1.0, 4, {"type": "sticky"},
+                              {"scheme": "partitioned-gs4", "dt": dt, "transfer": "apic", "wall_ghosts": True}))
+    report = sim.step(dt)
+    p = sim.particles
+    print(report["pressure_iterations"], p["J"].min(), p["J"].max())
+    assert report["ok"] and report["pressure_iterations"] < 200
+    assert np.sum(p["volume0"] * p["J"]) / np.sum(p["volume0"]) == pytest.approx(1.0, abs=1e-4)
+    assert p["J"].min() > 0.5

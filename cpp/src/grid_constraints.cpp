@@ -183,6 +183,14 @@ void Solver::find_ghost_nodes() {
         if (!sticky)
           for (int a = 0; a < 3; ++a)
             if (sign[a] > 0) sign[a] = 0;  // tangential to every slip wall here: the ghost's own
+        // A ghost of a slip wall that lies on another slip wall's plane (the edges where side walls meet, e.g.
+        // beyond x_min on the z_max plane) is held by that wall as well: its normal component, its own
+        // otherwise, mirrors the image, which lies on the same plane and has none.
+        for (const Boundary& w : boundaries_) {
+          int axis, plane;
+          if (w.type != kContactSlip || outside(w, c, axis, plane) || axis < 0 || plane != c[axis]) continue;
+          if (sign[axis] == 0) sign[axis] = 1;
+        }
         for (int a = 0; a < 3; ++a) ok = ok && mirror[a] >= 0 && mirror[a] < n_[a];
         if (!ok) continue;
         for (const Boundary& w : boundaries_) {  // the image must be inside (or on) every wall

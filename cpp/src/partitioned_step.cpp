@@ -133,8 +133,8 @@ void Solver::pressure_apply_divergence(const std::vector<Real>& u, std::vector<R
   });
 }
 
-// The velocity change of a nodal force on the unknowns that G2P will see: the walls' and colliders'
-// prescribed components drop out (P), and a ghost's mirrored components are not its own: after
+// The velocity change P E (E^T M E)^-1 E^T P of a nodal force on the unknowns that G2P will see: the walls'
+// and colliders' prescribed components drop out (P), and a ghost's mirrored components are not its own: after
 // apply_boundaries it holds sign * its image's velocity, so the pair moves as one unknown of mass
 // m_image + m_ghost under the sum of their forces (E^T folds, E mirrors; wall_ghosts). Without this the
 // solve made a velocity divergence free that apply_boundaries then replaced at the ghosts.
@@ -160,11 +160,17 @@ void Solver::pressure_velocity_change(std::vector<Real>& f) const {
   const ImplicitWork& w = implicit_;
   const int64_t nd = int64_t(w.node_of.size());
   const bool ghosts = !w.ghost_dof.empty();
-#pragma omp parallel for schedule(static)
-  for (int64_t d = 0; d < nd; ++d) project(w.fix[d], &w.normal[3 * d], &f[3 * d]);
+  // P E^T (fold, then project): a ghost's force may land on a held component of its image, which must drop
+  // it. Projecting before the fold (the first version) let it through, L was not symmetric (2 % of its
+  // largest entry with a sticky floor between slip walls) and CG stalled.
   if (ghosts) fold_ghosts(f);
 #pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < 3 * nd; ++i) f[i] *= P.inv_mass[i];
+  for (int64_t d = 0; d < nd; ++d) {
+    Real* fd = &f[3 * d];
+    project(w.fix[d], &w.normal[3 * d], fd);
+    for (int a = 0; a < 3; ++a) fd[a] *= P.inv_mass[3 * d + a];
+    project(w.fix[d], &w.normal[3 * d], fd);  // P again: D and P commute only for axis-aligned normals
+  }
   if (ghosts) mirror_ghosts(f);
 }
 
