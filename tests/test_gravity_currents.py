@@ -113,8 +113,9 @@ def test_thin_film_from_the_block_approaches_huppert():
 # scheme at 100x the explicit viscous step rho dx^2 / (2 mu) (issue 10): 12 steps per 0.25 s frame at dx =
 # 2.5 mm (the film is 7 cells thick at t = 3 s). Measured with semi-implicit GS4 (docs/validation.md): front
 # -0.7 % ... +2.2 % of Huppert's over t = 1 ... 4.5 s; at dx = 5 mm (2.5 cells across the film, 3 steps per
-# frame) 21-24 % behind; partitioned GS4 collapsed instead of spreading (its volume loss), and with its
-# volume correction now fails in the first step (docs/derivations.md, "Partitioned GS4", "Not resolved").
+# frame) 21-24 % behind; partitioned GS4 collapsed instead of spreading (its volume loss); with its volume
+# correction and the ghost fixes it is 15 % behind at t = 1 s and inverts a particle at 1.15 s
+# (docs/derivations.md, "Partitioned GS4", "The very viscous gravity current").
 VISCOUS_MU, VISCOUS_DX, VISCOUS_END, VISCOUS_FROM = 15.0, 0.0025, 3.0, 1.0  # Pa s, m, s, s (tau = 218 ... 654)
 
 

@@ -321,8 +321,8 @@ def test_viscous_block_on_a_sticky_floor_between_slip_walls_steps_at_100x_the_vi
     "Partitioned GS4", "Walls, ghosts and the Poisson operator"): the Poisson operator applied the walls'
     projection before folding the ghosts' forces onto their images, so it was not symmetric (2 % of its
     largest entry) and the volume solve's CG stalled at a relative residual of 1.6e-3 after 500 iterations;
-    and the ghosts on the floor's plane beyond the slip walls moved freely through the floor (a particle
-    inverted). Measured now: 78 iterations for both solves, sum V0 J = V0 to 2e-6."""
+    and the ghosts beyond x_min on the z walls' planes kept a velocity of their own through those walls (a
+    particle inverted). Measured now: 83 iterations for both solves, sum V0 J = V0 to 1e-5, J 0.86-1.21."""
     from test_gravity_currents import A0, H0, VISCOUS_DX, VISCOUS_MU, slab_scene
     dt = 100 * RHO * VISCOUS_DX**2 / (2 * VISCOUS_MU)
     sim = make_sim(slab_scene(A0, H0, 0.2, 0.06, VISCOUS_DX, VISCOUS_MU, 5.0, 1.0, 4, {"type": "sticky"},
