@@ -58,6 +58,32 @@ def test_droplet_spreads_and_resolutions_agree(tmp_path):
         assert coarse["max_diff_to_finest_over_D"] < 1.0 / coarse["D_over_dx"], (case, coarse)
 
 
+def oldroyd_b_spread(solver: dict) -> tuple[np.ndarray, np.ndarray]:
+    """t U / D and the spread diameter / D of the Oldroyd-B drop at 48 cells (D/dx = 9.6) to t U / D = 2."""
+    from rheompm.studies.droplet_width import width_history
+
+    h = width_history("oldroyd-b", "explicit-gs4", 48, 0.04, solver)
+    return h["t"] * h["U"] / h["D"], h["diameter"] / h["D"]
+
+
+def test_oldroyd_b_drop_overshoots_and_recoils_like_the_vof_solution():
+    """Issue 11 item 10: the Oldroyd-B drop (Fv = 1/9, Wi = 1) spreads to about 1.63 D at t U / D = 1 in an
+    independent VOF solution, then recoils. Measured (docs/validation.md, "Droplet"): 1.65 D at 64 cells with
+    APIC and the ghost-node plate; the PIC/FLIP blend with the plate's nodes beyond it held at zero (the scenes
+    before) damped the elastic overshoot to 1.45 D. Both configurations run, so the test shows it tells them
+    apart. About 10 s on one core."""
+    from rheompm.studies.droplet_width import VOF
+
+    vof = VOF["oldroyd-b"][1.0]
+    tau, d = oldroyd_b_spread({"transfer": "apic", "wall_ghosts": True})
+    peak = int(np.argmax(d))
+    assert 0.75 <= tau[peak] <= 1.25, (tau[peak], d[peak])
+    assert abs(d[peak] / vof - 1) < 0.04, d[peak]
+    assert d[-1] < d[peak] - 0.1, (d[peak], d[-1])  # the elastic recoil
+    _, damped = oldroyd_b_spread({"transfer": "pic-flip", "wall_ghosts": False})
+    assert damped.max() < 0.93 * vof, damped.max()
+
+
 @pytest.mark.long  # 35 s: the default suite stays within its 4 minutes on 2 cores
 def test_efficiency_times_every_scene(tmp_path):
     from rheompm.scene import load_scene

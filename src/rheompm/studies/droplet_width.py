@@ -1,5 +1,6 @@
 """Study `droplet-width` (paper Fig. 9): width of a droplet hitting a no-slip plate vs time, Newtonian
-(Re = 5, Fr = 2.26) and XPP, at several grid resolutions so that the reader sees the converged curve.
+(Re = 5, Fr = 2.26), XPP and Oldroyd-B, at several grid resolutions so that the reader sees the converged
+curve, against the statements of issue 11's independent VOF solution (VOF below).
 
 Width: the horizontal extent of the particles within one cell (dx) of the plate, i.e. the wetted
 diameter, averaged over the x and z directions (the drop is axisymmetric), plus one particle spacing
@@ -14,7 +15,17 @@ import numpy as np
 
 USES_SCHEMES = True
 DEFAULT_SCHEMES = ("explicit-gs4",)
-CASES = {"newtonian": "droplet_newtonian.toml", "xpp": "droplet_xpp.toml"}
+# The Oldroyd-B drop of issue 11 item 10: the XPP scene's drop, its liquid Oldroyd-B with the same mu, Fv and
+# lambda_b (Wi = 1), i.e. without XPP's shear thinning and finite extensibility.
+OLDROYD_B = {"model": "oldroyd-b", "mu": 4.0, "fv": 1.0 / 9.0, "lambda_b": 0.02}
+CASES = {"newtonian": ("droplet_newtonian.toml", None), "xpp": ("droplet_xpp.toml", None),
+         "oldroyd-b": ("droplet_xpp.toml", OLDROYD_B)}
+# Issue 11 item 10's independent VOF solution of the same drops at 64 cells, width / D at t U / D (it is not in
+# the repository; these are its statements): the Newtonian drop spreads 6-7 % further than this study's wetted
+# width did at c7035cd (1.210 / 1.293 / 1.372 D at t U / D = 1 / 3 / 5), taken as 1.065 x those; the Oldroyd-B
+# drop reaches about 1.63 D at t U / D = 1 before recoiling. Which width the VOF measured (contact line or
+# widest section) is not stated, so both of ours are compared.
+VOF = {"newtonian": {1.0: 1.289, 3.0: 1.377, 5.0: 1.461}, "oldroyd-b": {1.0: 1.63}}
 FULL = {"cells": (32, 64, 96), "end": 0.1}
 QUICK = {"cells": (32, 48), "end": 0.04}
 # Grids are compared from t U / D = 0.5 on: before that the band "within dx of the plate" is thicker on a
@@ -34,10 +45,31 @@ def spread_diameter(x: np.ndarray, spacing: float) -> float:
     return 0.5 * float(np.ptp(x[:, 0]) + np.ptp(x[:, 2])) + spacing
 
 
-def width_history(scene_file: str, scheme: str, cells: int, end: float) -> dict:
+def against_vof(h: dict, vof: dict) -> dict:
+    """At each VOF time t U / D (a frame time): the VOF width / D and ours (wetted, spread) over it."""
+    tau = h["t"] * h["U"] / h["D"]
+    out = {}
+    for t, ref in vof.items():
+        i = int(np.argmin(np.abs(tau - t)))
+        if abs(tau[i] - t) < 1e-6:
+            out[f"{t:g}"] = {"vof_over_D": ref, "width_over_vof": h["width"][i] / h["D"] / ref,
+                            "diameter_over_vof": h["diameter"][i] / h["D"] / ref}
+    return out
+
+
+def width_history(case: str, scheme: str, cells: int, end: float, solver: dict | None = None) -> dict:
+    """Width and spread diameter every frame of CASES[case]; ``solver`` overrides [solver] options."""
+    from ..scene.schema import VISCOSITY_FIELDS
     from .common import load_scene_dict, make_simulation
 
-    data = load_scene_dict(scene_file, {"domain.cells": cells, "time.end": end, "solver.scheme": scheme})
+    scene_file, liquid = CASES[case]
+    overrides = {"domain.cells": cells, "time.end": end, "solver.scheme": scheme,
+                 **{f"solver.{k}": v for k, v in (solver or {}).items()}}
+    data = load_scene_dict(scene_file, overrides)
+    for mat in data["materials"] if liquid else ():
+        for field in ("preset", *VISCOSITY_FIELDS):
+            mat.pop(field, None)
+        mat.update(liquid)
     sim = make_simulation(data, scene_file)
     body = data["bodies"][0]
     D, U = 2.0 * body["radius"], abs(body["velocity"][1])
@@ -58,10 +90,10 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
     cfg = QUICK if quick else FULL
     runs: dict = {}
     rows = []
-    for case, scene_file in CASES.items():
+    for case in CASES:
         for scheme in schemes:
             for cells in cfg["cells"]:
-                h = width_history(scene_file, scheme, cells, cfg["end"])
+                h = width_history(case, scheme, cells, cfg["end"])
                 runs[(case, scheme, cells)] = h
                 rows += [(case, scheme, cells, h["dx"], ti, wi, ti * h["U"] / h["D"], wi / h["D"], di / h["D"])
                          for ti, wi, di in zip(h["t"], h["width"], h["diameter"])]
@@ -77,9 +109,13 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
                                 label=f"{scheme}, {cells} cells (D/dx = {h['D'] / h['dx']:.1f}): wetted width")
                 ax.plot(h["t"] * h["U"] / h["D"], h["diameter"] / h["D"], ls="--", color=line.get_color(),
                         label="  spread diameter")
+            vof = VOF.get(case, {})
+            if vof:
+                ax.plot(list(vof), list(vof.values()), ls="none", marker="X", ms=8, color="k",
+                        label="independent VOF, 64 cells (issue 11)")
             ax.set_xlabel("dimensionless time t U / D")
             ax.set_ylabel("width / D (solid: particles within dx of the plate; dashed: whole drop)")
-            ax.set_title(f"{case} droplet, Re = 5" + (", Fr = 2.26" if case == "newtonian" else ", Wi = 1"))
+            ax.set_title(f"{case} droplet, Re = 5, Fr = 2.26" + ("" if case == "newtonian" else ", Wi = 1"))
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
 
@@ -87,6 +123,7 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
     summary = {"end_s": cfg["end"], "cells": list(cfg["cells"]), "schemes": schemes,
                "width_definition": "mean x/z extent of particles with y < floor + dx, plus one particle spacing",
                "grids_compared_from_t_U_over_D": COMPARE_FROM,
+               "vof_width_over_D_at_t_U_over_D": {case: {f"{t:g}": w for t, w in v.items()} for case, v in VOF.items()},
                "cases": {}}
     for case in CASES:
         for scheme in schemes:
@@ -104,6 +141,7 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
                     # Same frame times at every resolution: compare frame by frame.
                     "max_diff_to_finest_over_D": float(np.max(np.abs(h["width"] - ref["width"])[late]) / h["D"]),
                     "mean_diff_to_finest_over_D": float(np.mean(np.abs(h["width"] - ref["width"])[late]) / h["D"]),
+                    "against_vof": against_vof(h, VOF.get(case, {})),
                 }
             summary["cases"][f"{case}/{scheme}"] = per
     return summary
