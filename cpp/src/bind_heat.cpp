@@ -16,18 +16,18 @@ using namespace rheompm;
 namespace {
 
 template <class T>
-nb::ndarray<nb::numpy, T> grid_view(HeatGrid& g, std::vector<T>& data, size_t comps) {
+nb::ndarray<nb::numpy, T> grid_view(HeatGrid& g, LazyZeroVector<T>& data, size_t comps) {
   const size_t shape[4] = {size_t(g.dim(0)), size_t(g.dim(1)), size_t(g.dim(2)), comps};
   return nb::ndarray<nb::numpy, T>(data.data(), comps == 1 ? 3 : 4, shape, nb::handle());
 }
 
 using Flat = nb::ndarray<nb::numpy, const Real, nb::ndim<1>, nb::c_contig>;
 
-std::vector<Real> to_vector(const Flat& a) { return std::vector<Real>(a.data(), a.data() + a.size()); }
+NodeReals to_vector(const Flat& a) { return NodeReals(a.data(), a.data() + a.size()); }
 
-nb::ndarray<nb::numpy, Real> to_array(std::vector<Real>&& v) {
-  auto* heap = new std::vector<Real>(std::move(v));
-  nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<Real>*>(p); });
+nb::ndarray<nb::numpy, Real> to_array(NodeReals&& v) {
+  auto* heap = new NodeReals(std::move(v));
+  nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<NodeReals*>(p); });
   const size_t shape[1] = {heap->size()};
   return nb::ndarray<nb::numpy, Real>(heap->data(), 1, shape, owner);
 }
@@ -59,7 +59,7 @@ void bind_heat(nb::module_& root) {
       .def(
           "solve",
           [](HeatGrid& g, const Flat& b) {
-            std::vector<Real> x;
+            NodeReals x;
             const HeatSolveInfo i = g.solve(to_vector(b), x);
             return std::make_tuple(to_array(std::move(x)), i.iterations, i.residual, i.converged);
           },

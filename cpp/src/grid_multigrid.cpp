@@ -16,7 +16,7 @@ constexpr Real kJacobiOmega = Real(2) / 3;
 // Restriction at free coarse node I: the transpose of the prolongation below over the free fine nodes,
 // scaled so that the weights sum to 1 (0.375 for the two children, 0.125 for the next fine node out,
 // per dimension).
-Real restrict_node(const MgLevel& F, const MgLevel& C, size_t I, const std::vector<Real>& v) {
+Real restrict_node(const MgLevel& F, const MgLevel& C, size_t I, const NodeReals& v) {
   const GridIndex fi(F.n), ci(C.n);
   int c[3];
   ci.coords(I, c);
@@ -42,7 +42,7 @@ Real restrict_node(const MgLevel& F, const MgLevel& C, size_t I, const std::vect
 
 // Trilinear (cell-centred) prolongation at fine node i of the coarse values x on the free coarse
 // nodes (x == nullptr: of 1, i.e. the row sum of P).
-Real prolongate_node(const MgLevel& F, const MgLevel& C, size_t i, const std::vector<Real>* x) {
+Real prolongate_node(const MgLevel& F, const MgLevel& C, size_t i, const NodeReals* x) {
   const GridIndex fi(F.n), ci(C.n);
   int f[3];
   fi.coords(i, f);
@@ -81,7 +81,7 @@ Real prolongate_node(const MgLevel& F, const MgLevel& C, size_t i, const std::ve
 }
 
 // (A x)_i at free node i.
-Real apply_node(const MgLevel& L, const GridIndex& id, size_t i, const std::vector<Real>& x) {
+Real apply_node(const MgLevel& L, const GridIndex& id, size_t i, const NodeReals& x) {
   int c[3];
   id.coords(i, c);
   Real s = L.diag[i] * x[i];
@@ -167,11 +167,8 @@ void GridMultigrid::build() {
     nodes_[0].resize(n);
     for (size_t i = 0; i < n; ++i) nodes_[0][i] = int(i);
   }
-  if (F.x.size() != n) {
-    F.x.assign(n, 0);
-    F.r.assign(n, 0);
-    F.tmp.assign(n, 0);
-  }
+  if (F.x.size() != n)
+    for (NodeReals* v : {&F.x, &F.r, &F.tmp}) lazy_zero_reset(*v, n);
   size_t l = 0;
   while (true) {
     const int* fn = levels_[l].n;
@@ -197,10 +194,7 @@ void GridMultigrid::coarsen(size_t l) {
   const size_t nc = size_t(cn[0]) * cn[1] * cn[2];
   if (!std::equal(cn, cn + 3, C.n) || C.active.size() != nc) {
     C.reset(cn);
-    C.diag.assign(nc, 0);
-    C.x.assign(nc, 0);
-    C.r.assign(nc, 0);
-    C.tmp.assign(nc, 0);
+    for (NodeReals* v : {&C.diag, &C.x, &C.r, &C.tmp}) lazy_zero_reset(*v, nc);
     coarse_nodes.clear();
   } else {  // the last build's nodes back to zero
     for_each_listed(coarse_nodes, [&](size_t I) {
@@ -312,20 +306,20 @@ void GridMultigrid::find_boundary(size_t l) {
   }
 }
 
-void GridMultigrid::apply(const MgLevel& L, const std::vector<Real>& x, std::vector<Real>& y) {
+void GridMultigrid::apply(const MgLevel& L, const NodeReals& x, NodeReals& y) {
   const GridIndex id(L.n);
   const long n = long(L.size());
 #pragma omp parallel for schedule(static)
   for (long i = 0; i < n; ++i) y[i] = L.free[i] ? apply_node(L, id, size_t(i), x) : 0;
 }
 
-void GridMultigrid::apply_level(size_t l, const std::vector<Real>& x, std::vector<Real>& y) const {
+void GridMultigrid::apply_level(size_t l, const NodeReals& x, NodeReals& y) const {
   const MgLevel& L = levels_[l];
   const GridIndex id(L.n);
   for_each_listed(nodes_[l], [&](size_t i) { y[i] = L.free[i] ? apply_node(L, id, i, x) : 0; });
 }
 
-void GridMultigrid::apply_fine(const std::vector<Real>& x, std::vector<Real>& y) const { apply_level(0, x, y); }
+void GridMultigrid::apply_fine(const NodeReals& x, NodeReals& y) const { apply_level(0, x, y); }
 
 void GridMultigrid::jacobi(size_t l) {
   MgLevel& L = levels_[l];
@@ -364,14 +358,14 @@ void GridMultigrid::vcycle(size_t l) {
   for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, red_[l], false);
 }
 
-void GridMultigrid::precondition(const std::vector<Real>& r, std::vector<Real>& z) {
+void GridMultigrid::precondition(const NodeReals& r, NodeReals& z) {
   MgLevel& L = levels_[0];
   for_each_listed(nodes_[0], [&](size_t i) { L.r[i] = r[i]; });
   vcycle(0);
   for_each_listed(nodes_[0], [&](size_t i) { z[i] = L.x[i]; });
 }
 
-void GridMultigrid::add_coarse_correction(const std::vector<Real>& r, std::vector<Real>& z) {
+void GridMultigrid::add_coarse_correction(const NodeReals& r, NodeReals& z) {
   if (levels_.size() < 2) return;
   MgLevel& F = levels_[0];
   MgLevel& C = levels_[1];

@@ -8,9 +8,11 @@
 // Fixed nodes are active but hold x = 0 (Dirichlet); inactive nodes carry no face (Neumann).
 #pragma once
 #include <cstddef>
+#include <algorithm>
 #include <cstdint>
 #include <vector>
 
+#include "lazy_zero.hpp"
 #include "rheompm/real.hpp"
 
 namespace rheompm {
@@ -38,24 +40,35 @@ struct GridIndex {
   }
 };
 
+// Per-node vectors of a level (and of the callers' fields on it): lazily zeroed, so that a level over a
+// large, mostly empty box is resident only where its passes write (the heat grid's fine level is the
+// MPM's whole grid).
+using NodeReals = LazyZeroVector<Real>;
+using NodeFlags = LazyZeroVector<uint8_t>;
+
 struct MgLevel {
   int n[3] = {0, 0, 0};
-  std::vector<uint8_t> active, fixed, free;
-  std::vector<Real> diag0;  // the part of the diagonal that is not a face weight (a mass or capacity term)
-  std::vector<Real> w;      // 3 per node: weight of the face to i + e_d (0 unless both active)
-  std::vector<Real> diag;
+  NodeFlags active, fixed, free;
+  NodeReals diag0;  // the part of the diagonal that is not a face weight (a mass or capacity term)
+  NodeReals w;      // 3 per node: weight of the face to i + e_d (0 unless both active)
+  NodeReals diag;
   std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.), red ones first
-  std::vector<Real> x, r, tmp;
+  NodeReals x, r, tmp;
   size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
   // nodes[a] nodes per axis, all inactive, without faces or diagonal terms: to be filled before a build.
+  // A level of another size gets fresh zeros (resident where written); one of the same size is cleared.
   void reset(const int nodes[3]) {
     for (int a = 0; a < 3; ++a) n[a] = nodes[a];
     const size_t m = size();
-    active.assign(m, 0);
-    fixed.assign(m, 0);
-    free.assign(m, 0);
-    diag0.assign(m, 0);
-    w.assign(3 * m, 0);
+    if (active.size() == m && w.size() == 3 * m) {
+      for (NodeFlags* v : {&active, &fixed, &free}) std::fill(v->begin(), v->end(), uint8_t(0));
+      std::fill(diag0.begin(), diag0.end(), Real(0));
+      std::fill(w.begin(), w.end(), Real(0));
+      return;
+    }
+    for (NodeFlags* v : {&active, &fixed, &free}) lazy_zero_reset(*v, m);
+    lazy_zero_reset(diag0, m);
+    lazy_zero_reset(w, 3 * m);
   }
 };
 
@@ -92,7 +105,7 @@ class GridMultigrid {
   // The coarser levels and each level's scratch, from a filled level 0.
   void build();
   // y = A x on level L (zero on the nodes that are not free).
-  static void apply(const MgLevel& L, const std::vector<Real>& x, std::vector<Real>& y);
+  static void apply(const MgLevel& L, const NodeReals& x, NodeReals& y);
   // The nodes of level 0 that may be active, in increasing order (a caller that knows them: the MPM's
   // heat solve, its occupied nodes). Every other node of level 0 must be inactive, and the passes then
   // neither read nor write it (apply_fine, precondition and add_coarse_correction leave y, z there as they
@@ -100,13 +113,13 @@ class GridMultigrid {
   // visit only their active nodes.
   void set_fine_nodes(std::vector<int> nodes);
   // y = A x on level 0 over its nodes (set_fine_nodes; zero on those that are not free).
-  void apply_fine(const std::vector<Real>& x, std::vector<Real>& y) const;
+  void apply_fine(const NodeReals& x, NodeReals& y) const;
   // z = one V-cycle from zero for A z = r (r, z: one value per fine node).
-  void precondition(const std::vector<Real>& r, std::vector<Real>& z);
+  void precondition(const NodeReals& r, NodeReals& z);
   // z += P V_1 R r: the coarse-grid correction of a two-level additive preconditioner, a V-cycle from
   // level 1 down on the restricted r, prolongated (R = P^T / 8 and level 1 ~ R A P, so the term is
   // P (P^T A P)^-1 P^T r approximately, symmetric positive semidefinite). Nothing with one level.
-  void add_coarse_correction(const std::vector<Real>& r, std::vector<Real>& z);
+  void add_coarse_correction(const NodeReals& r, NodeReals& z);
 
  private:
   std::vector<MgLevel> levels_;
@@ -115,7 +128,7 @@ class GridMultigrid {
   std::vector<std::vector<int>> nodes_;
   bool fine_nodes_given_ = false;
   std::vector<size_t> red_;  // per level: how many of boundary's nodes are red (the first ones)
-  void apply_level(size_t l, const std::vector<Real>& x, std::vector<Real>& y) const;
+  void apply_level(size_t l, const NodeReals& x, NodeReals& y) const;
   void jacobi(size_t l);
   void coarsen(size_t l);  // level l + 1 from level l
   void find_boundary(size_t l);

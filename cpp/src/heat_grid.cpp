@@ -18,7 +18,7 @@ std::string node_name(size_t i) { return "node " + std::to_string(i); }
 // Sums in chunks of kDotChunk consecutive node indices, then the chunks' sums in order: the same bits
 // for any thread count (an OpenMP reduction adds per-thread partial sums, so a resume with another
 // --threads would diverge), and the same as a sum over every node (the others hold 0).
-Real HeatGrid::dot(const std::vector<Real>& a, const std::vector<Real>& b) const {
+Real HeatGrid::dot(const NodeReals& a, const NodeReals& b) const {
   const long chunks = long(chunk_start_.size()) - 1;
   Real partial[64];  // most grids; larger ones take the heap
   std::vector<Real> heap(chunks > 64 ? chunks : 0);
@@ -57,25 +57,20 @@ void HeatGrid::set_nodes(std::vector<int> nodes) {
   }
 }
 
-HeatGrid::HeatGrid(int nx, int ny, int nz, Real h) : n_{nx, ny, nz}, h_(h) {
+HeatGrid::HeatGrid(int nx, int ny, int nz, Real h, bool empty) : n_{nx, ny, nz}, h_(h) {
   if (nx < 1 || ny < 1 || nz < 1) throw std::invalid_argument("grid dimensions must be >= 1");
   if (!(h > 0)) throw std::invalid_argument("spacing h must be > 0, got " + std::to_string(h));
   const size_t n = size();
-  T.assign(n, 0);
-  T_rate.assign(n, 0);
-  q.assign(3 * n, 0);
-  q_rate.assign(3 * n, 0);
-  rho_c.assign(n, 1);
-  k.assign(n, 1);
-  ft.assign(n, 1);
-  tau.assign(n, 0);
-  fill.assign(n, 1);
-  source.assign(n, 0);
-  h_conv.assign(n, 0);
-  T_amb.assign(n, 0);
-  active.assign(n, 1);
-  fixed.assign(n, 0);
+  for (NodeReals* v : {&T, &T_rate, &rho_c, &k, &ft, &tau, &fill, &source, &h_conv, &T_amb}) v->resize(n);
+  for (NodeReals* v : {&q, &q_rate}) v->resize(3 * n);
+  for (NodeFlags* v : {&active, &fixed}) v->resize(n);
   params = gs4_first(Real(0.5), Real(0.5));
+  if (empty) {
+    set_nodes({});
+    return;
+  }
+  for (NodeReals* v : {&rho_c, &k, &ft, &fill}) std::fill(v->begin(), v->end(), Real(1));
+  std::fill(active.begin(), active.end(), uint8_t(1));
   nodes_.resize(n);
   for (size_t i = 0; i < n; ++i) nodes_[i] = int(i);
   chunk_start_.resize((n + kDotChunk - 1) / kDotChunk + 1);
@@ -176,9 +171,9 @@ void HeatGrid::build_fine() {
   const size_t n = size();
   MgLevel& L = mg_.fine();
   std::copy(n_, n_ + 3, L.n);
-  for (std::vector<uint8_t>* v : {&L.active, &L.fixed, &L.free}) v->resize(n);
-  for (std::vector<Real>* v : {&L.diag0, &L.diag, &Tp_, &rhs_, &r_, &z_, &p_, &Ap_, &x_}) v->resize(n);
-  for (std::vector<Real>* v : {&L.w, &keff_, &qstar_}) v->resize(3 * n);
+  for (NodeFlags* v : {&L.active, &L.fixed, &L.free}) v->resize(n);
+  for (NodeReals* v : {&L.diag0, &L.diag, &Tp_, &rhs_, &r_, &z_, &p_, &Ap_, &x_}) v->resize(n);
+  for (NodeReals* v : {&L.w, &keff_, &qstar_}) v->resize(3 * n);
   const Real inv_h2 = 1 / (h_ * h_);
   for_each_listed(nodes_, [&](size_t i) {
     L.active[i] = active[i];
@@ -233,26 +228,26 @@ void HeatGrid::prepare(Real dt) {
   mg_.build();
 }
 
-std::vector<Real> HeatGrid::apply(const std::vector<Real>& x) {
+NodeReals HeatGrid::apply(const NodeReals& x) {
   if (mg_.empty()) throw std::invalid_argument("apply: call prepare(dt) or step(dt) first");
   if (x.size() != size()) throw std::invalid_argument("x must have one value per node");
-  std::vector<Real> y(size());
+  NodeReals y(size());
   mg_.apply_fine(x, y);
   return y;
 }
 
-HeatSolveInfo HeatGrid::solve(const std::vector<Real>& b, std::vector<Real>& x, bool warm_start) {
+HeatSolveInfo HeatGrid::solve(const NodeReals& b, NodeReals& x, bool warm_start) {
   if (mg_.empty()) throw std::invalid_argument("solve: call prepare(dt) or step(dt) first");
   const size_t n = size();
   if (b.size() != n) throw std::invalid_argument("b must have one value per node");
   const MgLevel& L = mg_.fine();
-  std::vector<Real>& r = r_;
+  NodeReals& r = r_;
   for_each_listed(nodes_, [&](size_t i) { r[i] = L.free[i] ? b[i] : 0; });
   residual_history.clear();
   HeatSolveInfo info;
   const Real bnorm = std::sqrt(dot(r, r));
   if (x.size() != n) {
-    x.assign(n, 0);
+    lazy_zero_reset(x, n);
     warm_start = false;
   }
   if (!warm_start || bnorm == 0) for_each_listed(nodes_, [&](size_t i) { x[i] = 0; });
@@ -300,7 +295,7 @@ HeatSolveInfo HeatGrid::step(Real dt) {
   return info;
 }
 
-HeatSolveInfo HeatGrid::step_again(const std::vector<Real>& extra_rhs) {
+HeatSolveInfo HeatGrid::step_again(const NodeReals& extra_rhs) {
   if (mg_.empty() || x_.size() != size()) throw std::invalid_argument("step_again: call step(dt) first");
   if (extra_rhs.size() != size()) throw std::invalid_argument("extra_rhs must have one value per node");
   for_each_listed(nodes_, [&](size_t i) {
@@ -312,8 +307,8 @@ HeatSolveInfo HeatGrid::step_again(const std::vector<Real>& extra_rhs) {
 }
 
 void HeatGrid::update_state() {
-  const std::vector<Real>& x = x_;
-  std::vector<Real>& dT = mg_.fine().tmp;  // reused: the V-cycles are done once solve() returns
+  const NodeReals& x = x_;
+  NodeReals& dT = mg_.fine().tmp;  // reused: the V-cycles are done once solve() returns
   const GridIndex id(n_);
   // The rate increment actually applied adds r / (rho c W1L6): it is then the flux-form balance
   // rho c W1L6 dT' = rhs - (conduction and convective terms of x), so sum(rho c dT') telescopes and

@@ -33,12 +33,15 @@ using std::size_t;
 
 class HeatGrid {
  public:
-  HeatGrid(int nx, int ny, int nz, Real h);
+  // A standalone grid: every node active, rho_c = k = F_T = fill = 1, the rest 0, every node visited.
+  // empty: every field 0 (every node inactive) and no node visited until set_nodes (the MPM's grid: its
+  // per-node vectors are lazily zeroed, resident only around the nodes set_nodes lists).
+  HeatGrid(int nx, int ny, int nz, Real h, bool empty = false);
 
   // Per-node state and material (numpy views in Python). q and q_rate hold 3 values per node.
-  std::vector<Real> T, T_rate, q, q_rate;
-  std::vector<Real> rho_c, k, ft, tau, fill, source, h_conv, T_amb;
-  std::vector<uint8_t> active, fixed;
+  NodeReals T, T_rate, q, q_rate;
+  NodeReals rho_c, k, ft, tau, fill, source, h_conv, T_amb;
+  NodeFlags active, fixed;
 
   Gs4First params;
   Real tol = Real(1e-10);
@@ -58,12 +61,12 @@ class HeatGrid {
   // The last step repeated from the same start state (T, T', q_NL, q_NL' as before it: the caller
   // restores them) with extra_rhs added to the system's right-hand side: the system and its multigrid
   // hierarchy are reused and the solve starts from the last solution.
-  HeatSolveInfo step_again(const std::vector<Real>& extra_rhs);
+  HeatSolveInfo step_again(const NodeReals& extra_rhs);
   // The elliptic system of the last step (or of a fresh build at dt) applied to x / solved for b:
   // for tests against a direct sparse solve.
-  std::vector<Real> apply(const std::vector<Real>& x);
-  HeatSolveInfo solve(const std::vector<Real>& b, std::vector<Real>& x, bool warm_start = false);
-  std::vector<Real> last_rhs() const { return rhs_; }
+  NodeReals apply(const NodeReals& x);
+  HeatSolveInfo solve(const NodeReals& b, NodeReals& x, bool warm_start = false);
+  NodeReals last_rhs() const { return rhs_; }
   void prepare(Real dt);  // validates and builds the system for step size dt (step() calls it)
   Real total_heat() const;  // sum of rho c T h^3 over active nodes
   int num_levels() const { return mg_.num_levels(); }
@@ -75,7 +78,7 @@ class HeatGrid {
   int n_[3];
   Real h_;
   HeatStepCoeffs c_{};
-  std::vector<Real> Tp_, keff_, qstar_, rhs_, r_, z_, p_, Ap_, x_;
+  NodeReals Tp_, keff_, qstar_, rhs_, r_, z_, p_, Ap_, x_;
   GridMultigrid mg_;  // level 0 is the fine system
   // The nodes the passes visit (set_nodes, or all); outside them the vectors above and level 0 hold 0.
   std::vector<int> nodes_;
@@ -83,7 +86,7 @@ class HeatGrid {
   // Node-list offsets of the dot products' fixed chunks of node indices (dot()).
   std::vector<size_t> chunk_start_;
 
-  Real dot(const std::vector<Real>& a, const std::vector<Real>& b) const;
+  Real dot(const NodeReals& a, const NodeReals& b) const;
 
   void validate(Real dt) const;
   void face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf, Real& fillf) const;

@@ -4,6 +4,7 @@
 #pragma once
 #include <omp.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <vector>
 
@@ -22,6 +23,36 @@ enum LinearPreconditioner : int { kPrecondJacobi = 0, kPrecondBlockJacobi = 1, k
 // The partitioned scheme's pressure space: one value per cell, or trilinear on every second node.
 enum PressureSpace : int { kPressureCell = 0, kPressureCoarseLinear = 1 };
 
+// Per grid node, the index of its unknown or -1: stored as index + 1 in lazily zeroed memory, so a node no
+// step reached reads -1 without being resident (a dense -1 fill would cost 4 B on every node of the grid:
+// docs/performance.md, "Grid memory"). Reads and writes as a vector of int32_t.
+class NodeDofIndex {
+ public:
+  class Ref {
+   public:
+    explicit Ref(int32_t& plus1) : plus1_(plus1) {}
+    Ref& operator=(int32_t index) {
+      plus1_ = index + 1;
+      return *this;
+    }
+    operator int32_t() const { return plus1_ - 1; }
+
+   private:
+    int32_t& plus1_;
+  };
+  size_t size() const { return plus1_.size(); }
+  // n nodes, each holding value (-1, no unknown, costs nothing until written).
+  void assign(size_t n, int32_t value) {
+    lazy_zero_reset(plus1_, n);
+    if (value != -1) std::fill(plus1_.begin(), plus1_.end(), value + 1);
+  }
+  int32_t operator[](size_t node) const { return plus1_[node] - 1; }
+  Ref operator[](size_t node) { return Ref(plus1_[node]); }
+
+ private:
+  LazyZeroVector<int32_t> plus1_;
+};
+
 struct ImplicitWork {
   // Per particle: the stress at the algorithmic state is affine in the algorithmic velocity w,
   //   sigma~ = s0 + 2 mu D(w) + bulk tr(D(w)) I,
@@ -32,7 +63,7 @@ struct ImplicitWork {
   std::vector<Real> mu_local;           // Fv mu(T): the local viscous stress 2 mu_local D(w) (an output)
   std::vector<uint8_t> solid;           // solid phase: its deviatoric stress is explicit, in s0
   // Per grid node: index of its unknown (-1: no mass); per unknown: its node, constraint and data.
-  std::vector<int32_t> dof_of;
+  NodeDofIndex dof_of;
   std::vector<uint32_t> node_of;
   std::vector<uint8_t> fix;             // as project(): 0 free, 1 normal prescribed, 2 all, 3 tangent free
   std::vector<Real> normal, wfix;       // 3 per unknown
@@ -52,13 +83,14 @@ struct ImplicitWork {
   GridMultigrid mg[3];
   LatticeBox box;
   std::vector<int64_t> box_of;
-  std::vector<Real> box_r, box_z, mg_z;
+  NodeReals box_r, box_z;
+  std::vector<Real> mg_z;
 };
 
 // The partitioned scheme's pressure: one unknown per grid cell holding particles (P0); a particle's
 // pressure is its cell's.
 struct PressureWork {
-  std::vector<int32_t> dof_of;          // per grid node: index of the unknown of the cell it is the base of
+  NodeDofIndex dof_of;                  // per grid node: index of the unknown of the cell it is the base of
   std::vector<uint32_t> node_of;        // per unknown: its cell's base node
   // No free surface (a liquid filling a closed container): the Poisson matrix is singular, its null
   // space the constant pressure; the solve then works on mean-free vectors (pressure_poisson).
@@ -72,7 +104,8 @@ struct PressureWork {
   GridMultigrid mg;
   LatticeBox box;
   std::vector<int64_t> box_of;
-  std::vector<Real> box_r, box_z, vol, mass;  // box vectors; per unknown sum_p N V_p, sum_p N m_p
+  NodeReals box_r, box_z;                     // box vectors
+  std::vector<Real> vol, mass;                // per unknown sum_p N V_p, sum_p N m_p
   std::vector<Real> mg_z, mg_t;               // per unknown: the cycle's scratch
   std::vector<uint32_t> cell_start, cell_order, cell_of, cell_next;  // particles by trilinear cell (Jacobi)
   KrylovWork krylov;

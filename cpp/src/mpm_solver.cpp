@@ -163,19 +163,16 @@ Solver::Solver(const GridSpec& grid, const SolverParams& p, std::vector<Material
   phase_seconds_.assign(kNumPhases, 0.0);
   for (const Material& m : materials_) nonlocal_stress_ = nonlocal_stress_ || has_nonlocal_stress(m.viscosity);
   if (params.thermal) {
-    heat_ = std::make_unique<HeatGrid>(n_[0], n_[1], n_[2], grid.dx);
+    heat_ = std::make_unique<HeatGrid>(n_[0], n_[1], n_[2], grid.dx, true);  // inactive until P2G reaches a node
     heat_->params = params.heat;
     heat_->tol = params.heat_tol;
     heat_->max_iter = params.heat_max_iter;
     for (const Boundary& b : boundaries_) walls_convect_ = walls_convect_ || b.h_conv > 0;
     for (const Material& m : materials_) carries_q_ = carries_q_ || (m.thermal.tau > 0 && m.thermal.ft < 1);
     for (const Material& m : materials_) latent_ = latent_ || m.thermal.latent_heat > 0;
-    HeatGrid& h = *heat_;  // every node inactive until P2G reaches it (heat_nodes_)
-    for (std::vector<Real>* v : {&h.rho_c, &h.k, &h.ft, &h.fill}) std::fill(v->begin(), v->end(), Real(0));
-    std::fill(h.active.begin(), h.active.end(), uint8_t(0));
-    if (carries_q_) face_mc_.assign(h.q.size(), 0);
+    if (carries_q_) lazy_zero_reset(face_mc_, heat_->q.size());
     if (latent_)
-      for (std::vector<Real>* v : {&node_m_, &node_H_, &node_r_, &node_dH_}) v->assign(h.size(), 0);
+      for (NodeReals* v : {&node_m_, &node_H_, &node_r_, &node_dH_}) lazy_zero_reset(*v, heat_->size());
   }
   particles.carries_F = false;
   for (const Material& m : materials_) particles.carries_F = particles.carries_F || (heat_ && m.thermal.has_solid);

@@ -17,6 +17,7 @@
 #include "rheompm/gs4.hpp"
 #include "heat_grid.hpp"
 #include "implicit_step.hpp"
+#include "lazy_zero.hpp"
 #include "rheompm/bspline.hpp"
 #include "rheompm/collider.hpp"
 #include "rheompm/mat3.hpp"
@@ -107,44 +108,6 @@ struct Collider {
   Real sdf(const Real x[3], Real h, Real* normal = nullptr) const;
   void velocity_at(const Real x[3], Real out[3]) const;
 };
-
-// Zeroed memory that becomes resident only where it is written: calloc takes large blocks as fresh pages
-// from the kernel, which maps them at the first write (reads of untouched pages see zeros), and resize()
-// leaves elements to those zeros instead of writing them. The grid's nodes live in it, so a large domain
-// costs memory only in the blocks particles reach (docs/performance.md, "Grid memory").
-template <class T>
-struct LazyZeroAllocator {
-  using value_type = T;
-  LazyZeroAllocator() = default;
-  template <class U>
-  LazyZeroAllocator(const LazyZeroAllocator<U>&) {}
-  T* allocate(size_t n) {
-    // calloc aligns to 16 bytes; T may ask for more (a node is aligned to its cache line). The block
-    // starts before the aligned address, which is stored just below it.
-    constexpr size_t align = alignof(T) > alignof(void*) ? alignof(T) : alignof(void*);
-    char* raw = static_cast<char*>(std::calloc(1, n * sizeof(T) + align + sizeof(void*)));
-    if (!raw) throw std::bad_alloc();
-    const uintptr_t start = (reinterpret_cast<uintptr_t>(raw) + sizeof(void*) + align - 1) & ~uintptr_t(align - 1);
-    reinterpret_cast<void**>(start)[-1] = raw;
-    return reinterpret_cast<T*>(start);
-  }
-  void deallocate(T* p, size_t) { std::free(reinterpret_cast<void**>(p)[-1]); }
-  template <class U>
-  void construct(U*) noexcept {  // value-initialization: calloc's zeros already are the value
-    static_assert(std::is_trivial<U>::value, "only for types whose all-zero bytes are their value-initialized state");
-  }
-  template <class U, class... Args>
-  void construct(U* p, Args&&... args) {
-    ::new (static_cast<void*>(p)) U(static_cast<Args&&>(args)...);
-  }
-  template <class U>
-  bool operator==(const LazyZeroAllocator<U>&) const { return true; }
-  template <class U>
-  bool operator!=(const LazyZeroAllocator<U>&) const { return false; }
-};
-
-template <class T>
-using LazyZeroVector = std::vector<T, LazyZeroAllocator<T>>;
 
 // Per-node values that are zero almost everywhere (which walls hold a node, ghost nodes): stored per block
 // of 4^3 nodes, a block's 64 values allocated at its first nonzero, every other node reading as zero. The
@@ -550,23 +513,24 @@ class Solver {
   std::vector<int> heat_nodes_;
   void find_heat_nodes();
   void clear_heat_node(size_t i);
-  std::vector<Real> heat_T0_;          // nodal T before the solve (latent heat's increments; the repeat)
-  std::vector<Real> heat_rate0_;       // nodal T' before the solve (for the algorithmic rate)
-  std::vector<Real> heat_q_rate0_;     // nodal q_NL' before the solve (a repeated solve restarts from it)
-  std::vector<Real> heat_rbar_, heat_smooth_;  // scratch of transfer_defect_source
-  std::vector<Real> heat_defect_;      // S rbar - rbar of the last defect pass (0 without one)
+  // The per-node heat vectors are lazily zeroed like the grid (written only at heat_nodes_).
+  NodeReals heat_T0_;                  // nodal T before the solve (latent heat's increments; the repeat)
+  NodeReals heat_rate0_;               // nodal T' before the solve (for the algorithmic rate)
+  NodeReals heat_q_rate0_;             // nodal q_NL' before the solve (a repeated solve restarts from it)
+  NodeReals heat_rbar_, heat_smooth_;  // scratch of transfer_defect_source
+  NodeReals heat_defect_;              // S rbar - rbar of the last defect pass (0 without one)
   // q_NL travels with the particles only where it has a history: some material with tau > 0 and
   // F_T < 1 (otherwise q_NL is algebraic or zero, and the transfers would only cost time).
   bool carries_q_ = false;
   bool walls_convect_ = false;         // some wall has h_conv > 0
-  std::vector<Real> face_mc_;          // 3 per node: the m c weight of each q_NL face
+  NodeReals face_mc_;                  // 3 per node: the m c weight of each q_NL face
   // Latent heat in some material: every particle then takes its heat as specific enthalpy, from
   // the nodes' Q_i / M_i (docs/derivations.md, "Latent heat"). Per node: M_i = sum w m, then
   // sum w m H_p and, after the solve, the new specific enthalpy (PIC) and its increment (FLIP);
   // node_r_ = sum w m c / c_eff(T_p) sets the nodal heat capacity.
   bool latent_ = false;
-  std::vector<Real> node_m_, node_H_, node_dH_, node_r_;
-  std::vector<Real> heat_q0_;          // nodal q_NL before the solve (FLIP increments)
+  NodeReals node_m_, node_H_, node_dH_, node_r_;
+  NodeReals heat_q0_;                  // nodal q_NL before the solve (FLIP increments)
   std::vector<Real> viscous_power_;    // per particle: V~ (sigma_L + sigma_NL) : D~ of the step (W)
   std::vector<Real> q_convect_;        // 3 per particle: L~ q^p, the upper-convected rate of q_NL
 
