@@ -1,6 +1,7 @@
 """The memory estimate and the thread-count choice (rheompm/runtime/memory.py, rheompm/runtime/cpus.py)."""
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -35,10 +36,31 @@ def test_the_estimate_includes_what_emitters_insert():
     assert sim.num_particles == 0 and estimate.particles == pytest.approx(inserted, rel=0.01)
 
 
+# The bench block's carried optional arrays per model (APIC; xpp adds sigma_NL and its rate).
+BENCH_CARRIED = {"newtonian": frozenset({"C"}), "xpp": frozenset({"C", "sigma_nl"})}
+
+
+@pytest.mark.parametrize("model", ["newtonian", "xpp"])
+def test_the_estimate_is_within_30_percent_of_the_measured_peak(model):
+    # The solver's part of the estimate (no interpreter base, no frames or checkpoints) against the peak RSS
+    # growth `rheompm bench` measures (VmHWM) in a fresh process: the per-particle arrays, their backup and
+    # the occupied nodes' share are each a quarter or more of it, so a wrong term shows.
+    parent = os.path.dirname(os.path.dirname(os.path.abspath(memory.__file__)))
+    done = subprocess.run([sys.executable, "-m", "rheompm", "bench", "--particles", "64000", "--model", model,
+                           "--steps", "1", "--warmup", "0", "--threads", "1", "--json"], capture_output=True,
+                          text=True, check=True, env=dict(os.environ, PYTHONPATH=os.pathsep.join(
+                              [parent, os.environ.get("PYTHONPATH", "")])))
+    measured = json.loads(done.stdout[done.stdout.index("{"):done.stdout.rindex("}") + 1])
+    estimate = memory.MemoryEstimate(
+        measured["particles"], measured["grid_nodes"], False,
+        memory.particle_bytes(BENCH_CARRIED[model], copy_undo=True, run=False))
+    assert estimate.bytes - memory.BASE_BYTES == pytest.approx(measured["peak_rss_bytes"], rel=0.3)
+
+
 def test_a_run_beyond_the_available_memory_is_refused_unless_overridden(monkeypatch):
     estimate = memory.MemoryEstimate(particles=10**7, nodes=10**7, thermal=False)
     monkeypatch.setattr(memory, "available_bytes", lambda: 2 * 2**30)
-    with pytest.raises(InputError, match=r"needs about 10\.8 GB .* more than the 2\.0 GB of memory available"):
+    with pytest.raises(InputError, match=r"needs about 6\.9 GB .* more than the 2\.0 GB of memory available"):
         memory.check_fits(estimate)
     assert memory.check_fits(estimate, allow_large=True) == 2 * 2**30
     monkeypatch.setenv(memory.OVERRIDE_ENV, "1")

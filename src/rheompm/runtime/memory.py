@@ -2,21 +2,47 @@
 has. Run.start refuses a run whose estimate exceeds the available memory unless the user overrides it
 (`--allow-large-memory`, or RHEOMPM_ALLOW_LARGE_MEMORY=1); docs/outputs.md, "Memory".
 
-The per-particle and per-node figures are peak RSS measured on whole runs (frames and checkpoints
-written), not counted array sizes: docs/performance.md, "Memory estimate", has the measurements."""
+Per particle: the arrays the scene carries, their backup under undo by copy, the step's scratch and what
+frames and checkpoints add; per node: the occupied nodes (the grid is resident only where the particles
+are) and, in thermal scenes, the heat grid's rows. docs/performance.md, "Memory estimate", has the
+measurements the figures come from and checks them against measured peak RSS."""
 from __future__ import annotations
 
 import math
 import os
 from dataclasses import dataclass
 
-#: Peak RSS per particle of a run: the solver's arrays and scratch (about 530 B) plus the copies that
-#: checkpoints, frame files and seeding make while they run (measured 910 B; 10 % margin).
-BYTES_PER_PARTICLE = 1000
-#: Per grid node: the two-cache-line node (128 B) and its boundary/collider flags.
-BYTES_PER_NODE = 135
-#: Extra per node in thermal scenes: the heat grid's fields, its multigrid levels and transfer buffers.
-BYTES_PER_HEAT_NODE = 340
+#: Bytes per particle of the arrays every scene carries: x, v, a (72); mass, volume0, J (24); rho, rho' (16);
+#: material (4); id (8); sigma_L and p in single precision (28). docs/outputs.md lists the arrays.
+CARRIED_BYTES = 152
+#: The arrays only some scenes carry: C (APIC), F (a material that can be solid), sigma_NL and its rate (a
+#: non-local material), T and T' (heat transfer), q_NL and its rate (tau > 0 and F_T < 1).
+OPTIONAL_BYTES = {"C": 72, "F": 72, "sigma_nl": 96, "T": 16, "q_nl": 48}
+#: Of the carried arrays, those a step does not write (mass, volume0, material, id): not in the backup.
+UNWRITTEN_BYTES = 28
+#: The step's per-particle scratch: the predicted position (24), block index and sort order.
+STEP_SCRATCH_BYTES = 32
+#: The semi-implicit and partitioned steps' per-particle coefficients (ImplicitWork: 18 values).
+IMPLICIT_SCRATCH_BYTES = 145
+#: What a whole run adds per particle to the solver's peak: a frame's float32 copy and a checkpoint's
+#: serialization buffer while they are written, seeding's temporaries (measured: run 658 B against the
+#: solver's 487 B per particle at 2 M particles, docs/performance.md, "Memory estimate"; rounded up).
+RUN_EXTRA_BYTES = 190
+#: Per occupied node (the nodes of the blocks the particles reach): the two-cache-line node (128 B), its
+#: flags and the pages around it that the lazily zeroed grid makes resident.
+BYTES_PER_NODE = 150
+#: Per occupied node in thermal scenes: the heat grid's 45 values per node (its fields, the solve's vectors,
+#: the fine multigrid level, the coupling's buffers) and the coarse levels.
+BYTES_PER_HEAT_NODE = 400
+#: The heat grid's vectors are lazily zeroed per page of 512 consecutive nodes along z, so a written node
+#: makes its whole z-row resident up to a page: this many occupied nodes per z-row are assumed (a body about
+#: 16 nodes thick; thinner ones cost more per node, up to the dense grid, which caps the figure).
+HEAT_NODES_PER_ROW = 16
+#: Occupied nodes per cell holding particles: the blocks of 4^3 nodes around the particles (measured 1.3 for
+#: a large block, 3.5 for a 20-node cube; the larger figure).
+OCCUPIED_NODES_PER_CELL = 3.5
+#: Per grid node, occupied or not: block tables of the sparse flags, the sort's block offsets.
+BYTES_PER_GRID_NODE = 1.0
 #: The interpreter, numpy, the core and the plotting libraries.
 BASE_BYTES = 260 * 2**20
 #: Nodes outside the domain on each side (kPad in cpp/src/mpm_solver.hpp).
@@ -24,16 +50,45 @@ GRID_PAD = 2
 OVERRIDE_ENV = "RHEOMPM_ALLOW_LARGE_MEMORY"
 
 
+def particle_bytes(carried: frozenset[str] = frozenset({"C"}), copy_undo: bool = True, implicit: bool = False,
+                   run: bool = True) -> int:
+    """Peak bytes per particle: the carried arrays (names of OPTIONAL_BYTES), their backup under undo by copy,
+    the step's scratch, and (run) what frames and checkpoints add."""
+    arrays = CARRIED_BYTES + sum(OPTIONAL_BYTES[name] for name in carried)
+    backup = arrays - UNWRITTEN_BYTES if copy_undo else 0
+    scratch = STEP_SCRATCH_BYTES + (IMPLICIT_SCRATCH_BYTES if implicit else 0)
+    return arrays + backup + scratch + (RUN_EXTRA_BYTES if run else 0)
+
+
 @dataclass(frozen=True)
 class MemoryEstimate:
     particles: int
     nodes: int
     thermal: bool
+    #: particle_bytes() of the scene (the default: APIC, undo by copy, no other optional array)
+    bytes_per_particle: int = particle_bytes()
+    #: the mean particles per cell of the scene's bodies and emitters
+    particles_per_cell: float = 8.0
+    #: nodes along z (the heat grid's rows); 0: the dense figure per heat node
+    nodes_z: int = 0
+
+    @property
+    def occupied_nodes(self) -> int:
+        return int(min(self.nodes, OCCUPIED_NODES_PER_CELL * self.particles / self.particles_per_cell))
+
+    @property
+    def grid_bytes(self) -> int:
+        """The nodes' share: every node's small dense part, the occupied nodes, the heat grid's rows."""
+        occupied = self.occupied_nodes
+        heat = 0
+        if self.thermal:
+            rows = self.nodes if self.nodes_z <= HEAT_NODES_PER_ROW else occupied * self.nodes_z / HEAT_NODES_PER_ROW
+            heat = BYTES_PER_HEAT_NODE * min(self.nodes, max(occupied, rows))
+        return int(self.nodes * BYTES_PER_GRID_NODE + occupied * BYTES_PER_NODE + heat)
 
     @property
     def bytes(self) -> int:
-        per_node = BYTES_PER_NODE + (BYTES_PER_HEAT_NODE if self.thermal else 0)
-        return int(BASE_BYTES + self.particles * BYTES_PER_PARTICLE + self.nodes * per_node)
+        return int(BASE_BYTES + self.particles * self.bytes_per_particle + self.grid_bytes)
 
     def describe(self) -> str:
         return (f"about {format_bytes(self.bytes)} ({self.particles:,} particles, {self.nodes:,} grid nodes"
@@ -66,19 +121,51 @@ def body_volume(body) -> float:
     return enclosed * math.prod(body.scale)
 
 
+def carried_optional_arrays(scene) -> frozenset[str]:
+    """The optional particle arrays (OPTIONAL_BYTES) a scene's solver allocates (Solver::carries_*)."""
+    import warnings
+
+    from ..scene.to_model import material_model
+
+    with warnings.catch_warnings():  # the run builds the materials again and warns then
+        warnings.simplefilter("ignore")
+        nonlocal_ = any(material_model(i, m).nonlocal_ for i, m in enumerate(scene.materials))
+    carried = {"C"} if scene.solver.transfer == "apic" else set()
+    if nonlocal_:
+        carried.add("sigma_nl")
+    if scene.thermal_enabled:
+        carried.add("T")
+        if any(m.melting_point is not None for m in scene.materials):
+            carried.add("F")
+        if any(m.tau > 0 and m.F_T < 1 for m in scene.materials):
+            carried.add("q_nl")
+    return frozenset(carried)
+
+
 def estimate_scene(scene) -> MemoryEstimate:
-    """Particles (bodies plus everything the emitters insert by time.end) and grid nodes of a scene."""
+    """Particles (bodies plus everything the emitters insert by time.end), grid nodes and the bytes per
+    particle of what the scene carries."""
     from ..scene.to_model import emitter_knots
+    from ..simulation import Simulation
 
     dx = scene.domain.cell_size
-    particles = 0.0
+    particles = cells = 0.0
     for body in scene.bodies:
-        particles += body_volume(body) * body.particles_per_cell / dx**3
+        count = body_volume(body) * body.particles_per_cell / dx**3
+        particles += count
+        cells += count / body.particles_per_cell
     for e in scene.emitters:
         *_, volume_v = emitter_knots(e, scene.time.end)
-        particles += (float(volume_v[-1]) if len(volume_v) else 0.0) * e.particles_per_cell / dx**3
-    nodes = math.prod(math.ceil(s / dx - 1e-9) + 2 * GRID_PAD + 1 for s in scene.domain.size)
-    return MemoryEstimate(int(particles), int(nodes), bool(scene.thermal_enabled))
+        count = (float(volume_v[-1]) if len(volume_v) else 0.0) * e.particles_per_cell / dx**3
+        particles += count
+        cells += count / e.particles_per_cell
+    dims = [math.ceil(s / dx - 1e-9) + 2 * GRID_PAD + 1 for s in scene.domain.size]
+    undo = scene.solver.undo
+    copy_undo = undo == "copy" or (undo == "auto" and particles < Simulation.AUTO_REPLAY_PARTICLES)
+    per_particle = particle_bytes(carried_optional_arrays(scene), copy_undo,
+                                  implicit=scene.solver.scheme.startswith(("semi-implicit", "partitioned")))
+    return MemoryEstimate(int(particles), int(math.prod(dims)), bool(scene.thermal_enabled), per_particle,
+                          particles / cells if cells > 0 else 8.0, dims[2])
 
 
 def available_bytes() -> int | None:
