@@ -5,7 +5,7 @@ import numpy as np
 from rheompm.io.checkpoint import load_checkpoint, save_checkpoint
 from rheompm.scene import scene_from_dict
 from rheompm.scene.to_model import model_from_scene
-from rheompm.simulation import PARTICLE_ARRAYS, Simulation
+from rheompm.simulation import NORM_CHUNK, PARTICLE_ARRAYS, Simulation, max_row_norm
 
 
 def newtonian_cube(size=0.4, cells=12, transfer="pic-flip") -> dict:
@@ -61,3 +61,13 @@ def test_large_empty_domain_costs_memory_only_where_the_material_is():
     assert nodes > 15_000_000
     assert 10_000 < sim.num_particles < 20_000
     assert grown < 2.5 * nodes, f"{grown / nodes:.2f} bytes per node"
+
+
+def test_the_chunked_max_speed_has_the_bits_of_the_whole_array_norm():
+    # The step rule reads the fastest particle from it: chunking must not change a bit (a different sum
+    # order would change dt, and with it every later state).
+    rng = np.random.default_rng(3)
+    v = rng.standard_normal((2 * NORM_CHUNK + 17, 3)) * np.array([1.0, 1e-3, 1e3])
+    v[NORM_CHUNK + 5] = [1e3, 2e3, -3e3]  # the maximum in the second chunk
+    assert max_row_norm(v) == float(np.max(np.linalg.norm(v, axis=1)))
+    assert max_row_norm(v[:0]) == 0.0

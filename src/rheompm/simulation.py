@@ -48,6 +48,18 @@ def set_threads(threads: int | None) -> int:
     return int(_mpm.max_threads())
 
 
+#: Rows per chunk of max_row_norm: its temporaries stay below 3 MB.
+NORM_CHUNK = 65536
+
+
+def max_row_norm(a: np.ndarray) -> float:
+    """max_i |a_i| over the rows of an (N, 3) array (0 when empty), the bits of np.linalg.norm(a, axis=1).max(),
+    in chunks: over the whole array its temporaries held 40 bytes per particle, the largest transient of
+    a step (docs/performance.md, "The transient inside a step")."""
+    return max((float(np.max(np.linalg.norm(a[s:s + NORM_CHUNK], axis=1))) for s in range(0, len(a), NORM_CHUNK)),
+               default=0.0)
+
+
 def warn_overlaps(model: Model, sampled: list[np.ndarray]) -> None:
     """Warn about bodies that overlap: each fills the shared volume, which then holds twice the mass.
     Overlap is measured on the coarsest sub-lattice of the bodies (cells of dx / its points per axis)."""
@@ -165,7 +177,7 @@ class Simulation:
     def _set_speed_limit(self) -> None:
         """A speed no liquid here can reach: beyond it the run has blown up."""
         v = self.particles["v"]
-        v0 = max([float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0]
+        v0 = max([max_row_norm(v)]
                  + [e.max_speed for e in self.model.emitters])
         g = float(np.linalg.norm(self.model.gravity))
         fall = math.sqrt(2.0 * g * max(self.model.size))
@@ -202,7 +214,7 @@ class Simulation:
         """Before the first step: the fastest particle and the materials' sound speed stand for the last step's."""
         if self.last_max_speed is None:
             v = self.particles["v"]
-            self.last_max_speed = float(np.max(np.linalg.norm(v, axis=1))) if len(v) else 0.0
+            self.last_max_speed = max_row_norm(v)
             self.last_sound_speed = max(m.sound_speed for m in self.model.materials)
 
     def stable_dt(self) -> float:
@@ -315,8 +327,7 @@ class Simulation:
         self.last_sound_speed = float(report["max_sound_speed"])
         self.last_affine_isolation = float(report["max_affine_isolation"])
         if self.model.implicit:
-            a = self.particles["a"]
-            self.last_max_accel = float(np.sqrt(np.max(np.sum(a * a, axis=1)))) if len(a) else 0.0
+            self.last_max_accel = max_row_norm(self.particles["a"])
         self.emit()
 
     def step(self, dt: float) -> dict:
