@@ -46,7 +46,7 @@ SCENE_CASES = [
     ("bad_gcode", ["run", "bad_gcode.toml"], EXIT_INPUT, ["bad_feed.gcode:4", "feed rate"]),
     ("huge_cells", ["run", "huge_cells.toml"], EXIT_INPUT, ["memory", "available", "--allow-large-memory", "coarser grid"]),
     ("tiny_dx", ["run", "tiny_dx.toml"], EXIT_INPUT, ["memory", "available", "--allow-large-memory"]),
-    ("grid_512", ["run", "cube_impact_1", "--grid", "512"], EXIT_INPUT, ["memory", "16,777,216 particles"]),
+    ("grid_1024", ["run", "cube_impact_1", "--grid", "1024"], EXIT_INPUT, ["memory", "134,217,728 particles"]),
     ("missing_scene", ["run", "no_such_scene.toml"], EXIT_INPUT, ["no_such_scene.toml"]),
     ("frames_negative", ["run", TINY, "--frames", "-1"], EXIT_INPUT, ["--frames -1", ">= 1"]),
     ("frames_zero", ["run", TINY, "--frames", "0"], EXIT_INPUT, ["--frames 0"]),
