@@ -362,7 +362,7 @@ bool PartitionedGs4Stepper::pressure_solve(Real dt, StepReport& report) {
   PressureWork& P = pressure_;
   const ImplicitWork& w = implicit_;
   const Gs4Second& g = state.params.dynamics;
-  const int64_t nd = int64_t(w.node_of.size()), nq = int64_t(P.node_of.size());
+  const int64_t nd = int64_t(w.node_of.size());
   const Real k = g.l5 * dt / g.W1L6;  // v^{n+1} per unit abar
   const Real ratio = g.l5 / g.W2L5;   // v^{n+1} per unit w beyond v~ (implicit_unknowns' w prescriptions)
   // u*: the end velocity of abar_v; its prescribed components are the walls' and colliders' velocities.
@@ -408,7 +408,6 @@ bool PartitionedGs4Stepper::pressure_project(const std::vector<Real>& u, Real k,
 // False (report filled) when CG does not converge.
 bool PartitionedGs4Stepper::pressure_poisson(StepReport& report, Real abs_floor) {
   PressureWork& P = pressure_;
-  const ImplicitWork& w = implicit_;
   const int64_t nq = int64_t(P.node_of.size());
   P.tmp.resize(nq);
   // In a closed container L has the constant pressure in its null space (its level is free, as in any
