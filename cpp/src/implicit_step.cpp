@@ -235,8 +235,11 @@ void Solver::implicit_unknowns(Real dt) {
     int type = kContactSlip;
     Real normal[3], vs[3] = {0, 0, 0};
     uint8_t fix = 0;
-    const auto closing = [&](const Real* nv) {  // separate contacts act only where v~ moves into the solid
-      return (n.v_pred[0] - vs[0]) * nv[0] + (n.v_pred[1] - vs[1]) * nv[1] + (n.v_pred[2] - vs[2]) * nv[2] < 0;
+    // Separate contacts act where v~ moves into the solid, or where the solve without them moved
+    // v^{n+1} into it (held: implicit_hold_contacts).
+    const bool held = !w.held.empty() && w.held[d];
+    const auto closing = [&](const Real* nv) {
+      return held || (n.v_pred[0] - vs[0]) * nv[0] + (n.v_pred[1] - vs[1]) * nv[1] + (n.v_pred[2] - vs[2]) * nv[2] < 0;
     };
     if (c) {
       const Collider& col = colliders_[c - 1];
@@ -649,7 +652,65 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
       size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
   ScopedSeconds timer(phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, true, report)) return;
-  if (implicit_velocity_solve(dt, report)) implicit_finish(dt, true);
+  const bool solved = implicit_velocity_solve(dt, report) &&
+                      (!implicit_hold_contacts(dt) || implicit_velocity_solve(dt, report));
+  implicit_.held.clear();
+  if (solved) implicit_finish(dt, true);
+}
+
+// A separate contact the solve left free (v~ did not close on it) but whose new velocity
+// v^{n+1} = v + l4 dt a + l5 dt da moves into it would be clipped by apply_boundaries from v^{n+1}
+// only, not from the density and stresses the solve integrated with w: resting on a separate floor,
+// v~.n ~ 0 flips sign step to step, and the particles on it lose det F every other step (the bunny
+// melting scenes: min J 0.15 in 0.3 s; docs/derivations.md, "Separate contacts in the implicit solve").
+// Such contacts are held closed and the system solved again (true: some were).
+bool Solver::implicit_hold_contacts(Real dt) {
+  ImplicitWork& w = implicit_;
+  const Gs4Second& g = params.dynamics;
+  const int64_t nd = int64_t(w.node_of.size());
+  const Real inv = g.W1L6 / (g.W2L5 * dt);
+  const bool defect = !w.correction.empty() && int64_t(w.correction.size()) == 3 * nd;
+  w.held.assign(nd, 0);
+  int64_t count = 0;
+#pragma omp parallel for schedule(static) reduction(+ : count)
+  for (int64_t d = 0; d < nd; ++d) {
+    const size_t i = w.node_of[d];
+    if (ghost_of_[i] || w.fix[d] == 2) continue;
+    const int b = constrained_[i];
+    const int c = colliders_.empty() ? 0 : collider_of_[i];
+    if (!b && !c) continue;
+    const Node& n = nodes_[i];
+    Real v1[3];
+    for (int a = 0; a < 3; ++a) {
+      const Real abar = n.a[a] + inv * (w.x[3 * d + a] - n.v_pred[a]) - (defect ? w.correction[3 * d + a] / n.m : Real(0));
+      v1[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * gs4_acceleration_increment(g, abar, n.a[a]);
+    }
+    const auto enters = [&](const Real* nv, const Real* vs) {
+      return (v1[0] - vs[0]) * nv[0] + (v1[1] - vs[1]) * nv[1] + (v1[2] - vs[2]) * nv[2] < 0;
+    };
+    bool hold = false;
+    if (c) {
+      const Collider& col = colliders_[c - 1];
+      if (col.type == kContactSeparate) {
+        const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
+        Real normal[3], vs[3];
+        col.sdf(xi, Real(0.5) * grid_.dx, normal);
+        col.velocity_at(xi, vs);
+        hold = enters(normal, vs);
+      }
+    } else {
+      const Real still[3] = {0, 0, 0};
+      const uint16_t set = wall_set_of_[i];
+      for (uint32_t q = wall_set_start_[set]; q < wall_set_start_[set + 1] && !hold; ++q) {
+        const Boundary& wall = boundaries_[wall_set_walls_[q]];
+        hold = wall.type == kContactSeparate && enters(wall.normal, still);
+      }
+    }
+    w.held[d] = hold;
+    count += hold;
+  }
+  if (count == 0) w.held.clear();
+  return count > 0;
 }
 
 // ---- phase: the unknowns and the two PCG solves for w (false, with report filled, on failure) ----

@@ -36,6 +36,8 @@ struct ImplicitWork {
   std::vector<uint32_t> node_of;
   std::vector<uint8_t> fix;             // as project(): 0 free, 1 normal prescribed, 2 all, 3 tangent free
   std::vector<Real> normal, wfix;       // 3 per unknown
+  // Per unknown: its separate contacts held closed in this step's re-solve (implicit_hold_contacts).
+  std::vector<uint8_t> held;
   // Ghost unknowns (wall_ghosts): their mirrored components are w_ghost = sign w_image (image -1: zero),
   // eliminated from the system (implicit_step.cpp, mirror_ghosts / fold_ghosts).
   std::vector<int32_t> ghost_dof, ghost_image;

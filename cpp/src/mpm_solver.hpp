@@ -390,6 +390,7 @@ class Solver {
   bool implicit_coefficients(Real dt, bool with_pressure, StepReport& report);
   void implicit_unknowns(Real dt);
   bool implicit_velocity_solve(Real dt, StepReport& report);  // both PCG solves for w
+  bool implicit_hold_contacts(Real dt);  // separate contacts the solve's v^{n+1} enters: held for a re-solve
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
   void implicit_finish(Real dt, bool update_density);
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
