@@ -652,8 +652,12 @@ void Solver::implicit_stress_and_force(Real dt, StepReport& report) {
       size_t(std::find(phase_names().begin(), phase_names().end(), "stress") - phase_names().begin());
   ScopedSeconds timer(phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, true, report)) return;
-  const bool solved = implicit_velocity_solve(dt, report) &&
-                      (!implicit_hold_contacts(dt) || implicit_velocity_solve(dt, report));
+  bool solved = implicit_velocity_solve(dt, report);
+  if (solved && implicit_hold_contacts(dt)) {
+    const auto first_iterations = report.linear_iterations;
+    solved = implicit_velocity_solve(dt, report);
+    report.linear_iterations += first_iterations;  // the report counts both passes' CG iterations
+  }
   implicit_.held.clear();
   if (solved) implicit_finish(dt, true);
 }
@@ -675,7 +679,7 @@ bool Solver::implicit_hold_contacts(Real dt) {
 #pragma omp parallel for schedule(static) reduction(+ : count)
   for (int64_t d = 0; d < nd; ++d) {
     const size_t i = w.node_of[d];
-    if (ghost_of_[i] || w.fix[d] == 2) continue;
+    if (ghost_of_[i] || w.fix[d] != 0) continue;  // prescribed already (a corner's free separate wall is left)
     const int b = constrained_[i];
     const int c = colliders_.empty() ? 0 : collider_of_[i];
     if (!b && !c) continue;
