@@ -149,6 +149,8 @@ temperature = {T}
     top0 = [sim.particles["x"][box, 1].max() for box in (hot, ~hot)]
     iterations = [sim.step(5e-3)["linear_iterations"] for _ in range(20)]
     drop_hot, drop_cold = (t0 - sim.particles["x"][box, 1].max() for t0, box in zip(top0, (hot, ~hot)))
-    assert max(iterations) <= 80, iterations  # 42-48 measured (uniform 110 Pa s: about 10)
+    # Both passes when the solve re-solves with held floor contacts (implicit_hold_contacts): 42-48 measured
+    # for one pass (uniform 110 Pa s: about 10), 107-178 for two.
+    assert max(iterations) <= 200, iterations
     assert drop_hot > 0.01  # the hot box's top slumps by over a centimetre in 0.1 s
     assert drop_cold < 0.1 * drop_hot  # the cold one's settles by its Tait compression only
