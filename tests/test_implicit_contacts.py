@@ -51,13 +51,16 @@ preview = false
 """
 
 
-def test_a_solid_landing_on_a_separate_floor_keeps_det_F_with_the_implicit_step(tmp_path):
-    """Its volume strain is bounded by the landing's acoustic strain v / c0 = 0.44 / 30 = 1.5 % (the static
-    rho g h / K is 0.2 %); before the contacts were held, min J was 0.91 after 0.05 s and 0.81 after 0.1 s."""
+@pytest.mark.parametrize("scheme,min_J", [("semi-implicit-gs4", 0.95), ("partitioned-gs4", 0.985)])
+def test_a_solid_landing_on_a_separate_floor_keeps_det_F_with_the_implicit_step(tmp_path, scheme, min_J):
+    """Semi-implicit: its volume strain is bounded by the landing's acoustic strain v / c0 = 0.44 / 30 = 1.5 %
+    (the static rho g h / K is 0.2 %); before the contacts were held, min J was 0.91 after 0.05 s and 0.81 after
+    0.1 s. Partitioned (incompressible, the same hold after its viscous solve): min J 0.993 / 0.996 after 0.05 /
+    0.1 s, against 0.973 / 0.974 when its viscous solve decided the contacts on the prediction alone."""
     set_threads(1)
     path = tmp_path / "block.toml"
-    path.write_text(BLOCK.format(scheme="semi-implicit-gs4"))
+    path.write_text(BLOCK.format(scheme=scheme))
     sim = Simulation.from_scene(load_scene(path))
     for _ in range(2):
         sim.advance_frame()
-    assert sim.particles["J"].min() > 0.95
+    assert sim.particles["J"].min() > min_J

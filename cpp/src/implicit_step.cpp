@@ -665,6 +665,12 @@ void SemiImplicitStepper::implicit_stress_and_force(Real dt, StepReport& report)
       size_t(std::find(state.phase_names().begin(), state.phase_names().end(), "stress") - state.phase_names().begin());
   ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, true, report)) return;
+  if (implicit_contact_solve(dt, report)) implicit_finish(dt, true);
+}
+
+// The velocity solve, and again with the separate contacts its v^{n+1} enters held (implicit_hold_contacts).
+// The constraints stay in implicit_.fix for what follows (the partitioned scheme's pressure solve).
+bool SemiImplicitStepper::implicit_contact_solve(Real dt, StepReport& report) {
   bool solved = implicit_velocity_solve(dt, report);
   if (solved && implicit_hold_contacts(dt)) {
     const auto first_iterations = report.linear_iterations;
@@ -672,7 +678,7 @@ void SemiImplicitStepper::implicit_stress_and_force(Real dt, StepReport& report)
     report.linear_iterations += first_iterations;  // the report counts both passes' CG iterations
   }
   implicit_.held.clear();
-  if (solved) implicit_finish(dt, true);
+  return solved;
 }
 
 // A separate contact the solve left free (v~ did not close on it) but whose new velocity

@@ -4,6 +4,7 @@
 //
 //   viscous     the GS4 solve of implicit_step.cpp for the viscous and polymer stresses, without the
 //               Tait pressure: (c_m M + K_visc) w = ..., its nodal abar_v = g + f_visc(w) / m
+//               (re-solved with the separate contacts its v^{n+1} enters held, as the semi-implicit step)
 //   unknowns    pressures q_j, p_p = sum_j N_j(x~_p) q_j: one per grid cell holding particles (P0,
 //               pressure_space = cell) or trilinear on every second node (coarse-linear); trilinear
 //               on every node admits a divergence-free checkerboard velocity with the quadratic
@@ -620,7 +621,7 @@ void PartitionedGs4Stepper::partitioned_stress_and_force(Real dt, StepReport& re
       size_t(std::find(state.phase_names().begin(), state.phase_names().end(), "stress") - state.phase_names().begin());
   ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, false, report)) return;
-  if (!implicit_velocity_solve(dt, report)) return;
+  if (!implicit_contact_solve(dt, report)) return;
   implicit_finish(dt, false);
   pressure_unknowns();
   pressure_.shift.clear();

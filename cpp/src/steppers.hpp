@@ -57,6 +57,7 @@ class SemiImplicitStepper : public Stepper {
   bool implicit_coefficients(Real dt, bool with_pressure, StepReport& report);
   void implicit_unknowns(Real dt);
   bool implicit_velocity_solve(Real dt, StepReport& report);  // both PCG solves for w
+  bool implicit_contact_solve(Real dt, StepReport& report);  // the velocity solve, re-solved with held contacts
   bool implicit_hold_contacts(Real dt);  // separate contacts the solve's v^{n+1} enters: held for a re-solve
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
   void implicit_finish(Real dt, bool update_density);
