@@ -109,6 +109,41 @@ def test_thin_film_from_the_block_approaches_huppert():
     assert np.all(np.diff(np.abs(ratio - 1)) < 0) and abs(ratio[-1] - 1) < 0.003, ratio
 
 
+# The sticky plate's effective slip length, from a film on it driven by a tangential body force g_x (the
+# plate tilted; c0, mu and the solver settings of the currents here). Steady, with slip length lam:
+# u(y) = (g_x / nu) (lam h + h y - y^2 / 2), so the mean velocity is (g_x / nu) h (lam + h / 3)
+# (docs/derivations.md, "Slip length of a sticky plate"). The film's middle is uniform: its ends are 5 h away.
+def film_slip_length(dx: float, wall_ghosts: bool = True, scheme: str = "explicit-gs4") -> float:
+    h, length, gx, mu = 0.02, 0.15, 0.1, 4.0
+    slip = {"type": "slip"}
+    solver = {"scheme": scheme, "transfer": "apic", "wall_ghosts": wall_ghosts}
+    sim = make_sim({"domain": {"size": [length + 0.1, 0.04, 2 * dx], "dx": dx}, "time": {"end": 0.4, "fps": 5},
+                    "gravity": [gx, -G, 0.0], "solver": solver,
+                    "materials": [{"name": "l", "model": "newtonian", "mu": mu, "density": 1000.0, "sound_speed": 5.0}],
+                    "bodies": [{"shape": "box", "material": "l", "center": [0.05 + length / 2, h / 2, dx],
+                                "size": [length, h, 2 * dx]}],
+                    "boundaries": {"x_min": slip, "x_max": slip, "y_min": {"type": "sticky"}, "z_min": slip,
+                                   "z_max": slip},
+                    "output": {"preview": False}})
+    for _ in range(sim.model.num_frames):  # 0.4 s = 10 h^2 / nu: the start-up has decayed by e^-10
+        sim.advance_frame()
+    p = sim.particles
+    x, m = p["x"], p["mass"]
+    middle = np.abs(x[:, 0] - np.sum(m * x[:, 0]) / np.sum(m)) < 0.025
+    film = np.sum(p["volume0"][middle] * p["J"][middle]) / (0.05 * 2 * dx)
+    mean_u = np.sum(m[middle] * p["v"][middle, 0]) / np.sum(m[middle])
+    return mean_u * (mu / 1000.0) / (gx * film) - film / 3
+
+
+def test_sticky_plate_has_no_slip_length():
+    """Measured (explicit GS4, APIC, ghost nodes; docs/validation.md): lam = -0.06 dx at dx = 10 mm, -0.09 dx
+    at 5 mm (the film's measured thickness scatters by about 0.05 dx); without ghost nodes -0.24 dx at both
+    (first order: the wall's zero sits a quarter cell inside). A slip of +0.35 dx, which would explain the
+    explicit Huppert current's lead below, is ruled out. 7 s of CPU."""
+    coarse, fine = film_slip_length(0.01) / 0.01, film_slip_length(0.005) / 0.005
+    assert abs(coarse) < 0.15 and abs(fine) < 0.15, (coarse, fine)
+
+
 # The same current made very viscous (nu = 0.015 m^2/s, Re ~ 0.01 while it spreads) and run with an implicit
 # scheme at 100x the explicit viscous step rho dx^2 / (2 mu) (issue 10): 12 steps per 0.25 s frame at dx =
 # 2.5 mm (the film is 7 cells thick at t = 3 s). Measured with semi-implicit GS4 (docs/validation.md): front
@@ -150,7 +185,8 @@ def test_very_viscous_current_at_100x_the_viscous_step_follows_huppert():
 @pytest.mark.xfail(strict=True, reason=(
     "not yet in the thin-film regime: the block collapses inertially first (Re ~ 40 at sqrt(g h0)) and at "
     "t = 0.5-1 s the front is still 9-10 % (dx = 10 mm) and 15-17 % (dx = 5 mm) ahead of Huppert's, the finer "
-    "grid further (docs/validation.md); a start from the similarity profile or a longer run is needed"))
+    "grid further. At mu = 4 the lead is 6-9 % at 5 and 2.5 mm alike, from a blunt nose 1.5-2 cells high (the "
+    "centroid is within ~1 % at 5 mm; the plate does not slip, test above): docs/validation.md"))
 def test_viscous_gravity_current_converges_to_huppert():
     coarse, fine = gravity_current_errors(0.01), gravity_current_errors(0.005)
     assert np.max(np.abs(fine)) < np.max(np.abs(coarse))
