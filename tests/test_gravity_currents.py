@@ -186,7 +186,7 @@ def test_very_viscous_current_at_100x_the_viscous_step_follows_huppert():
     "not yet in the thin-film regime: the block collapses inertially first (Re ~ 40 at sqrt(g h0)) and at "
     "t = 0.5-1 s the front is still 9-10 % (dx = 10 mm) and 15-17 % (dx = 5 mm) ahead of Huppert's, the finer "
     "grid further. At mu = 4 the lead is 6-9 % at 5 and 2.5 mm alike, from a blunt nose 1.5-2 cells high (the "
-    "centroid is within ~1 % at 5 mm; the plate does not slip, test above): docs/validation.md"))
+    "volume centroid is within 3 % at 5 and 2.5 mm; the plate does not slip, test above): docs/validation.md"))
 def test_viscous_gravity_current_converges_to_huppert():
     coarse, fine = gravity_current_errors(0.01), gravity_current_errors(0.005)
     assert np.max(np.abs(fine)) < np.max(np.abs(coarse))
