@@ -197,3 +197,27 @@ def test_bad_study_arguments_exit_2(argv, message, capsys, tmp_path, monkeypatch
 
 def test_every_study_is_tested():
     assert set(STUDIES) == {"droplet-width", "volume", "time-order", "efficiency", "rheology"}
+
+
+def test_droplet_width_study_reports_a_failed_run_and_keeps_the_others(tmp_path, monkeypatch):
+    """A run that stops with a SimulationError (the partitioned XPP drop at 96 cells did) is listed in the
+    summary with its error, and the study still writes its plot and compares the runs that finished."""
+    from rheompm.errors import SimulationError
+    from rheompm.studies import droplet_width as dw
+    from rheompm.studies.common import StudyOutput
+
+    def fake_history(case, scheme, cells, end, solver=None):
+        if case == "xpp" and cells == 48:
+            raise SimulationError("unstable at frame 4: backbone stretch Lambda^2 <= 0")
+        t = np.linspace(0.0, end, 9)
+        width = 0.02 * (1.0 + t / end * (0.3 + 0.001 * cells))
+        return {"t": t, "width": width, "diameter": width * 1.05, "D": 0.02, "U": 1.0, "dx": 0.1 / cells,
+                "particles": 10 * cells, "steps": 3 * cells}
+
+    monkeypatch.setattr(dw, "width_history", fake_history)
+    summary = dw.run(StudyOutput(tmp_path, "droplet-width", True, 1, ["test"]), quick=True, schemes=["explicit-gs4"])
+    assert [(f["case"], f["cells"]) for f in summary["failed"]] == [("xpp", 48)]
+    assert "Lambda^2" in summary["failed"][0]["error"]
+    assert set(summary["cases"]["xpp/explicit-gs4"]) == {"32"}  # compared with its finest finished grid
+    assert set(summary["cases"]["newtonian/explicit-gs4"]) == {"32", "48"}
+    assert (tmp_path / "droplet_width.png").stat().st_size > 0

@@ -11,7 +11,11 @@ no-slip plate lets run ahead of the contact line; a VOF or experimental "width" 
 """
 from __future__ import annotations
 
+import sys
+
 import numpy as np
+
+from ..errors import SimulationError
 
 USES_SCHEMES = True
 DEFAULT_SCHEMES = ("explicit-gs4",)
@@ -89,11 +93,17 @@ def width_history(case: str, scheme: str, cells: int, end: float, solver: dict |
 def run(out, quick: bool, schemes: list[str]) -> dict:
     cfg = QUICK if quick else FULL
     runs: dict = {}
+    failed = []  # runs that stopped with a SimulationError: reported, the others still plotted and compared
     rows = []
     for case in CASES:
         for scheme in schemes:
             for cells in cfg["cells"]:
-                h = width_history(case, scheme, cells, cfg["end"])
+                try:
+                    h = width_history(case, scheme, cells, cfg["end"])
+                except SimulationError as e:
+                    failed.append({"case": case, "scheme": scheme, "cells": cells, "error": str(e)})
+                    print(f"droplet-width: {case} / {scheme} / {cells} cells failed: {e}", file=sys.stderr)
+                    continue
                 runs[(case, scheme, cells)] = h
                 rows += [(case, scheme, cells, h["dx"], ti, wi, ti * h["U"] / h["D"], wi / h["D"], di / h["D"])
                          for ti, wi, di in zip(h["t"], h["width"], h["diameter"])]
@@ -119,18 +129,21 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
 
-    finest = cfg["cells"][-1]
     summary = {"end_s": cfg["end"], "cells": list(cfg["cells"]), "schemes": schemes,
                "width_definition": "mean x/z extent of particles with y < floor + dx, plus one particle spacing",
                "grids_compared_from_t_U_over_D": COMPARE_FROM,
                "vof_width_over_D_at_t_U_over_D": {case: {f"{t:g}": w for t, w in v.items()} for case, v in VOF.items()},
-               "cases": {}}
+               "failed": failed, "cases": {}}
     for case in CASES:
         for scheme in schemes:
+            done = [cells for cells in cfg["cells"] if (case, scheme, cells) in runs]
+            if not done:
+                continue
+            finest = done[-1]  # the finest grid that finished
             ref = runs[(case, scheme, finest)]
             late = ref["t"] * ref["U"] / ref["D"] >= COMPARE_FROM
             per = {}
-            for cells in cfg["cells"]:
+            for cells in done:
                 h = runs[(case, scheme, cells)]
                 per[str(cells)] = {
                     "D_over_dx": h["D"] / h["dx"], "particles": h["particles"], "steps": h["steps"],
