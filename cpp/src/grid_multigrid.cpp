@@ -17,7 +17,7 @@ constexpr Real kJacobiOmega = Real(2) / 3;
 // scaled so that the weights sum to 1 (0.375 for the two children, 0.125 for the next fine node out,
 // per dimension).
 Real restrict_node(const MgLevel& F, const MgLevel& C, size_t I, const NodeReals& v) {
-  const GridIndex fi(F.n), ci(C.n);
+  const GridIndex fi = F.index(), ci = C.index();
   int c[3];
   ci.coords(I, c);
   int lo[3], hi[3];
@@ -43,7 +43,7 @@ Real restrict_node(const MgLevel& F, const MgLevel& C, size_t I, const NodeReals
 // Trilinear (cell-centred) prolongation at fine node i of the coarse values x on the free coarse
 // nodes (x == nullptr: of 1, i.e. the row sum of P).
 Real prolongate_node(const MgLevel& F, const MgLevel& C, size_t i, const NodeReals* x) {
-  const GridIndex fi(F.n), ci(C.n);
+  const GridIndex fi = F.index(), ci = C.index();
   int f[3];
   fi.coords(i, f);
   int I0[3], I1[3];
@@ -86,8 +86,11 @@ Real apply_node(const MgLevel& L, const GridIndex& id, size_t i, const NodeReals
   id.coords(i, c);
   Real s = L.diag[i] * x[i];
   for (int d = 0; d < 3; ++d) {
-    if (c[d] + 1 < L.n[d]) s -= L.w[3 * i + d] * x[i + id.s[d]];
-    if (c[d] > 0) s -= L.w[3 * (i - id.s[d]) + d] * x[i - id.s[d]];
+    if (c[d] + 1 < L.n[d]) s -= L.w[3 * i + d] * x[id.up(i, c, d)];
+    if (c[d] > 0) {
+      const size_t j = id.down(i, c, d);
+      s -= L.w[3 * j + d] * x[j];
+    }
   }
   return s;
 }
@@ -97,8 +100,11 @@ Real diagonal_node(const MgLevel& L, const GridIndex& id, size_t i) {
   id.coords(i, c);
   Real dg = L.diag0[i];
   for (int d = 0; d < 3; ++d) {
-    if (c[d] + 1 < L.n[d] && L.active[i + id.s[d]]) dg += L.w[3 * i + d];
-    if (c[d] > 0 && L.active[i - id.s[d]]) dg += L.w[3 * (i - id.s[d]) + d];
+    if (c[d] + 1 < L.n[d] && L.active[id.up(i, c, d)]) dg += L.w[3 * i + d];
+    if (c[d] > 0) {
+      const size_t j = id.down(i, c, d);
+      if (L.active[j]) dg += L.w[3 * j + d];
+    }
   }
   return dg;
 }
@@ -108,7 +114,7 @@ Real diagonal_node(const MgLevel& L, const GridIndex& id, size_t i) {
 // parallel with the same bits for any thread count. forward: red then black; backward: black then
 // red, the adjoint sweep (so the V-cycle stays symmetric).
 void gauss_seidel(MgLevel& L, size_t red, bool forward) {
-  const GridIndex id(L.n);
+  const GridIndex id = L.index();
   const std::vector<int>& nodes = L.boundary;
   const size_t colour_start[3] = {0, red, nodes.size()};
   for (int pass = 0; pass < 2; ++pass) {
@@ -121,8 +127,11 @@ void gauss_seidel(MgLevel& L, size_t red, bool forward) {
       id.coords(i, c);
       Real s = L.r[i];
       for (int d = 0; d < 3; ++d) {
-        if (c[d] + 1 < L.n[d]) s += L.w[3 * i + d] * L.x[i + id.s[d]];
-        if (c[d] > 0) s += L.w[3 * (i - id.s[d]) + d] * L.x[i - id.s[d]];
+        if (c[d] + 1 < L.n[d]) s += L.w[3 * i + d] * L.x[id.up(i, c, d)];
+        if (c[d] > 0) {
+          const size_t j = id.down(i, c, d);
+          s += L.w[3 * j + d] * L.x[j];
+        }
       }
       L.x[i] = s / L.diag[i];
     }
@@ -132,7 +141,7 @@ void gauss_seidel(MgLevel& L, size_t red, bool forward) {
 }  // namespace
 
 void GridMultigrid::assemble_diagonal(MgLevel& L) {
-  const GridIndex id(L.n);
+  const GridIndex id = L.index();
   const long n = long(L.size());
   L.diag.resize(n);
 #pragma omp parallel for schedule(static)
@@ -191,7 +200,8 @@ void GridMultigrid::coarsen(size_t l) {
   std::vector<int>& coarse_nodes = nodes_[l + 1];
   int cn[3];
   for (int d = 0; d < 3; ++d) cn[d] = (F.n[d] + 1) / 2;
-  const size_t nc = size_t(cn[0]) * cn[1] * cn[2];
+  C.blocked = F.blocked;
+  const size_t nc = GridIndex(cn, C.blocked).storage();
   if (!std::equal(cn, cn + 3, C.n) || C.active.size() != nc) {
     C.reset(cn);
     for (NodeReals* v : {&C.diag, &C.x, &C.r, &C.tmp}) lazy_zero_reset(*v, nc);
@@ -203,7 +213,7 @@ void GridMultigrid::coarsen(size_t l) {
       for (int d = 0; d < 3; ++d) C.w[3 * I + d] = 0;
     });
   }
-  const GridIndex fi(F.n), ci(C.n);
+  const GridIndex fi = F.index(), ci = C.index();
   // The active coarse nodes: the parents of the active fine ones.
   coarse_nodes.clear();
   for (const int i : fine_nodes)
@@ -268,14 +278,14 @@ void GridMultigrid::coarsen(size_t l) {
 void GridMultigrid::find_boundary(size_t l) {
   MgLevel& L = levels_[l];
   const std::vector<int>& nodes = nodes_[l];
-  const GridIndex id(L.n);
+  const GridIndex id = L.index();
   const auto on_band = [&](size_t i) {
     if (!L.free[i]) return false;
     int c[3];
     id.coords(i, c);
     for (int d = 0; d < 3; ++d) {
       if (L.n[d] == 1) continue;
-      if (c[d] + 1 >= L.n[d] || !L.free[i + id.s[d]] || c[d] == 0 || !L.free[i - id.s[d]]) return true;
+      if (c[d] + 1 >= L.n[d] || !L.free[id.up(i, c, d)] || c[d] == 0 || !L.free[id.down(i, c, d)]) return true;
     }
     return false;
   };
@@ -293,7 +303,7 @@ void GridMultigrid::find_boundary(size_t l) {
     int c[3];
     id.coords(i, c);
     for (int d = 0; d < 3; ++d)
-      if ((c[d] + 1 < L.n[d] && on_band(i + id.s[d])) || (c[d] > 0 && on_band(i - id.s[d]))) take[t] = 1;
+      if ((c[d] + 1 < L.n[d] && on_band(id.up(i, c, d))) || (c[d] > 0 && on_band(id.down(i, c, d)))) take[t] = 1;
   }
   L.boundary.clear();
   for (int colour = 0; colour < 2; ++colour) {
@@ -307,7 +317,7 @@ void GridMultigrid::find_boundary(size_t l) {
 }
 
 void GridMultigrid::apply(const MgLevel& L, const NodeReals& x, NodeReals& y) {
-  const GridIndex id(L.n);
+  const GridIndex id = L.index();
   const long n = long(L.size());
 #pragma omp parallel for schedule(static)
   for (long i = 0; i < n; ++i) y[i] = L.free[i] ? apply_node(L, id, size_t(i), x) : 0;
@@ -315,7 +325,7 @@ void GridMultigrid::apply(const MgLevel& L, const NodeReals& x, NodeReals& y) {
 
 void GridMultigrid::apply_level(size_t l, const NodeReals& x, NodeReals& y) const {
   const MgLevel& L = levels_[l];
-  const GridIndex id(L.n);
+  const GridIndex id = L.index();
   for_each_listed(nodes_[l], [&](size_t i) { y[i] = L.free[i] ? apply_node(L, id, i, x) : 0; });
 }
 

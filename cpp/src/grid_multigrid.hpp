@@ -17,25 +17,76 @@
 
 namespace rheompm {
 
-// Node (i, j, k) of an n[0] x n[1] x n[2] box has index (i n[1] + j) n[2] + k; s: the strides.
+// Node (i, j, k) of an n[0] x n[1] x n[2] box. Row-major: index (i n[1] + j) n[2] + k. Block-major
+// (blocked): the box is cut into 4^3-node blocks (the MPM grid's, kBlock), blocks in row-major order of
+// their coordinates, 64 slots each ((i % 4) 16 + (j % 4) 4 + k % 4), so that a 4 KiB page of a per-node
+// vector holds whole blocks and memory follows the occupied blocks, not their z-rows (docs/performance.md,
+// "Heat-grid memory"); slots past the box's edge are padding, never listed. up()/down(): the neighbour
+// in +-e_d of node i at coordinates c (the caller checks that it exists).
 struct GridIndex {
+  static constexpr int kBlockBits = 2, kBlockNodes = 1 << (3 * kBlockBits);
   int n[3];
-  size_t s[3];
-  explicit GridIndex(const int* dims) : n{dims[0], dims[1], dims[2]}, s{size_t(dims[1]) * dims[2], size_t(dims[2]), 1} {}
-  size_t operator()(int i, int j, int k) const { return (size_t(i) * n[1] + j) * n[2] + k; }
+  bool blocked;
+  int nb[3];     // blocks per axis (blocked)
+  size_t s[3];   // strides within a row-major box or within a block
+  size_t jump[3];  // blocked: the stride from the last node layer of a block to the first of the next
+  explicit GridIndex(const int* dims, bool block_major = false)
+      : n{dims[0], dims[1], dims[2]}, blocked(block_major) {
+    for (int d = 0; d < 3; ++d) nb[d] = (n[d] + (1 << kBlockBits) - 1) >> kBlockBits;
+    if (!blocked) {
+      s[0] = size_t(n[1]) * n[2], s[1] = size_t(n[2]), s[2] = 1;
+      for (int d = 0; d < 3; ++d) jump[d] = s[d];
+      return;
+    }
+    const size_t bs[3] = {size_t(nb[1]) * nb[2] * kBlockNodes, size_t(nb[2]) * kBlockNodes, size_t(kBlockNodes)};
+    s[0] = 16, s[1] = 4, s[2] = 1;
+    for (int d = 0; d < 3; ++d) jump[d] = bs[d] - 3 * s[d];
+  }
+  // Slots of a per-node vector (blocked: the padded blocks).
+  size_t storage() const {
+    return blocked ? size_t(nb[0]) * nb[1] * nb[2] * kBlockNodes : size_t(n[0]) * n[1] * n[2];
+  }
+  size_t operator()(int i, int j, int k) const {
+    if (!blocked) return (size_t(i) * n[1] + j) * n[2] + k;
+    const size_t block = (size_t(i >> kBlockBits) * nb[1] + (j >> kBlockBits)) * nb[2] + (k >> kBlockBits);
+    return block * kBlockNodes + size_t(((i & 3) << 4) | ((j & 3) << 2) | (k & 3));
+  }
+  size_t up(size_t i, const int* c, int d) const { return i + ((c[d] & 3) == 3 ? jump[d] : s[d]); }
+  size_t down(size_t i, const int* c, int d) const { return i - ((c[d] & 3) == 0 ? jump[d] : s[d]); }
+  // The row-major index of node id (the order of sums that must not depend on the layout).
+  size_t row_major(size_t id) const {
+    if (!blocked) return id;
+    int c[3];
+    coords(id, c);
+    return (size_t(c[0]) * n[1] + c[1]) * n[2] + c[2];
+  }
   // Two divisions, 32-bit where the index fits (several times faster than 64-bit ones on common CPUs;
   // the smoother and matvec passes compute coordinates per node).
   void coords(size_t id, int* c) const {
+    if (blocked) {
+      const unsigned slot = unsigned(id & (kBlockNodes - 1));
+      int b[3];
+      split(id >> (3 * kBlockBits), nb, b);
+      c[0] = (b[0] << kBlockBits) | int(slot >> 4);
+      c[1] = (b[1] << kBlockBits) | int((slot >> 2) & 3);
+      c[2] = (b[2] << kBlockBits) | int(slot & 3);
+      return;
+    }
+    split(id, n, c);
+  }
+
+ private:
+  static void split(size_t id, const int* m, int* c) {
     if (id <= size_t(UINT32_MAX)) {
-      const uint32_t u = uint32_t(id), row = u / uint32_t(n[2]), plane = row / uint32_t(n[1]);
-      c[2] = int(u - row * uint32_t(n[2]));
-      c[1] = int(row - plane * uint32_t(n[1]));
+      const uint32_t u = uint32_t(id), row = u / uint32_t(m[2]), plane = row / uint32_t(m[1]);
+      c[2] = int(u - row * uint32_t(m[2]));
+      c[1] = int(row - plane * uint32_t(m[1]));
       c[0] = int(plane);
       return;
     }
-    const size_t row = id / size_t(n[2]), plane = row / size_t(n[1]);
-    c[2] = int(id - row * n[2]);
-    c[1] = int(row - plane * n[1]);
+    const size_t row = id / size_t(m[2]), plane = row / size_t(m[1]);
+    c[2] = int(id - row * m[2]);
+    c[1] = int(row - plane * m[1]);
     c[0] = int(plane);
   }
 };
@@ -48,13 +99,15 @@ using NodeFlags = LazyZeroVector<uint8_t>;
 
 struct MgLevel {
   int n[3] = {0, 0, 0};
+  bool blocked = false;  // block-major node indices (GridIndex); coarser levels take the fine level's
   NodeFlags active, fixed, free;
   NodeReals diag0;  // the part of the diagonal that is not a face weight (a mass or capacity term)
   NodeReals w;      // 3 per node: weight of the face to i + e_d (0 unless both active)
   NodeReals diag;
   std::vector<int> boundary;  // free nodes near a boundary: extra Gauss-Seidel sweeps (McAdams et al.), red ones first
   NodeReals x, r, tmp;
-  size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
+  GridIndex index() const { return GridIndex(n, blocked); }
+  size_t size() const { return index().storage(); }
   // nodes[a] nodes per axis, all inactive, without faces or diagonal terms: to be filled before a build.
   // A level of another size gets fresh zeros (resident where written); one of the same size is cleared.
   void reset(const int nodes[3]) {

@@ -42,7 +42,7 @@ void MpmState::p2g_heat(Real dt) {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+          const size_t idx = heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k);
           const Real wn = s.w[0][i] * s.w[1][j] * s.w[2][k], w = wn * mc;
           h.rho_c[idx] += w;
           h.T[idx] += w * T;
@@ -66,7 +66,7 @@ void MpmState::p2g_heat(Real dt) {
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j)
           for (int k = 0; k < 3; ++k) {
-            const size_t fi = 3 * node_index(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d;
+            const size_t fi = 3 * heat_node(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d;
             const Real w = f.w[0][i] * f.w[1][j] * f.w[2][k] * mc;
             face_mc_[fi] += w;
             h.q[fi] += w * q;
@@ -107,7 +107,7 @@ void MpmState::find_heat_nodes() {
           for (size_t t = r; t < row_end; ++t) {
             const int bz = int(blocks[t] % blocks_[2]);
             for (int k = bz * kBlock; k < std::min(n_[2], (bz + 1) * kBlock); ++k)
-              heat_nodes_.push_back(int(node_index(i, j, k)));
+              heat_nodes_.push_back(int(heat_node(i, j, k)));
           }
       }
   }
@@ -137,7 +137,7 @@ void MpmState::p2g_heat_source() {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k)
-          h.source[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] +=
+          h.source[heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k)] +=
               s.w[0][i] * s.w[1][j] * s.w[2][k] * power;
   });
 }
@@ -163,29 +163,32 @@ void MpmState::heat_grid_from_particles() {
     // moves the m c-weighted T_i by Q sum(w m c / c_eff) / (M sum w m c): the capacity is that ratio.
     // The GS4 balance conserves sum rho_c T only if sum rho_c T' = 0, hence T' from the power.
     h.rho_c[i] = (latent_ ? mc * node_m_[i] / node_r_[i] : mc) * inv_vol;
-    if (const int b = constrained_[i]; b && boundaries_[b - 1].has_temperature) {
+    int c[3];
+    h.index().coords(i, c);
+    const size_t node = node_index(c[0], c[1], c[2]);  // the MPM grid's index
+    if (const int b = constrained_[node]; b && boundaries_[b - 1].has_temperature) {
       h.fixed[i] = 1;
       h.T[i] = boundaries_[b - 1].temperature;
       h.T_rate[i] = 0;
     }
-    if (const int c = colliders_.empty() ? 0 : collider_of_[i]; c && colliders_[c - 1].has_temperature) {
+    if (const int c = colliders_.empty() ? 0 : collider_of_[node]; c && colliders_[c - 1].has_temperature) {
       h.fixed[i] = 1;
       h.T[i] = colliders_[c - 1].temperature;
       h.T_rate[i] = 0;
     }
   });
-  const int64_t sx = int64_t(n_[1]) * n_[2], sy = n_[2];
+  const GridIndex& id = h.index();
   for_each_listed(heat_nodes_, [&](size_t i) {
     h.h_conv[i] = 0;
     h.T_amb[i] = params.ambient_T;
-    const int c[3] = {int(i / sx), int((i / sy) % n_[1]), int(i % n_[2])};
-    const int64_t stride[3] = {sx, sy, 1};
+    int c[3];
+    id.coords(i, c);
     if (carries_q_) {
       // Faces between two active nodes carry q_NL (the grid zeroes the others in its step too; here
       // also, so that the FLIP increments of those faces are zero).
       for (int d = 0; d < 3; ++d) {
         const size_t f = 3 * size_t(i) + d;
-        const bool open = h.active[i] && c[d] + 1 < n_[d] && h.active[i + stride[d]] && face_mc_[f] > 0;
+        const bool open = h.active[i] && c[d] + 1 < n_[d] && h.active[id.up(i, c, d)] && face_mc_[f] > 0;
         h.q[f] = open ? h.q[f] / face_mc_[f] : 0;
         h.q_rate[f] = open ? h.q_rate[f] / face_mc_[f] : 0;
       }
@@ -194,12 +197,12 @@ void MpmState::heat_grid_from_particles() {
     if (params.surface_h > 0) {
       int open = 0;
       for (int d = 0; d < 3; ++d) {
-        open += c[d] > 0 && !h.active[i - stride[d]];
-        open += c[d] + 1 < n_[d] && !h.active[i + stride[d]];
+        open += c[d] > 0 && !h.active[id.down(i, c, d)];
+        open += c[d] + 1 < n_[d] && !h.active[id.up(i, c, d)];
       }
       h.h_conv[i] = open * params.surface_h;
     }
-    const int b = constrained_[i];
+    const int b = constrained_[node_index(c[0], c[1], c[2])];
     if (!b || !(boundaries_[b - 1].h_conv > 0)) return;
     // A convective wall acts on its outermost node layer (signed distance in (-dx, 0]), one node per
     // dx^2 of wall. 2 fill scales it by the covered share of that dx^2: the layer on the wall plane of
@@ -244,12 +247,12 @@ void MpmState::transfer_defect_source() {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k)
-          rbar += s.w[0][i] * s.w[1][j] * s.w[2][k] * heat_rbar_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+          rbar += s.w[0][i] * s.w[1][j] * s.w[2][k] * heat_rbar_[heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
     const Real mc = particles.mass[p] * materials_[particles.material[p]].thermal.c * rbar;
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k)
-          heat_smooth_[node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k)] += s.w[0][i] * s.w[1][j] * s.w[2][k] * mc;
+          heat_smooth_[heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k)] += s.w[0][i] * s.w[1][j] * s.w[2][k] * mc;
   });
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
   for_each_listed(heat_nodes_, [&](size_t i) {

@@ -15,7 +15,7 @@ std::string node_name(size_t i) { return "node " + std::to_string(i); }
 
 }  // namespace
 
-// Sums in chunks of kDotChunk consecutive node indices, then the chunks' sums in order: the same bits
+// Sums in chunks of kDotChunk consecutive row-major node indices, then the chunks' sums in order: the same bits
 // for any thread count (an OpenMP reduction adds per-thread partial sums, so a resume with another
 // --threads would diverge), and the same as a sum over every node (the others hold 0).
 Real HeatGrid::dot(const NodeReals& a, const NodeReals& b) const {
@@ -36,9 +36,15 @@ Real HeatGrid::dot(const NodeReals& a, const NodeReals& b) const {
 
 void HeatGrid::set_nodes(std::vector<int> nodes) {
   const size_t n = size();
-  for (size_t t = 0; t < nodes.size(); ++t)
-    if (nodes[t] < 0 || size_t(nodes[t]) >= n || (t > 0 && nodes[t] <= nodes[t - 1]))
-      throw std::invalid_argument("set_nodes: node indices must increase and lie in [0, " + std::to_string(n) + ")");
+  // The row-major order keeps the dot products' sums independent of the layout.
+  std::vector<size_t> row_major(nodes.size());
+  for (size_t t = 0; t < nodes.size(); ++t) {
+    if (nodes[t] < 0 || size_t(nodes[t]) >= n)
+      throw std::invalid_argument("set_nodes: node indices must lie in [0, " + std::to_string(n) + ")");
+    row_major[t] = id_.row_major(size_t(nodes[t]));
+    if (t > 0 && row_major[t] <= row_major[t - 1])
+      throw std::invalid_argument("set_nodes: nodes must be listed in increasing row-major order");
+  }
   if (Tp_.size() == n) {  // the last system's entries at the last nodes back to 0
     MgLevel& L = mg_.fine();
     for_each_listed(nodes_, [&](size_t i) {
@@ -49,15 +55,15 @@ void HeatGrid::set_nodes(std::vector<int> nodes) {
   }
   nodes_ = std::move(nodes);
   nodes_given_ = true;
-  const size_t chunks = (n + kDotChunk - 1) / kDotChunk;
+  const size_t chunks = (size_t(n_[0]) * n_[1] * n_[2] + kDotChunk - 1) / kDotChunk;
   chunk_start_.assign(chunks + 1, nodes_.size());
   for (size_t c = 0, t = 0; c < chunks; ++c) {
-    while (t < nodes_.size() && size_t(nodes_[t]) < c * kDotChunk) ++t;
+    while (t < nodes_.size() && row_major[t] < c * kDotChunk) ++t;
     chunk_start_[c] = t;
   }
 }
 
-HeatGrid::HeatGrid(int nx, int ny, int nz, Real h, bool empty) : n_{nx, ny, nz}, h_(h) {
+HeatGrid::HeatGrid(int nx, int ny, int nz, Real h, bool empty) : n_{nx, ny, nz}, h_(h), id_(n_, empty) {
   if (nx < 1 || ny < 1 || nz < 1) throw std::invalid_argument("grid dimensions must be >= 1");
   if (!(h > 0)) throw std::invalid_argument("spacing h must be > 0, got " + std::to_string(h));
   const size_t n = size();
@@ -116,14 +122,14 @@ void HeatGrid::face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf, Real& f
 }
 
 void HeatGrid::init_rates() {
-  const GridIndex id(n_);
+  const GridIndex& id = id_;
   // q_NL on faces with tau = 0 is algebraic: set it; elsewhere its rate follows from the state.
   for_each_listed(nodes_, [&](size_t i) {
     int c[3];
     id.coords(i, c);
     for (int d = 0; d < 3; ++d) {
       const size_t f = 3 * i + d;
-      const size_t j = i + id.s[d];
+      const size_t j = id.up(i, c, d);
       if (c[d] + 1 >= n_[d] || !active[i] || !active[j]) {
         q[f] = q_rate[f] = 0;
         continue;
@@ -148,14 +154,14 @@ void HeatGrid::init_rates() {
     id.coords(i, c);
     Real div = 0;
     for (int d = 0; d < 3; ++d) {
-      if (c[d] + 1 < n_[d] && active[i + id.s[d]]) {
-        const size_t j = i + id.s[d];
+      if (c[d] + 1 < n_[d] && active[id.up(i, c, d)]) {
+        const size_t j = id.up(i, c, d);
         Real kf, ftf, tauf, fillf;
         face(i, j, kf, ftf, tauf, fillf);
         div += fillf * (-kf * ftf * (T[j] - T[i]) / h_ + q[3 * i + d]);
       }
-      if (c[d] > 0 && active[i - id.s[d]]) {
-        const size_t j = i - id.s[d];
+      if (c[d] > 0 && active[id.down(i, c, d)]) {
+        const size_t j = id.down(i, c, d);
         Real kf, ftf, tauf, fillf;
         face(j, i, kf, ftf, tauf, fillf);
         div -= fillf * (-kf * ftf * (T[i] - T[j]) / h_ + q[3 * j + d]);
@@ -167,10 +173,11 @@ void HeatGrid::init_rates() {
 
 // Fine-level system and right-hand side at the current state (see heat.hpp for the formulas).
 void HeatGrid::build_fine() {
-  const GridIndex id(n_);
+  const GridIndex& id = id_;
   const size_t n = size();
   MgLevel& L = mg_.fine();
   std::copy(n_, n_ + 3, L.n);
+  L.blocked = id_.blocked;
   for (NodeFlags* v : {&L.active, &L.fixed, &L.free}) v->resize(n);
   for (NodeReals* v : {&L.diag0, &L.diag, &Tp_, &rhs_, &r_, &z_, &p_, &Ap_, &x_}) v->resize(n);
   for (NodeReals* v : {&L.w, &keff_, &qstar_}) v->resize(3 * n);
@@ -186,7 +193,7 @@ void HeatGrid::build_fine() {
     id.coords(i, c);
     for (int d = 0; d < 3; ++d) {
       const size_t f = 3 * i + d;
-      const size_t j = i + id.s[d];
+      const size_t j = id.up(i, c, d);
       if (c[d] + 1 >= n_[d] || !active[i] || !active[j]) {
         q[f] = q_rate[f] = keff_[f] = qstar_[f] = L.w[f] = 0;
         continue;
@@ -205,12 +212,12 @@ void HeatGrid::build_fine() {
     Real dg = L.diag0[i], div = 0;
     for (int d = 0; d < 3; ++d) {
       if (c[d] + 1 < n_[d]) {
-        const size_t f = 3 * i + d, j = i + id.s[d];
+        const size_t f = 3 * i + d, j = id.up(i, c, d);
         dg += L.w[f];
         div += -keff_[f] * (Tp_[j] - Tp_[i]) / h_ + qstar_[f];
       }
       if (c[d] > 0) {
-        const size_t j = i - id.s[d], f = 3 * j + d;
+        const size_t j = id.down(i, c, d), f = 3 * j + d;
         dg += L.w[f];
         div -= -keff_[f] * (Tp_[i] - Tp_[j]) / h_ + qstar_[f];
       }
@@ -309,7 +316,7 @@ HeatSolveInfo HeatGrid::step_again(const NodeReals& extra_rhs) {
 void HeatGrid::update_state() {
   const NodeReals& x = x_;
   NodeReals& dT = mg_.fine().tmp;  // reused: the V-cycles are done once solve() returns
-  const GridIndex id(n_);
+  const GridIndex& id = id_;
   // The rate increment actually applied adds r / (rho c W1L6): it is then the flux-form balance
   // rho c W1L6 dT' = rhs - (conduction and convective terms of x), so sum(rho c dT') telescopes and
   // insulated grids conserve heat to round-off whatever the solver tolerance.
@@ -326,8 +333,8 @@ void HeatGrid::update_state() {
     id.coords(i, c);
     for (int d = 0; d < 3; ++d) {
       const size_t f = 3 * i + d;
-      if (c[d] + 1 >= n_[d] || !active[i] || !active[i + id.s[d]]) continue;
-      const size_t j = i + id.s[d];
+      if (c[d] + 1 >= n_[d] || !active[i] || !active[id.up(i, c, d)]) continue;
+      const size_t j = id.up(i, c, d);
       Real kf, ftf, tauf, fillf;
       face(i, j, kf, ftf, tauf, fillf);
       const Real T_j = Tp_[j] + c_.b * x[j], T_i = Tp_[i] + c_.b * x[i];

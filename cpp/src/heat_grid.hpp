@@ -3,7 +3,8 @@
 // q_NL update. This is the grid-side solver the MPM calls after rasterizing T, q_NL and the material
 // fields; standalone it is a finite-volume heat solver. Physics: rheompm/heat.hpp; usage: docs/heat.md.
 //
-// Layout: node (i, j, k) has index (i ny + j) nz + k; spacing h. T lives on nodes; q_NL is
+// Layout: node (i, j, k) has index (i ny + j) nz + k (a standalone grid) or its block-major index (the
+// MPM's grid: GridIndex, so that memory follows the occupied 4^3 blocks); spacing h. T lives on nodes; q_NL is
 // staggered: component d of node i is the flux through the face between i and i + e_d, so that
 // div grad is the compact 7-point Laplacian and the elimination of q_NL in the solve is exact.
 // Boundary conditions: `fixed` nodes keep their T (Dirichlet); faces towards inactive nodes or the
@@ -35,7 +36,7 @@ class HeatGrid {
  public:
   // A standalone grid: every node active, rho_c = k = F_T = fill = 1, the rest 0, every node visited.
   // empty: every field 0 (every node inactive) and no node visited until set_nodes (the MPM's grid: its
-  // per-node vectors are lazily zeroed, resident only around the nodes set_nodes lists).
+  // per-node vectors are lazily zeroed and block-major, resident only in the blocks set_nodes lists).
   HeatGrid(int nx, int ny, int nz, Real h, bool empty = false);
 
   // Per-node state and material (numpy views in Python). q and q_rate hold 3 values per node.
@@ -48,7 +49,7 @@ class HeatGrid {
   int max_iter = 200;
   std::vector<Real> residual_history;  // relative residual after each PCG iteration of the last solve
 
-  // The nodes the next steps work on, in increasing order (the MPM's: its occupied nodes). Every other
+  // The nodes the next steps work on, in increasing row-major order (the MPM's: its occupied nodes). Every other
   // node must be inactive; its fields are then neither read nor written, and last_rhs(), apply() and
   // solve() give 0 there. Without it (a standalone grid), every node.
   void set_nodes(std::vector<int> nodes);
@@ -72,18 +73,20 @@ class HeatGrid {
   int num_levels() const { return mg_.num_levels(); }
   int dim(int d) const { return n_[d]; }
   Real spacing() const { return h_; }
-  size_t size() const { return size_t(n_[0]) * n_[1] * n_[2]; }
+  const GridIndex& index() const { return id_; }  // node (i, j, k) -> its slot in the per-node vectors
+  size_t size() const { return id_.storage(); }  // slots per per-node vector (block-major: with padding)
 
  private:
   int n_[3];
   Real h_;
+  GridIndex id_;
   HeatStepCoeffs c_{};
   NodeReals Tp_, keff_, qstar_, rhs_, r_, z_, p_, Ap_, x_;
   GridMultigrid mg_;  // level 0 is the fine system
   // The nodes the passes visit (set_nodes, or all); outside them the vectors above and level 0 hold 0.
   std::vector<int> nodes_;
   bool nodes_given_ = false;
-  // Node-list offsets of the dot products' fixed chunks of node indices (dot()).
+  // Node-list offsets of the dot products' fixed chunks of row-major node indices (dot()).
   std::vector<size_t> chunk_start_;
 
   Real dot(const NodeReals& a, const NodeReals& b) const;

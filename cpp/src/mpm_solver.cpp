@@ -291,7 +291,7 @@ StepReport Solver::initialize_rates() {
       for (int i = 0; i < 3; ++i)
         for (int j = 0; j < 3; ++j)
           for (int k = 0; k < 3; ++k) {
-            const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+            const size_t idx = heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k);
             const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
             if (!latent_)
               rate += w * heat_->T_rate[idx];
@@ -309,7 +309,7 @@ StepReport Solver::initialize_rates() {
           for (int j = 0; j < 3; ++j)
             for (int k = 0; k < 3; ++k)
               qr += f.w[0][i] * f.w[1][j] * f.w[2][k] *
-                    heat_->q_rate[3 * node_index(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d];
+                    heat_->q_rate[3 * heat_node(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d];
         particles.q_nl_rate[3 * p + d] = qr + q_convect_[3 * p + d];
       }
     }

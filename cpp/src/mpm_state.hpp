@@ -418,7 +418,8 @@ class MpmState {
   std::vector<int> heat_nodes_;
   void find_heat_nodes();
   void clear_heat_node(size_t i);
-  // The per-node heat vectors are lazily zeroed like the grid (written only at heat_nodes_).
+  // The per-node heat vectors are lazily zeroed like the grid (written only at heat_nodes_) and indexed
+  // like the heat grid (heat_node()).
   NodeReals heat_T0_;                  // nodal T before the solve (latent heat's increments; the repeat)
   NodeReals heat_rate0_;               // nodal T' before the solve (for the algorithmic rate)
   NodeReals heat_q_rate0_;             // nodal q_NL' before the solve (a repeated solve restarts from it)
@@ -440,6 +441,9 @@ class MpmState {
   std::vector<Real> q_convect_;        // 3 per particle: L~ q^p, the upper-convected rate of q_NL
 
   size_t node_index(int i, int j, int k) const { return (size_t(i) * n_[1] + j) * n_[2] + k; }
+  // Node (i, j, k)'s slot in the heat grid's vectors (and the other heat vectors here): block-major, so
+  // that their memory follows the active blocks (HeatGrid::index()).
+  size_t heat_node(int i, int j, int k) const { return heat_->index()(i, j, k); }
   // Coordinate a of node idx.
   Real node_position(size_t idx, int a) const {
     const size_t c = a == 0 ? idx / (size_t(n_[1]) * n_[2]) : (a == 1 ? (idx / n_[2]) % n_[1] : idx % n_[2]);

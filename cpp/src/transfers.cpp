@@ -356,7 +356,7 @@ void MpmState::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+          const size_t idx = heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k);
           const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
           if (h.fixed[idx]) {
             w_fixed += w;
@@ -379,7 +379,7 @@ void MpmState::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const size_t idx = node_index(s.base[0] + i, s.base[1] + j, s.base[2] + k);
+          const size_t idx = heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k);
           const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
           T += w * h.T[idx];
           rate += w * h.T_rate[idx];
@@ -406,7 +406,7 @@ void MpmState::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
-          const size_t fi = 3 * node_index(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d;
+          const size_t fi = 3 * heat_node(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d;
           const Real w = f.w[0][i] * f.w[1][j] * f.w[2][k];
           q += w * h.q[fi];
           qr += w * h.q_rate[fi];
