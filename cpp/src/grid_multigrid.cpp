@@ -16,8 +16,8 @@ constexpr Real kJacobiOmega = Real(2) / 3;
 // Restriction at free coarse node I: the transpose of the prolongation below over the free fine nodes,
 // scaled so that the weights sum to 1 (0.375 for the two children, 0.125 for the next fine node out,
 // per dimension).
-Real restrict_node(const MgLevel& F, const MgLevel& C, size_t I, const NodeReals& v) {
-  const GridIndex fi = F.index(), ci = C.index();
+Real restrict_node(const MgLevel& F, const GridIndex& fi, const MgLevel& C, const GridIndex& ci, size_t I,
+                   const NodeReals& v) {
   int c[3];
   ci.coords(I, c);
   int lo[3], hi[3];
@@ -41,9 +41,11 @@ Real restrict_node(const MgLevel& F, const MgLevel& C, size_t I, const NodeReals
 }
 
 // Trilinear (cell-centred) prolongation at fine node i of the coarse values x on the free coarse
-// nodes (x == nullptr: of 1, i.e. the row sum of P).
-Real prolongate_node(const MgLevel& F, const MgLevel& C, size_t i, const NodeReals* x) {
-  const GridIndex fi = F.index(), ci = C.index();
+// nodes (x == nullptr: of 1, i.e. the row sum of P). Inlined into its passes, as GCC did before the
+// block-major layout made GridIndex larger: the multiply-adds it fuses stay as they were (the row-major
+// grid keeps its bits; with -ffp-contract=off every layout gives the bits of the old build).
+[[gnu::always_inline]] inline Real prolongate_node(const MgLevel& F, const GridIndex& fi, const MgLevel& C, const GridIndex& ci, size_t i,
+                    const NodeReals* x) {
   int f[3];
   fi.coords(i, f);
   int I0[3], I1[3];
@@ -267,8 +269,8 @@ void GridMultigrid::coarsen(size_t l) {
   });
   // Lumped Galerkin non-conduction diagonal: the free fine nodes' diag0 times their prolongation
   // row sums (1 inside, less next to non-free coarse nodes), gathered with the restriction weights.
-  for_each_listed(fine_nodes, [&](size_t i) { F.tmp[i] = F.free[i] ? F.diag0[i] * prolongate_node(F, C, i, nullptr) : 0; });
-  for_each_listed(coarse_nodes, [&](size_t I) { C.diag0[I] = C.free[I] ? std::max(C.diag0[I], restrict_node(F, C, I, F.tmp)) : 0; });
+  for_each_listed(fine_nodes, [&](size_t i) { F.tmp[i] = F.free[i] ? F.diag0[i] * prolongate_node(F, fi, C, ci, i, nullptr) : 0; });
+  for_each_listed(coarse_nodes, [&](size_t I) { C.diag0[I] = C.free[I] ? std::max(C.diag0[I], restrict_node(F, fi, C, ci, I, F.tmp)) : 0; });
   for_each_listed(coarse_nodes, [&](size_t I) { C.diag[I] = diagonal_node(C, ci, I); });
 }
 
@@ -358,11 +360,12 @@ void GridMultigrid::vcycle(size_t l) {
   MgLevel& C = levels_[l + 1];
   // Restriction of the residual (restrict_node: the transpose of the prolongation, weights summing to 1).
   for_each_listed(nodes, [&](size_t i) { L.tmp[i] = L.r[i] - L.tmp[i]; });
-  for_each_listed(nodes_[l + 1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(L, C, I, L.tmp) : 0; });
+  const GridIndex li = L.index(), ci = C.index();
+  for_each_listed(nodes_[l + 1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(L, li, C, ci, I, L.tmp) : 0; });
   vcycle(l + 1);
   // Trilinear (cell-centred) prolongation of the coarse correction onto the free fine nodes.
   for_each_listed(nodes, [&](size_t i) {
-    if (L.free[i]) L.x[i] += prolongate_node(L, C, i, &C.x);
+    if (L.free[i]) L.x[i] += prolongate_node(L, li, C, ci, i, &C.x);
   });
   for (int s = 0; s < kPreSmooth; ++s) jacobi(l);
   for (int s = 0; s < kBoundarySmooth; ++s) gauss_seidel(L, red_[l], false);
@@ -379,10 +382,11 @@ void GridMultigrid::add_coarse_correction(const NodeReals& r, NodeReals& z) {
   if (levels_.size() < 2) return;
   MgLevel& F = levels_[0];
   MgLevel& C = levels_[1];
-  for_each_listed(nodes_[1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(F, C, I, r) : 0; });
+  const GridIndex fi = F.index(), ci = C.index();
+  for_each_listed(nodes_[1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(F, fi, C, ci, I, r) : 0; });
   vcycle(1);
   for_each_listed(nodes_[0], [&](size_t i) {
-    if (F.free[i]) z[i] += prolongate_node(F, C, i, &C.x);
+    if (F.free[i]) z[i] += prolongate_node(F, fi, C, ci, i, &C.x);
   });
 }
 

@@ -4,7 +4,7 @@ has. Run.start refuses a run whose estimate exceeds the available memory unless 
 
 Per particle: the arrays the scene carries, their backup under undo by copy, the step's scratch and what
 frames and checkpoints add; per node: the occupied nodes (the grid is resident only where the particles
-are) and, in thermal scenes, the heat grid's rows. docs/performance.md, "Memory estimate", has the
+are) and, in thermal scenes, the heat grid's share of them. docs/performance.md, "Memory estimate", has the
 measurements the figures come from and checks them against measured peak RSS."""
 from __future__ import annotations
 
@@ -32,12 +32,10 @@ RUN_EXTRA_BYTES = 190
 #: flags and the pages around it that the lazily zeroed grid makes resident.
 BYTES_PER_NODE = 150
 #: Per occupied node in thermal scenes: the heat grid's 45 values per node (its fields, the solve's vectors,
-#: the fine multigrid level, the coupling's buffers) and the coarse levels.
+#: the fine multigrid level, the coupling's buffers) and the coarse levels. Its vectors are block-major and
+#: lazily zeroed, so they are resident per page of 8 blocks (a 4 x 4 x 32-node column) around the occupied
+#: blocks: the rounding to pages is in the figure for bodies about 40 nodes across (measured below).
 BYTES_PER_HEAT_NODE = 400
-#: The heat grid's vectors are lazily zeroed per page of 512 consecutive nodes along z, so a written node
-#: makes its whole z-row resident up to a page: this many occupied nodes per z-row are assumed (a body about
-#: 16 nodes thick; thinner ones cost more per node, up to the dense grid, which caps the figure).
-HEAT_NODES_PER_ROW = 16
 #: Occupied nodes per cell holding particles: the blocks of 4^3 nodes around the particles (measured 1.3 for
 #: a large block, 3.5 for a 20-node cube; the larger figure).
 OCCUPIED_NODES_PER_CELL = 3.5
@@ -69,8 +67,6 @@ class MemoryEstimate:
     bytes_per_particle: int = particle_bytes()
     #: the mean particles per cell of the scene's bodies and emitters
     particles_per_cell: float = 8.0
-    #: nodes along z (the heat grid's rows); 0: the dense figure per heat node
-    nodes_z: int = 0
 
     @property
     def occupied_nodes(self) -> int:
@@ -78,12 +74,9 @@ class MemoryEstimate:
 
     @property
     def grid_bytes(self) -> int:
-        """The nodes' share: every node's small dense part, the occupied nodes, the heat grid's rows."""
+        """The nodes' share: every node's small dense part, the occupied nodes, their heat grid."""
         occupied = self.occupied_nodes
-        heat = 0
-        if self.thermal:
-            rows = self.nodes if self.nodes_z <= HEAT_NODES_PER_ROW else occupied * self.nodes_z / HEAT_NODES_PER_ROW
-            heat = BYTES_PER_HEAT_NODE * min(self.nodes, max(occupied, rows))
+        heat = BYTES_PER_HEAT_NODE * occupied if self.thermal else 0
         return int(self.nodes * BYTES_PER_GRID_NODE + occupied * BYTES_PER_NODE + heat)
 
     @property
@@ -165,7 +158,7 @@ def estimate_scene(scene) -> MemoryEstimate:
     per_particle = particle_bytes(carried_optional_arrays(scene), copy_undo,
                                   implicit=scene.solver.scheme.startswith(("semi-implicit", "partitioned")))
     return MemoryEstimate(int(particles), int(math.prod(dims)), bool(scene.thermal_enabled), per_particle,
-                          particles / cells if cells > 0 else 8.0, dims[2])
+                          particles / cells if cells > 0 else 8.0)
 
 
 def available_bytes() -> int | None:
