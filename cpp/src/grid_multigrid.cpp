@@ -16,8 +16,7 @@ constexpr Real kJacobiOmega = Real(2) / 3;
 // Restriction at free coarse node I: the transpose of the prolongation below over the free fine nodes,
 // scaled so that the weights sum to 1 (0.375 for the two children, 0.125 for the next fine node out,
 // per dimension).
-Real restrict_node(const MgLevel& F, const GridIndex& fi, const MgLevel& C, const GridIndex& ci, size_t I,
-                   const NodeReals& v) {
+Real restrict_node(const MgLevel& F, const GridIndex& fi, const GridIndex& ci, size_t I, const NodeReals& v) {
   int c[3];
   ci.coords(I, c);
   int lo[3], hi[3];
@@ -270,7 +269,7 @@ void GridMultigrid::coarsen(size_t l) {
   // Lumped Galerkin non-conduction diagonal: the free fine nodes' diag0 times their prolongation
   // row sums (1 inside, less next to non-free coarse nodes), gathered with the restriction weights.
   for_each_listed(fine_nodes, [&](size_t i) { F.tmp[i] = F.free[i] ? F.diag0[i] * prolongate_node(F, fi, C, ci, i, nullptr) : 0; });
-  for_each_listed(coarse_nodes, [&](size_t I) { C.diag0[I] = C.free[I] ? std::max(C.diag0[I], restrict_node(F, fi, C, ci, I, F.tmp)) : 0; });
+  for_each_listed(coarse_nodes, [&](size_t I) { C.diag0[I] = C.free[I] ? std::max(C.diag0[I], restrict_node(F, fi, ci, I, F.tmp)) : 0; });
   for_each_listed(coarse_nodes, [&](size_t I) { C.diag[I] = diagonal_node(C, ci, I); });
 }
 
@@ -361,7 +360,7 @@ void GridMultigrid::vcycle(size_t l) {
   // Restriction of the residual (restrict_node: the transpose of the prolongation, weights summing to 1).
   for_each_listed(nodes, [&](size_t i) { L.tmp[i] = L.r[i] - L.tmp[i]; });
   const GridIndex li = L.index(), ci = C.index();
-  for_each_listed(nodes_[l + 1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(L, li, C, ci, I, L.tmp) : 0; });
+  for_each_listed(nodes_[l + 1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(L, li, ci, I, L.tmp) : 0; });
   vcycle(l + 1);
   // Trilinear (cell-centred) prolongation of the coarse correction onto the free fine nodes.
   for_each_listed(nodes, [&](size_t i) {
@@ -383,7 +382,7 @@ void GridMultigrid::add_coarse_correction(const NodeReals& r, NodeReals& z) {
   MgLevel& F = levels_[0];
   MgLevel& C = levels_[1];
   const GridIndex fi = F.index(), ci = C.index();
-  for_each_listed(nodes_[1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(F, fi, C, ci, I, r) : 0; });
+  for_each_listed(nodes_[1], [&](size_t I) { C.r[I] = C.free[I] ? restrict_node(F, fi, ci, I, r) : 0; });
   vcycle(1);
   for_each_listed(nodes_[0], [&](size_t i) {
     if (F.free[i]) z[i] += prolongate_node(F, fi, C, ci, i, &C.x);
