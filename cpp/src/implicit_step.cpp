@@ -654,8 +654,7 @@ void SemiImplicitStepper::implicit_finish(Real dt, bool update_density) {
     // abar = g + F(w) / m: the correction moved w only, it is not a force.
     Node& n = state.nodes_[w.node_of[d]];
     Real abar[3];
-    for (int a = 0; a < 3; ++a)
-      abar[a] = n.a[a] + inv * (w.x[3 * d + a] - n.v_pred[a]) - w.correction[3 * d + a] / n.m;
+    for (int a = 0; a < 3; ++a) abar[a] = solved_acceleration(n, d, a, inv);
     for (int a = 0; a < 3; ++a) n.abar[a] = abar[a];
   }
 }
@@ -692,7 +691,6 @@ bool SemiImplicitStepper::implicit_hold_contacts(Real dt) {
   const Gs4Second& g = state.params.dynamics;
   const int64_t nd = int64_t(w.node_of.size());
   const Real inv = g.W1L6 / (g.W2L5 * dt);
-  const bool defect = !w.correction.empty() && int64_t(w.correction.size()) == 3 * nd;
   w.held.assign(nd, 0);
   int64_t count = 0;
 #pragma omp parallel for schedule(static) reduction(+ : count)
@@ -705,7 +703,7 @@ bool SemiImplicitStepper::implicit_hold_contacts(Real dt) {
     const Node& n = state.nodes_[i];
     Real v1[3];
     for (int a = 0; a < 3; ++a) {
-      const Real abar = n.a[a] + inv * (w.x[3 * d + a] - n.v_pred[a]) - (defect ? w.correction[3 * d + a] / n.m : Real(0));
+      const Real abar = solved_acceleration(n, d, a, inv);
       v1[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * gs4_acceleration_increment(g, abar, n.a[a]);
     }
     const auto enters = [&](const Real* nv, const Real* vs) {

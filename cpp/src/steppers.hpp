@@ -59,6 +59,11 @@ class SemiImplicitStepper : public Stepper {
   bool implicit_velocity_solve(Real dt, StepReport& report);  // both PCG solves for w
   bool implicit_contact_solve(Real dt, StepReport& report);  // the velocity solve, re-solved with held contacts
   bool implicit_hold_contacts(Real dt);  // separate contacts the solve's v^{n+1} enters: held for a re-solve
+  // abar of unknown d (node n) after a solve: a + W1L6 (w - v~) / (W2L5 dt) less the consistent-mass defect
+  // (which moved w only: it is not a force); inv = W1L6 / (W2L5 dt).
+  Real solved_acceleration(const Node& n, int64_t d, int a, Real inv) const {
+    return n.a[a] + inv * (implicit_.x[3 * d + a] - n.v_pred[a]) - implicit_.correction[3 * d + a] / n.m;
+  }
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
   void implicit_finish(Real dt, bool update_density);
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
