@@ -134,11 +134,7 @@ void MpmState::p2g_heat_source() {
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     const Real power = viscous_power_[p] * inv_vol;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k)
-          h.source[heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k)] +=
-              s.w[0][i] * s.w[1][j] * s.w[2][k] * power;
+    for_each_heat_corner(s, [&](size_t idx, Real w) { h.source[idx] += w * power; });
   });
 }
 
@@ -244,15 +240,9 @@ void MpmState::transfer_defect_source() {
   for_each_block_colored([&](uint32_t p) {
     const Stencil s = transfer_stencil(p);
     Real rbar = 0;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k)
-          rbar += s.w[0][i] * s.w[1][j] * s.w[2][k] * heat_rbar_[heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k)];
+    for_each_heat_corner(s, [&](size_t idx, Real w) { rbar += w * heat_rbar_[idx]; });
     const Real mc = particles.mass[p] * materials_[particles.material[p]].thermal.c * rbar;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k)
-          heat_smooth_[heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k)] += s.w[0][i] * s.w[1][j] * s.w[2][k] * mc;
+    for_each_heat_corner(s, [&](size_t idx, Real w) { heat_smooth_[idx] += w * mc; });
   });
   const Real inv_vol = inv_dx_ * inv_dx_ * inv_dx_;
   for_each_listed(heat_nodes_, [&](size_t i) {

@@ -288,16 +288,12 @@ StepReport Solver::initialize_rates() {
     for (int64_t p = 0; p < np; ++p) {
       const Stencil s = transfer_stencil(p);
       Real rate = 0;  // latent heat: the power per unit mass over c_eff, as in g2p_heat
-      for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j)
-          for (int k = 0; k < 3; ++k) {
-            const size_t idx = heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k);
-            const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
-            if (!latent_)
-              rate += w * heat_->T_rate[idx];
-            else if (!heat_->fixed[idx] && heat_->active[idx])
-              rate += w * heat_->rho_c[idx] * heat_->T_rate[idx] / node_m_[idx];
-          }
+      for_each_heat_corner(s, [&](size_t idx, Real w) {
+        if (!latent_)
+          rate += w * heat_->T_rate[idx];
+        else if (!heat_->fixed[idx] && heat_->active[idx])
+          rate += w * heat_->rho_c[idx] * heat_->T_rate[idx] / node_m_[idx];
+      });
       const ThermalMaterial& tm = materials_[particles.material[p]].thermal;
       const Real vol = grid_.dx * grid_.dx * grid_.dx;
       particles.T_rate[p] = latent_ ? rate * vol / effective_heat_capacity(tm, particles.T[p]) : rate;
@@ -305,11 +301,7 @@ StepReport Solver::initialize_rates() {
       for (int d = 0; d < 3; ++d) {  // q'_0 = the grid's relaxation rate + the upper-convected L q_0
         const Stencil f = transfer_stencil(p, d);
         Real qr = 0;
-        for (int i = 0; i < 3; ++i)
-          for (int j = 0; j < 3; ++j)
-            for (int k = 0; k < 3; ++k)
-              qr += f.w[0][i] * f.w[1][j] * f.w[2][k] *
-                    heat_->q_rate[3 * heat_node(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d];
+        for_each_heat_corner(f, [&](size_t slot, Real w) { qr += w * heat_->q_rate[3 * slot + d]; });
         particles.q_nl_rate[3 * p + d] = qr + q_convect_[3 * p + d];
       }
     }

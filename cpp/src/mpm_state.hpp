@@ -444,6 +444,13 @@ class MpmState {
   // Node (i, j, k)'s slot in the heat grid's vectors (and the other heat vectors here): block-major, so
   // that their memory follows the active blocks (HeatGrid::index()).
   size_t heat_node(int i, int j, int k) const { return heat_->index()(i, j, k); }
+  // body(slot, w) over the 27 heat-grid slots of stencil s with their weights w = w_x w_y w_z, in stencil order.
+  template <class Body>
+  void for_each_heat_corner(const Stencil& s, Body&& body) const {
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) body(heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k), s.w[0][i] * s.w[1][j] * s.w[2][k]);
+  }
   // Coordinate a of node idx.
   Real node_position(size_t idx, int a) const {
     const size_t c = a == 0 ? idx / (size_t(n_[1]) * n_[2]) : (a == 1 ? (idx / n_[2]) % n_[1] : idx % n_[2]);

@@ -353,20 +353,16 @@ void MpmState::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
   if (latent_) {
     const Real vol = grid_.dx * grid_.dx * grid_.dx;
     Real power = 0, H_pic = 0, dH = 0, w_fixed = 0, H_fixed = 0;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const size_t idx = heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k);
-          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
-          if (h.fixed[idx]) {
-            w_fixed += w;
-            H_fixed += w * enthalpy(tm, h.T[idx]);
-          } else if (h.active[idx]) {  // an empty node (weight 0 at the stencil's edge) has no mass
-            power += w * h.rho_c[idx] * vol * h.T_rate[idx] / node_m_[idx];
-            H_pic += w * node_H_[idx];
-            dH += w * node_dH_[idx];
-          }
-        }
+    for_each_heat_corner(s, [&](size_t idx, Real w) {
+      if (h.fixed[idx]) {
+        w_fixed += w;
+        H_fixed += w * enthalpy(tm, h.T[idx]);
+      } else if (h.active[idx]) {  // an empty node (weight 0 at the stencil's edge) has no mass
+        power += w * h.rho_c[idx] * vol * h.T_rate[idx] / node_m_[idx];
+        H_pic += w * node_H_[idx];
+        dH += w * node_dH_[idx];
+      }
+    });
     const Real H = H_fixed + (1 - alpha) * H_pic + alpha * ((1 - w_fixed) * enthalpy(tm, Tp) + dH);
     Tp = temperature_of_enthalpy(tm, H);
     particles.T_rate[p] = power / effective_heat_capacity(tm, Tp);
@@ -376,20 +372,16 @@ void MpmState::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
     // particle's rate increment is (G2P(rbar) - T'_p) / W1L6, as for the acceleration. The shares of
     // fixed-temperature nodes take their temperature (walls and colliders hold it).
     Real T = 0, rate = 0, rbar = 0, w_fixed = 0, T_fixed = 0;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const size_t idx = heat_node(s.base[0] + i, s.base[1] + j, s.base[2] + k);
-          const Real w = s.w[0][i] * s.w[1][j] * s.w[2][k];
-          T += w * h.T[idx];
-          rate += w * h.T_rate[idx];
-          if (h.fixed[idx]) {
-            w_fixed += w;
-            T_fixed += w * h.T[idx];
-          } else {
-            rbar += w * (heat_rate0_[idx] + c.rate * (h.T_rate[idx] - heat_rate0_[idx]) - heat_defect_[idx]);
-          }
-        }
+    for_each_heat_corner(s, [&](size_t idx, Real w) {
+      T += w * h.T[idx];
+      rate += w * h.T_rate[idx];
+      if (h.fixed[idx]) {
+        w_fixed += w;
+        T_fixed += w * h.T[idx];
+      } else {
+        rbar += w * (heat_rate0_[idx] + c.rate * (h.T_rate[idx] - heat_rate0_[idx]) - heat_defect_[idx]);
+      }
+    });
     Real& rate_p = particles.T_rate[p];
     const Real d_rate = (rbar - rate_p) / c.rate;
     const Real T_own = Tp + c.l4dt * rate_p + c.l5dt * d_rate;
@@ -403,15 +395,12 @@ void MpmState::g2p_heat(size_t p, const Stencil& s, const HeatStepCoeffs& c) {
   for (int d = 0; d < 3; ++d) {
     const Stencil f = transfer_stencil(p, d);
     Real q = 0, qr = 0, dq = 0;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) {
-          const size_t fi = 3 * heat_node(f.base[0] + i, f.base[1] + j, f.base[2] + k) + d;
-          const Real w = f.w[0][i] * f.w[1][j] * f.w[2][k];
-          q += w * h.q[fi];
-          qr += w * h.q_rate[fi];
-          dq += w * (h.q[fi] - heat_q0_[fi]);
-        }
+    for_each_heat_corner(f, [&](size_t slot, Real w) {
+      const size_t fi = 3 * slot + d;
+      q += w * h.q[fi];
+      qr += w * h.q_rate[fi];
+      dq += w * (h.q[fi] - heat_q0_[fi]);
+    });
     const Real convect = tau > 0 ? tau * q_convect_[3 * p + d] / heat_q_denominator(c, tau) : 0;
     Real& qp = particles.q_nl[3 * p + d];
     qp = (1 - alpha) * q + alpha * (qp + dq) + c.l5dt * convect;
