@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -225,6 +226,44 @@ def test_a_signal_stops_cleanly_and_prints_the_resume_command(tmp_path, signum):
     run = Run.resume(out)  # loads the checkpoint the message named: it is complete
     assert run.sim.frame == newest
     run.close()
+
+
+@pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="signals reach the main thread")
+def test_a_signal_during_a_write_waits_until_the_file_is_complete(tmp_path):
+    # CI once caught SIGINT inside np.savez_compressed: zipfile's cleanup then raised a ValueError of its
+    # own, and the clean stop became a traceback. The stop must wait until the checkpoint is in place.
+    import numpy as np
+
+    from rheompm.errors import Interrupted
+    from rheompm.io import atomic_open
+    from rheompm.runtime.interrupts import deferred_interrupts, install_signal_handlers, restore_signal_handlers
+
+    target = tmp_path / "checkpoint.npz"
+    previous = install_signal_handlers()
+    try:
+        with pytest.raises(Interrupted, match="SIGINT"):
+            with atomic_open(target, "wb") as f:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.01)  # the handler has run by now: the stop is pending, not raised
+                np.savez_compressed(f, x=np.arange(100_000))
+        assert np.load(target)["x"].sum() == np.arange(100_000).sum()
+        assert not list(tmp_path.glob(".*"))
+        # outside a write the stop is immediate; a failed write's own error wins over a pending stop
+        install_signal_handlers()
+        with pytest.raises(Interrupted, match="SIGTERM"):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)
+        install_signal_handlers()
+        with pytest.raises(OSError):
+            with deferred_interrupts():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.01)
+                raise OSError("disk full")
+        with pytest.raises(Interrupted, match="SIGTERM"):
+            with deferred_interrupts():
+                pass
+    finally:
+        restore_signal_handlers(previous)
 
 
 def test_a_file_size_limit_is_an_io_error_naming_the_file(tmp_path):

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import signal
 import sys
 import warnings
 
 from . import __version__
 from .errors import EXIT_INPUT, EXIT_INTERRUPTED, EXIT_IO, Interrupted, RheompmError
+from .runtime.interrupts import install_signal_handlers, restore_signal_handlers
 
 COMMANDS = ("run", "resume", "export", "rheometer", "bench", "study", "fit", "sweep")
 
@@ -31,28 +31,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _format_warning(message, category, filename, lineno, line=None) -> str:
     return f"rheompm: warning: {message}\n"
-
-
-def _on_signal(signum, frame) -> None:
-    # Later signals are ignored: the first one's clean stop (lock release, message) must finish.
-    for name in ("SIGINT", "SIGTERM"):
-        signal.signal(getattr(signal, name), signal.SIG_IGN)
-    raise Interrupted(signal.Signals(signum).name)
-
-
-_HANDLED = ("SIGINT", "SIGTERM", "SIGXFSZ")
-
-
-def install_signal_handlers() -> dict:
-    """SIGINT and SIGTERM raise Interrupted in the main thread (between two steps of the core); a
-    file-size limit makes writes fail with EFBIG (an OSError naming the file) instead of killing us.
-    Returns the previous handlers (main restores them: the CLI can run inside another program)."""
-    previous = {name: signal.getsignal(getattr(signal, name)) for name in _HANDLED if hasattr(signal, name)}
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
-    if hasattr(signal, "SIGXFSZ"):
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    return previous
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,8 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prefix}: {what}" + (f"; {hint}" if hint else ""), file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
-        for name, handler in previous.items():
-            signal.signal(getattr(signal, name), handler)
+        restore_signal_handlers(previous)
 
 
 if __name__ == "__main__":

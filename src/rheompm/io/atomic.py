@@ -3,7 +3,8 @@
 Data goes to a temporary file in the destination's directory (os.replace is only atomic within one file
 system), which replaces the destination once complete and is removed if anything fails before that.
 An OSError on the way (full disk, file-size limit, permissions) becomes an OutputError naming the
-destination, so the CLI reports it with the I/O exit code instead of a traceback."""
+destination, so the CLI reports it with the I/O exit code instead of a traceback. A SIGINT or SIGTERM
+arriving during a write waits until the file is in place (runtime/interrupts.py)."""
 from __future__ import annotations
 
 import contextlib
@@ -14,17 +15,26 @@ from pathlib import Path
 from typing import IO, Iterator
 
 from ..errors import OutputError
+from ..runtime.interrupts import deferred_interrupts
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike, suffix: str = ".tmp", interruptible: bool = False) -> Iterator[Path]:
     """Yield a temporary path next to ``path`` for any writer (e.g. an external program) to fill.
 
-    ``suffix`` lets tools that choose a format by extension (ffmpeg) see the right one."""
-    target = Path(path)
+    ``suffix`` lets tools that choose a format by extension (ffmpeg) see the right one. A stop signal
+    waits until the file is in place (a library's writer interrupted midway can fail in its cleanup
+    with an error of its own instead of the clean stop), unless ``interruptible`` (a long encode)."""
+    with contextlib.nullcontext() if interruptible else deferred_interrupts():
+        with _atomic_path(Path(path), suffix) as tmp:
+            yield tmp
+
+
+@contextlib.contextmanager
+def _atomic_path(target: Path, suffix: str) -> Iterator[Path]:
     try:
         fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
     except OSError as err:

@@ -30,7 +30,7 @@ def write_mp4(png_paths, out_mp4: str | os.PathLike, fps: float) -> None:
     height, width = first.shape[:2]
     # yuv420p (what players expect) needs even sizes; pad by one black row/column rather than rescale.
     padded = (width + width % 2, height + height % 2)
-    with atomic_path(out_mp4, suffix=".mp4") as tmp:
+    with atomic_path(out_mp4, suffix=".mp4", interruptible=True) as tmp:  # an encode can take minutes
         writer = imageio_ffmpeg.write_frames(str(tmp), padded, fps=fps, codec="libx264", pix_fmt_out="yuv420p",
                                              macro_block_size=1, quality=8, ffmpeg_log_level="error")
         writer.send(None)  # start ffmpeg
