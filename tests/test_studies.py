@@ -32,6 +32,12 @@ def test_time_order_gs4_is_second_order_and_baseline_first(tmp_path):
     assert 0.8 < euler["slope_x"] < 1.3 and 0.8 < euler["slope_v"] < 1.3, euler
     # At the same dt the second-order scheme is also the more accurate one.
     assert all(g < e for g, e in zip(gs4["error_x"], euler["error_x"]))
+    # With APIC, the default transfer, the per-step filter's error hides the integrator's: GS4 and symplectic
+    # Euler then differ by little, and neither converges at order 1 (docs/validation.md, time-order).
+    gs4_apic, euler_apic = r["explicit-gs4/apic"], r["symplectic-euler/apic"]
+    assert gs4_apic["slope_x"] < 0.7 and euler_apic["slope_x"] < 0.7, (gs4_apic, euler_apic)
+    assert all(abs(g / e - 1) < 0.25 for g, e in zip(gs4_apic["error_x"], euler_apic["error_x"]))
+    assert all(a > 10 * g for a, g in zip(gs4_apic["error_x"], gs4["error_x"]))
 
 
 def test_volume_error_falls_with_sound_speed(tmp_path):

@@ -31,23 +31,33 @@ XPP = {"mu": 30.0, "model": "xpp", "fv": 0.3, "lambda_b": 0.02, "lambda_0s": 0.0
 VARIANTS = {"xpp": {"material": XPP}, "rho_inf=0.8,rho_inf_s=0.3": {"solver": {"rho_inf": 0.8, "rho_inf_s": 0.3}}}
 
 
+# Every scheme also runs with the default transfer, APIC (results["SCHEME/apic"]): its G2P replaces the
+# particle velocity by the grid's affine interpolant every step, a filter applied once per step, so the error
+# against the fine reference measures how often the filter ran, not the integrator (docs/validation.md).
+TRANSFER_VARIANTS = {"apic": {"solver": {"transfer": "apic"}}}
+
+
 def variants_of(scheme: str) -> dict:
     if scheme not in IMPLICIT_SCHEMES:
-        return {}
-    return {k: v for k, v in VARIANTS.items() if not (scheme == "semi-implicit-be" and "solver" in v)}
+        return dict(TRANSFER_VARIANTS)
+    return {**{k: v for k, v in VARIANTS.items() if not (scheme == "semi-implicit-be" and "solver" in v)},
+            **TRANSFER_VARIANTS}
 
 
 def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity", solver: dict | None = None,
                material: dict | None = None, thermal: bool | dict = False) -> dict:
-    """transfer = "pic-flip" with flip = 1 (pure FLIP; APIC interpolates v from the grid each step, a
-    filter of the non-affine part of the velocity, like PIC but weaker): any PIC fraction replaces part of v_p by the grid interpolant every step, a
-    filter whose strength per unit time grows like (1 - flip) / dt; the solution then depends on dt at
-    O(1) and no step size converges to a dt -> 0 limit at order 2. cfl = 1 and max_dt = dt make every
+    """transfer = "pic-flip" with flip = 1 (pure FLIP) unless ``solver`` sets another transfer: any PIC
+    fraction replaces part of v_p by the grid interpolant every step, a filter whose strength per unit time
+    grows like (1 - flip) / dt; the solution then depends on dt at O(1) and no step size converges to a
+    dt -> 0 limit at order 2. APIC interpolates v from the grid every step too (a filter of the velocity's
+    non-affine part, like PIC but weaker), with the same consequence. cfl = 1 and max_dt = dt make every
     step exactly dt (the CFL candidates are far above dt here), and fps = 1/T makes T one whole frame.
     ``solver`` adds solver settings (rho_inf, rho_inf_s), ``material`` replaces the Newtonian material's
     fields; ``thermal`` adds heat conduction with a temperature-dependent viscosity (a table law), a linear
     temperature profile across the blob and viscous heating, so that motion and heat are coupled both ways
     (a dict: those plus its [thermal] settings)."""
+    solver = dict(solver or {})
+    transfer = {} if solver.get("transfer", "pic-flip") != "pic-flip" else {"transfer": "pic-flip", "flip": 1.0}
     mat = {**NEWTONIAN, **(material or {})}
     body = {"shape": "sphere", "material": "blob", "center": [0.5, 0.5, 0.5], "radius": 0.22}
     extra = {}
@@ -60,7 +70,7 @@ def blob_scene(scheme: str, dt: float, T: float, density: str = "continuity", so
         "domain": {"size": [1.0, 1.0, 1.0], "cells": 16},
         "gravity": [0.0, 0.0, 0.0],
         "time": {"end": T, "fps": 1.0 / T},
-        "solver": {"scheme": scheme, "transfer": "pic-flip", "flip": 1.0, "cfl": 1.0, "max_dt": dt, "density": density, **(solver or {})},
+        "solver": {"scheme": scheme, "cfl": 1.0, "max_dt": dt, "density": density, **transfer, **solver},
         "materials": [mat],
         "bodies": [body],
         "boundaries": {},
