@@ -139,10 +139,12 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
     out.write_csv("time_order.csv", ["scheme", "dt_s", "steps", "L2_error_displacement_m", "L2_error_velocity_m_per_s"],
                   [(s, dt, int(round(T_END / dt)), e1, e2) for s, r in results.items()
                    for dt, e1, e2 in zip(r["dt"], r["error_x"], r["error_v"])])
-    with out.figure("time_order.png", ncols=2) as (fig, axes):
+    with out.figure("time_order.png", ncols=2, height=5.5) as (fig, axes):
         for ax, key, label in zip(axes, ("error_x", "error_v"), ("displacement (m)", "velocity (m/s)")):
             for s, r in results.items():
-                ax.loglog(r["dt"], r[key], marker="o", label=f"{s} (slope {r['slope' + key[-2:]]:.2f})")
+                # APIC rows dashed: their errors are the transfer's, and they lie on top of each other
+                ax.loglog(r["dt"], r[key], marker="o", ls="--" if s.endswith("/apic") else "-", ms=4,
+                          label=f"{s} (slope {r['slope' + key[-2:]]:.2f})")
             dt = np.array(results[BASELINE]["dt"])
             anchor = results[BASELINE][key][-1]
             for order, style in ((1, "k-"), (2, "k:")):
@@ -151,5 +153,5 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
             ax.set_ylabel(f"L2 error of particle {label}")
             ax.set_title(f"blob, 16 cells, T = {T_END} s, reference dt = {T_END / cfg['reference_steps']:.2g} s")
             ax.grid(alpha=0.3, which="both")
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     return {"T_s": T_END, "cells": 16, "schemes": list(results), "results": results}
