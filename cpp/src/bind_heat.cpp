@@ -51,7 +51,7 @@ void bind_heat(nb::module_& root) {
       .def(
           "step",
           [](HeatGrid& g, Real dt) {
-            const HeatSolveInfo i = g.step(dt);
+            const KrylovInfo i = g.step(dt);
             return std::make_tuple(i.iterations, i.residual, i.converged);
           },
           nb::arg("dt"), "one GS4-I step; returns (iterations, relative residual, converged)")
@@ -60,7 +60,7 @@ void bind_heat(nb::module_& root) {
           "solve",
           [](HeatGrid& g, const Flat& b) {
             NodeReals x;
-            const HeatSolveInfo i = g.solve(to_vector(b), x);
+            const KrylovInfo i = g.solve(to_vector(b), x);
             return std::make_tuple(to_array(std::move(x)), i.iterations, i.residual, i.converged);
           },
           nb::arg("b"))

@@ -1,8 +1,8 @@
-// Geometric multigrid for 7-point operators on a box of nodes, the linear-solver layer shared by the
-// heat solve (heat_grid.cpp: precondition(), one symmetric V-cycle, a valid CG preconditioner) and the
-// implicit velocity solve (implicit_step.cpp: add_coarse_correction(), the coarse-grid term of a
-// two-level additive preconditioner). Level 0 is filled by the caller; build() adds the coarser levels
-// by rediscretization.
+// Geometric multigrid for 7-point operators on a box of nodes: the preconditioners that the heat solve
+// (heat_grid.cpp: precondition(), one symmetric V-cycle, a valid CG preconditioner) and the implicit
+// velocity and pressure solves (implicit_step.cpp, partitioned_step.cpp: add_coarse_correction(), the
+// coarse-grid term of a two-level preconditioner) hand to the shared CG (krylov.hpp). Level 0 is filled
+// by the caller; build() adds the coarser levels by rediscretization.
 //
 // A level's operator: (A x)_i = diag_i x_i - sum over faces of w_f x_neighbour on its free nodes.
 // Fixed nodes are active but hold x = 0 (Dirichlet); inactive nodes carry no face (Neumann).
@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "krylov.hpp"
 #include "lazy_zero.hpp"
 #include "rheompm/real.hpp"
 
@@ -131,17 +132,6 @@ struct LatticeBox {
   size_t size() const { return size_t(n[0]) * n[1] * n[2]; }
   size_t index(const int* c) const { return (size_t(c[0] - lo[0]) * n[1] + (c[1] - lo[1])) * n[2] + (c[2] - lo[2]); }
 };
-
-// body(i) for each node of a list, in parallel: for per-node work, which then gives the same values
-// for any thread count (the multigrid's and the heat solve's passes over their nodes).
-// Lists shorter than kParallelNodes run on one thread (the fork would cost more than the work).
-inline constexpr long kParallelNodes = 1024;
-template <class Body>
-void for_each_listed(const std::vector<int>& nodes, Body&& body) {
-  const long m = long(nodes.size());
-#pragma omp parallel for schedule(static) if (m >= kParallelNodes)
-  for (long t = 0; t < m; ++t) body(size_t(nodes[t]));
-}
 
 class GridMultigrid {
  public:

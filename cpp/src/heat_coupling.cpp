@@ -297,11 +297,11 @@ void MpmState::solve_heat(Real dt, StepReport& report) {
         }
     });
   }
-  HeatSolveInfo info = heat_->step(dt);
+  KrylovInfo info = heat_->step(dt);
   for (int pass = 0; pass < params.heat_transfer_corrections && !latent_ && info.converged; ++pass) {
     transfer_defect_source();
     restore_heat_state();
-    const HeatSolveInfo again = heat_->step_again(heat_smooth_);
+    const KrylovInfo again = heat_->step_again(heat_smooth_);
     info.iterations += again.iterations;
     info.converged = again.converged;
     info.residual = again.residual;

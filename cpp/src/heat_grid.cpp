@@ -9,30 +9,10 @@ namespace rheompm {
 
 namespace {
 
-constexpr size_t kDotChunk = 4096;  // node indices per chunk of a dot product
 
 std::string node_name(size_t i) { return "node " + std::to_string(i); }
 
 }  // namespace
-
-// Sums in chunks of kDotChunk consecutive row-major node indices, then the chunks' sums in order: the same bits
-// for any thread count (an OpenMP reduction adds per-thread partial sums, so a resume with another
-// --threads would diverge), and the same as a sum over every node (the others hold 0).
-Real HeatGrid::dot(const NodeReals& a, const NodeReals& b) const {
-  const long chunks = long(chunk_start_.size()) - 1;
-  Real partial[64];  // most grids; larger ones take the heap
-  std::vector<Real> heap(chunks > 64 ? chunks : 0);
-  Real* sums = chunks > 64 ? heap.data() : partial;
-#pragma omp parallel for schedule(static) if (long(nodes_.size()) >= kParallelNodes)
-  for (long c = 0; c < chunks; ++c) {
-    Real s = 0;
-    for (size_t t = chunk_start_[c]; t < chunk_start_[c + 1]; ++t) s += a[nodes_[t]] * b[nodes_[t]];
-    sums[c] = s;
-  }
-  Real s = 0;
-  for (long c = 0; c < chunks; ++c) s += sums[c];
-  return s;
-}
 
 void HeatGrid::set_nodes(std::vector<int> nodes) {
   const size_t n = size();
@@ -48,19 +28,15 @@ void HeatGrid::set_nodes(std::vector<int> nodes) {
   if (Tp_.size() == n) {  // the last system's entries at the last nodes back to 0
     MgLevel& L = mg_.fine();
     for_each_listed(nodes_, [&](size_t i) {
-      Tp_[i] = rhs_[i] = r_[i] = z_[i] = p_[i] = Ap_[i] = x_[i] = L.diag0[i] = L.diag[i] = 0;
+      Tp_[i] = rhs_[i] = x_[i] = L.diag0[i] = L.diag[i] = 0;
+      krylov_.r[i] = krylov_.z[i] = krylov_.p[i] = krylov_.Ap[i] = 0;
       L.active[i] = L.fixed[i] = L.free[i] = 0;
       for (int d = 0; d < 3; ++d) keff_[3 * i + d] = qstar_[3 * i + d] = L.w[3 * i + d] = 0;
     });
   }
   nodes_ = std::move(nodes);
   nodes_given_ = true;
-  const size_t chunks = (size_t(n_[0]) * n_[1] * n_[2] + kDotChunk - 1) / kDotChunk;
-  chunk_start_.assign(chunks + 1, nodes_.size());
-  for (size_t c = 0, t = 0; c < chunks; ++c) {
-    while (t < nodes_.size() && row_major[t] < c * kDotChunk) ++t;
-    chunk_start_[c] = t;
-  }
+  chunk_start_ = listed_dot_chunks(row_major, size_t(n_[0]) * n_[1] * n_[2]);
 }
 
 HeatGrid::HeatGrid(int nx, int ny, int nz, Real h, bool empty) : n_{nx, ny, nz}, h_(h), id_(n_, empty) {
@@ -79,8 +55,8 @@ HeatGrid::HeatGrid(int nx, int ny, int nz, Real h, bool empty) : n_{nx, ny, nz},
   std::fill(active.begin(), active.end(), uint8_t(1));
   nodes_.resize(n);
   for (size_t i = 0; i < n; ++i) nodes_[i] = int(i);
-  chunk_start_.resize((n + kDotChunk - 1) / kDotChunk + 1);
-  for (size_t c = 0; c < chunk_start_.size(); ++c) chunk_start_[c] = std::min(n, c * kDotChunk);
+  chunk_start_.resize((n + size_t(kDotChunk) - 1) / size_t(kDotChunk) + 1);
+  for (size_t c = 0; c < chunk_start_.size(); ++c) chunk_start_[c] = std::min(n, c * size_t(kDotChunk));
 }
 
 void HeatGrid::validate(Real dt) const {
@@ -179,7 +155,8 @@ void HeatGrid::build_fine() {
   std::copy(n_, n_ + 3, L.n);
   L.blocked = id_.blocked;
   for (NodeFlags* v : {&L.active, &L.fixed, &L.free}) v->resize(n);
-  for (NodeReals* v : {&L.diag0, &L.diag, &Tp_, &rhs_, &r_, &z_, &p_, &Ap_, &x_}) v->resize(n);
+  for (NodeReals* v : {&L.diag0, &L.diag, &Tp_, &rhs_, &x_, &krylov_.r, &krylov_.z, &krylov_.p, &krylov_.Ap})
+    v->resize(n);
   for (NodeReals* v : {&L.w, &keff_, &qstar_}) v->resize(3 * n);
   const Real inv_h2 = 1 / (h_ * h_);
   for_each_listed(nodes_, [&](size_t i) {
@@ -243,72 +220,55 @@ NodeReals HeatGrid::apply(const NodeReals& x) {
   return y;
 }
 
-HeatSolveInfo HeatGrid::solve(const NodeReals& b, NodeReals& x, bool warm_start) {
+KrylovInfo HeatGrid::solve(const NodeReals& b, NodeReals& x, bool warm_start) {
   if (mg_.empty()) throw std::invalid_argument("solve: call prepare(dt) or step(dt) first");
-  const size_t n = size();
-  if (b.size() != n) throw std::invalid_argument("b must have one value per node");
+  if (b.size() != size()) throw std::invalid_argument("b must have one value per node");
+  NodeReals b_free;
+  lazy_zero_reset(b_free, size());
   const MgLevel& L = mg_.fine();
-  NodeReals& r = r_;
-  for_each_listed(nodes_, [&](size_t i) { r[i] = L.free[i] ? b[i] : 0; });
-  residual_history.clear();
-  HeatSolveInfo info;
-  const Real bnorm = std::sqrt(dot(r, r));
-  if (x.size() != n) {
-    lazy_zero_reset(x, n);
-    warm_start = false;
-  }
-  if (!warm_start || bnorm == 0) for_each_listed(nodes_, [&](size_t i) { x[i] = 0; });
-  if (bnorm == 0) return info;
-  if (warm_start) {
-    mg_.apply_fine(x, Ap_);
-    for_each_listed(nodes_, [&](size_t i) { r[i] = L.free[i] ? b[i] - Ap_[i] : 0; });
-    info.residual = std::sqrt(dot(r, r)) / bnorm;
-    if (info.residual <= tol) return info;
-  }
-  mg_.precondition(r, z_);
-  for_each_listed(nodes_, [&](size_t i) { p_[i] = z_[i]; });
-  Real rz = dot(r, z_);
-  info.converged = false;
-  for (int it = 1; it <= max_iter; ++it) {
-    mg_.apply_fine(p_, Ap_);
-    const Real alpha = rz / dot(p_, Ap_);
-    for_each_listed(nodes_, [&](size_t i) {
-      x[i] += alpha * p_[i];
-      r[i] -= alpha * Ap_[i];
-    });
-    info.iterations = it;
-    const Real res = std::sqrt(dot(r, r)) / bnorm;
-    residual_history.push_back(res);
-    if (res <= tol) {
-      info.converged = true;
-      break;
-    }
-    mg_.precondition(r, z_);
-    const Real rz_new = dot(r, z_);
-    const Real beta = rz_new / rz;
-    rz = rz_new;
-    for_each_listed(nodes_, [&](size_t i) { p_[i] = z_[i] + beta * p_[i]; });
-  }
-  mg_.apply_fine(x, Ap_);
-  for_each_listed(nodes_, [&](size_t i) { r[i] = L.free[i] ? b[i] - Ap_[i] : 0; });
-  info.residual = std::sqrt(dot(r, r)) / bnorm;
-  return info;
+  for_each_listed(nodes_, [&](size_t i) { b_free[i] = L.free[i] ? b[i] : 0; });
+  return solve_free(b_free, x, warm_start);
 }
 
-HeatSolveInfo HeatGrid::step(Real dt) {
+// The CG of krylov.hpp on the listed nodes, preconditioned by one V-cycle; converged at ||r|| <= tol ||b||.
+KrylovInfo HeatGrid::solve_free(const NodeReals& b, NodeReals& x, bool warm_start) {
+  const ListedSpace nodes = space();
+  residual_history.clear();
+  const Real bnorm = std::sqrt(nodes.dot(b, b));
+  if (x.size() != size()) {
+    lazy_zero_reset(x, size());
+    warm_start = false;
+  }
+  if (bnorm == 0) {
+    nodes.for_each([&](size_t i) { x[i] = 0; });
+    return {};
+  }
+  KrylovControl control;
+  control.tol = tol;
+  control.max_iter = max_iter;
+  control.reference = bnorm;
+  control.zero_guess = !warm_start;
+  control.true_residual = true;
+  control.history = &residual_history;
+  const auto apply_A = [&](const NodeReals& v, NodeReals& y) { mg_.apply_fine(v, y); };
+  const auto precondition = [&](const NodeReals& r, NodeReals& z) { mg_.precondition(r, z); };
+  return pcg(nodes, apply_A, precondition, b, x, control, krylov_);
+}
+
+KrylovInfo HeatGrid::step(Real dt) {
   prepare(dt);
-  const HeatSolveInfo info = solve(rhs_, x_);
+  const KrylovInfo info = solve_free(rhs_, x_, false);
   update_state();
   return info;
 }
 
-HeatSolveInfo HeatGrid::step_again(const NodeReals& extra_rhs) {
+KrylovInfo HeatGrid::step_again(const NodeReals& extra_rhs) {
   if (mg_.empty() || x_.size() != size()) throw std::invalid_argument("step_again: call step(dt) first");
   if (extra_rhs.size() != size()) throw std::invalid_argument("extra_rhs must have one value per node");
   for_each_listed(nodes_, [&](size_t i) {
     if (mg_.fine().free[i]) rhs_[i] += extra_rhs[i];
   });
-  const HeatSolveInfo info = solve(rhs_, x_, true);
+  const KrylovInfo info = solve_free(rhs_, x_, true);
   update_state();
   return info;
 }

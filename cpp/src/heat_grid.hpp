@@ -1,7 +1,7 @@
 // C-F heat transfer on a Cartesian node grid: one GS4-I semi-implicit step = prediction, one
-// elliptic solve for the temperature-rate increment (matrix-free multigrid-preconditioned CG), then the
-// q_NL update. This is the grid-side solver the MPM calls after rasterizing T, q_NL and the material
-// fields; standalone it is a finite-volume heat solver. Physics: rheompm/heat.hpp; usage: docs/heat.md.
+// elliptic solve for the temperature-rate increment (matrix-free CG, krylov.hpp, preconditioned by a
+// multigrid V-cycle), then the q_NL update. This is the grid-side solver the MPM calls after rasterizing T,
+// q_NL and the material fields; standalone it is a finite-volume heat solver. Physics: rheompm/heat.hpp; usage: docs/heat.md.
 //
 // Layout: node (i, j, k) has index (i ny + j) nz + k (a standalone grid) or its block-major index (the
 // MPM's grid: GridIndex, so that memory follows the occupied 4^3 blocks); spacing h. T lives on nodes; q_NL is
@@ -19,16 +19,11 @@
 #include <vector>
 
 #include "grid_multigrid.hpp"
+#include "krylov.hpp"
 #include "rheompm/gs4.hpp"
 #include "rheompm/heat.hpp"
 
 namespace rheompm {
-
-struct HeatSolveInfo {
-  int iterations = 0;
-  Real residual = 0;  // ||b - A x|| / ||b|| of the returned solution (recomputed, not the recursive one)
-  bool converged = true;
-};
 
 using std::size_t;
 
@@ -57,16 +52,18 @@ class HeatGrid {
   // on faces with tau = 0, where it is algebraic).
   void init_rates();
   // One GS4-I step; throws std::invalid_argument on bad input. A solve that hits max_iter still
-  // updates the state and reports converged = false.
-  HeatSolveInfo step(Real dt);
+  // updates the state and reports converged = false. The solves report the residual ||b - A x|| / ||b||
+  // of the returned solution (recomputed, not the recursive one).
+  KrylovInfo step(Real dt);
   // The last step repeated from the same start state (T, T', q_NL, q_NL' as before it: the caller
   // restores them) with extra_rhs added to the system's right-hand side: the system and its multigrid
   // hierarchy are reused and the solve starts from the last solution.
-  HeatSolveInfo step_again(const NodeReals& extra_rhs);
+  KrylovInfo step_again(const NodeReals& extra_rhs);
   // The elliptic system of the last step (or of a fresh build at dt) applied to x / solved for b:
   // for tests against a direct sparse solve.
   NodeReals apply(const NodeReals& x);
-  HeatSolveInfo solve(const NodeReals& b, NodeReals& x, bool warm_start = false);
+  // b's values on the nodes that are not free are ignored.
+  KrylovInfo solve(const NodeReals& b, NodeReals& x, bool warm_start = false);
   NodeReals last_rhs() const { return rhs_; }
   void prepare(Real dt);  // validates and builds the system for step size dt (step() calls it)
   Real total_heat() const;  // sum of rho c T h^3 over active nodes
@@ -81,15 +78,17 @@ class HeatGrid {
   Real h_;
   GridIndex id_;
   HeatStepCoeffs c_{};
-  NodeReals Tp_, keff_, qstar_, rhs_, r_, z_, p_, Ap_, x_;
+  NodeReals Tp_, keff_, qstar_, rhs_, x_;
+  KrylovWork<NodeReals> krylov_;
   GridMultigrid mg_;  // level 0 is the fine system
   // The nodes the passes visit (set_nodes, or all); outside them the vectors above and level 0 hold 0.
   std::vector<int> nodes_;
   bool nodes_given_ = false;
-  // Node-list offsets of the dot products' fixed chunks of row-major node indices (dot()).
+  // Node-list offsets of the dot products' fixed chunks of row-major node indices (ListedSpace).
   std::vector<size_t> chunk_start_;
 
-  Real dot(const NodeReals& a, const NodeReals& b) const;
+  ListedSpace space() { return {nodes_, chunk_start_, krylov_.partial}; }
+  KrylovInfo solve_free(const NodeReals& b, NodeReals& x, bool warm_start);  // b: 0 on the nodes not free
 
   void validate(Real dt) const;
   void face(size_t i, size_t j, Real& kf, Real& ftf, Real& tauf, Real& fillf) const;

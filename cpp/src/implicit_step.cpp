@@ -855,8 +855,9 @@ bool SemiImplicitStepper::implicit_velocity_solve(Real dt, StepReport& report) {
   // implicit solve (unlike an explicit estimate, whose stiff part (S - I) would amplify at free
   // surfaces), so the defect M (S - I) abar0 is a safe correction: solve 2 from w0 leaves an O(dt^2)
   // inconsistency in w, enough for second order.
-  const KrylovInfo first = pcg(constrained_apply, precondition, w.rhs, w.x, state.params.linear_tol, state.params.linear_max_iter,
-                               Real(1e-13) * bnorm, w.krylov);
+  const DenseSpace unknowns{3 * nd, w.krylov.partial};
+  const KrylovInfo first = pcg(unknowns, constrained_apply, precondition, w.rhs, w.x,
+                               {state.params.linear_tol, state.params.linear_max_iter, Real(1e-13) * bnorm}, w.krylov);
   report.linear_iterations = first.iterations;
   report.linear_residual = first.residual;
   if (!first.converged) {
@@ -894,8 +895,10 @@ bool SemiImplicitStepper::implicit_velocity_solve(Real dt, StepReport& report) {
     for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += c[a];
   }
   // Converged to the first solve's absolute tolerance: the correction is small, so this is cheap.
-  const KrylovInfo second = pcg(constrained_apply, precondition, w.rhs, w.x, Real(0), state.params.linear_max_iter,
-                                std::max(state.params.linear_tol * first.initial, Real(1e-13) * bnorm), w.krylov);
+  const KrylovInfo second =
+      pcg(unknowns, constrained_apply, precondition, w.rhs, w.x,
+          {Real(0), state.params.linear_max_iter, std::max(state.params.linear_tol * first.initial, Real(1e-13) * bnorm)},
+          w.krylov);
   report.linear_iterations += second.iterations;
   // Relative to solve 1's initial residual; a solve 2 that had nothing to do ends at its initial residual.
   const Real final_residual = second.iterations > 0 ? second.initial * second.residual : second.initial;

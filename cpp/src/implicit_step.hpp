@@ -77,7 +77,7 @@ struct ImplicitWork {
   std::vector<Real> block;              // 6 per unknown: the inverse of the preconditioner's block
   std::vector<Real> rhs, x, xc, tmp, ax;  // 3 per unknown
   std::vector<Real> correction;           // 3 per unknown: M (S - I) abar0 (implicit_smoothing_defect)
-  KrylovWork krylov;
+  KrylovWork<> krylov;
   // The multigrid preconditioner: per unknown sum_p N V mu and sum_p N V (mu + bulk) (its face weights),
   // one hierarchy per velocity component on the box of the unknowns, and each unknown's box point.
   bool multigrid_active = false;  // this step's solve takes the coarse correction
@@ -110,7 +110,7 @@ struct PressureWork {
   std::vector<Real> vol, mass;                // per unknown sum_p N V_p, sum_p N m_p
   std::vector<Real> mg_z, mg_t;               // per unknown: the cycle's scratch
   std::vector<uint32_t> cell_start, cell_order, cell_of, cell_next;  // particles by trilinear cell (Jacobi)
-  KrylovWork krylov;
+  KrylovWork<> krylov;
 };
 
 // Adds the seconds of its scope to a phase timer (the steppers' phases are timed as the explicit ones).

@@ -472,8 +472,9 @@ bool PartitionedGs4Stepper::pressure_poisson(StepReport& report, Real abs_floor)
     remove_mean(z);
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
-  const KrylovInfo info = pcg(apply_L, precondition, P.rhs, P.q, state.params.linear_tol, state.params.linear_max_iter,
-                              std::max(abs_floor, Real(1e-13) * bnorm), P.krylov);
+  const KrylovInfo info =
+      pcg(DenseSpace{nq, P.krylov.partial}, apply_L, precondition, P.rhs, P.q,
+          {state.params.linear_tol, state.params.linear_max_iter, std::max(abs_floor, Real(1e-13) * bnorm)}, P.krylov);
   report.pressure_iterations += info.iterations;
   report.linear_iterations += info.iterations;
   report.linear_residual = std::max(report.linear_residual, info.residual);
