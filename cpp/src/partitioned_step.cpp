@@ -429,7 +429,7 @@ bool PartitionedGs4Stepper::pressure_poisson(StepReport& report, Real abs_floor)
     pressure_apply_divergence(P.force, y);
     remove_mean(y);
   };
-  P.q.assign(nq, 0);
+  P.q.resize(nq);
   remove_mean(P.rhs);
   const auto jacobi = [&](const std::vector<Real>& r, std::vector<Real>& z, Real omega) {
 #pragma omp parallel for schedule(static)
@@ -472,9 +472,9 @@ bool PartitionedGs4Stepper::pressure_poisson(StepReport& report, Real abs_floor)
     remove_mean(z);
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
-  const KrylovInfo info =
-      pcg(DenseSpace{nq, P.krylov.partial}, apply_L, precondition, P.rhs, P.q,
-          {state.params.linear_tol, state.params.linear_max_iter, std::max(abs_floor, Real(1e-13) * bnorm)}, P.krylov);
+  KrylovControl control{state.params.linear_tol, state.params.linear_max_iter, std::max(abs_floor, Real(1e-13) * bnorm)};
+  control.zero_guess = true;  // from q = 0, without the product L 0
+  const KrylovInfo info = pcg(DenseSpace{nq, P.krylov.partial}, apply_L, precondition, P.rhs, P.q, control, P.krylov);
   report.pressure_iterations += info.iterations;
   report.linear_iterations += info.iterations;
   report.linear_residual = std::max(report.linear_residual, info.residual);
