@@ -9,7 +9,6 @@ namespace rheompm {
 
 namespace {
 
-
 std::string node_name(size_t i) { return "node " + std::to_string(i); }
 
 }  // namespace

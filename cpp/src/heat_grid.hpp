@@ -1,7 +1,8 @@
 // C-F heat transfer on a Cartesian node grid: one GS4-I semi-implicit step = prediction, one
 // elliptic solve for the temperature-rate increment (matrix-free CG, krylov.hpp, preconditioned by a
 // multigrid V-cycle), then the q_NL update. This is the grid-side solver the MPM calls after rasterizing T,
-// q_NL and the material fields; standalone it is a finite-volume heat solver. Physics: rheompm/heat.hpp; usage: docs/heat.md.
+// q_NL and the material fields; standalone it is a finite-volume heat solver. Physics: rheompm/heat.hpp;
+// usage: docs/heat.md.
 //
 // Layout: node (i, j, k) has index (i ny + j) nz + k (a standalone grid) or its block-major index (the
 // MPM's grid: GridIndex, so that memory follows the occupied 4^3 blocks); spacing h. T lives on nodes; q_NL is

@@ -895,10 +895,9 @@ bool SemiImplicitStepper::implicit_velocity_solve(Real dt, StepReport& report) {
     for (int a = 0; a < 3; ++a) w.rhs[3 * d + a] += c[a];
   }
   // Converged to the first solve's absolute tolerance: the correction is small, so this is cheap.
-  const KrylovInfo second =
-      pcg(unknowns, constrained_apply, precondition, w.rhs, w.x,
-          {Real(0), state.params.linear_max_iter, std::max(state.params.linear_tol * first.initial, Real(1e-13) * bnorm)},
-          w.krylov);
+  const Real second_floor = std::max(state.params.linear_tol * first.initial, Real(1e-13) * bnorm);
+  const KrylovInfo second = pcg(unknowns, constrained_apply, precondition, w.rhs, w.x,
+                                {Real(0), state.params.linear_max_iter, second_floor}, w.krylov);
   report.linear_iterations += second.iterations;
   // Relative to solve 1's initial residual; a solve 2 that had nothing to do ends at its initial residual.
   const Real final_residual = second.iterations > 0 ? second.initial * second.residual : second.initial;

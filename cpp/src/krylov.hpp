@@ -108,7 +108,7 @@ struct KrylovInfo {
 };
 
 struct KrylovControl {
-  Real tol = 0;         // stop at ||r|| <= tol * reference ...
+  Real tol = 0;         // stop at ||r|| / reference <= tol ...
   int max_iter = 0;
   Real abs_floor = 0;   // ... or at ||r|| <= abs_floor
   Real reference = 0;   // the norm tol is relative to (||b||, say); 0: the initial residual ||b - A x0||

@@ -472,7 +472,8 @@ bool PartitionedGs4Stepper::pressure_poisson(StepReport& report, Real abs_floor)
     remove_mean(z);
   };
   const Real bnorm = std::sqrt(deterministic_dot(P.rhs, P.rhs, P.krylov.partial));
-  KrylovControl control{state.params.linear_tol, state.params.linear_max_iter, std::max(abs_floor, Real(1e-13) * bnorm)};
+  KrylovControl control{state.params.linear_tol, state.params.linear_max_iter,
+                        std::max(abs_floor, Real(1e-13) * bnorm)};
   control.zero_guess = true;  // from q = 0, without the product L 0
   const KrylovInfo info = pcg(DenseSpace{nq, P.krylov.partial}, apply_L, precondition, P.rhs, P.q, control, P.krylov);
   report.pressure_iterations += info.iterations;
