@@ -333,3 +333,57 @@ def test_viscous_block_on_a_sticky_floor_between_slip_walls_steps_at_100x_the_vi
     assert report["ok"] and report["pressure_iterations"] < 200
     assert np.sum(p["volume0"] * p["J"]) / np.sum(p["volume0"]) == pytest.approx(1.0, abs=1e-4)
     assert p["J"].min() > 0.5
+
+
+def drop_on_sticky_plate(cells: int, end: float, material: dict | None = None) -> Simulation:
+    """scenes/droplet_xpp.toml (D = 20 mm at 1 m/s onto a sticky plate, wall ghosts, APIC), partitioned GS4."""
+    from rheompm.scene import load_scene
+    from rheompm.scene.library import shipped_scene
+    overrides = {"domain.cells": cells, "time.end": end, "solver.scheme": "partitioned-gs4"}
+    overrides.update({f"materials.0.{k}": v for k, v in (material or {}).items()})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the XPP fields an Oldroyd-B liquid does not use
+        return Simulation.from_scene(load_scene(shipped_scene("droplet_xpp"), overrides))
+
+
+def conformation(sim: Simulation, g0: float) -> np.ndarray:
+    """A = I + sigma_NL / G0 per particle (3 x 3)."""
+    s = sim.particles["sigma_nl"]
+    A = np.empty((len(s), 3, 3))
+    for q, (i, j) in enumerate([(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]):
+        A[:, i, j] = A[:, j, i] = s[:, q] / g0
+    return A + np.eye(3)
+
+
+def test_polymer_of_an_incompressible_drop_on_a_sticky_plate_keeps_det_a():
+    """The upper-convected conformation A = I + sigma_NL / G0 has d ln det A / dt = 2 div v - (relaxation): in an
+    incompressible liquid, with lambda_b = 1 s over 12 ms, det A stays 1. The partitioned scheme advanced the
+    polymer with the viscous solve's w, which holds the divergence of v^n (the P2G of the particles' velocities,
+    about U / dx at the sticky plate every step): A lost its positive definiteness in 5 steps (mean ln det A
+    -3.9 at 32 cells, min det A -0.54), and the XPP drop at 96 cells failed with Lambda^2 <= 0 (issue 10). With
+    the pressure-corrected w (-0.13) and its isochoric part (measured +0.006, det A 0.60-1.5 from the step's
+    size, not from a compression; docs/derivations.md, "The polymer sees the projected, isochoric motion")."""
+    g0 = 0.1 * 4.0 / 1.0  # (1 - fv) mu / lambda_b: a passive polymer
+    sim = drop_on_sticky_plate(32, 0.012, {"model": "oldroyd-b", "fv": 0.9, "lambda_b": 1.0})
+    while sim.time < 0.012 - 1e-12:
+        sim.step(min(sim.stable_dt(), 0.012 - sim.time))
+    det_a = np.linalg.det(conformation(sim, g0))
+    print("det A", det_a.min(), det_a.max(), "mean ln", np.log(det_a).mean(), "J", sim.particles["J"].min())
+    assert det_a.min() > 0.3  # positive definite
+    assert abs(np.log(det_a).mean()) < 0.05
+
+
+@pytest.mark.long
+def test_xpp_drop_at_96_cells_passes_the_impact():
+    """Issue 10's regression: the XPP drop (scenes/droplet_xpp.toml) at 96 cells failed at t = 0.0155 s with
+    "backbone stretch Lambda^2 <= 0" at every halving of the step, its plate particles' Lambda^2 falling from
+    0.87 to 0.09 between t = 5 and 15 ms. In an incompressible flow Lambda^2 = tr A / 3 >= (det A)^(1/3), about 1:
+    measured now min Lambda^2 >= 1.0 to t = 0.02 s (about 2 min at 2 threads)."""
+    g0 = (1 - 1 / 9) * 4.0 / 0.02
+    sim = drop_on_sticky_plate(96, 0.02)
+    lowest = 1.0
+    while sim.frame < sim.model.num_frames:
+        sim.advance_frame()
+        lowest = min(lowest, float((np.trace(conformation(sim, g0), axis1=1, axis2=2) / 3).min()))
+    print("min Lambda^2", lowest)
+    assert lowest > 0.9

@@ -132,6 +132,10 @@ bool SemiImplicitStepper::implicit_coefficients(Real dt, bool with_pressure, Ste
     const Real p0 = with_pressure ? tait_pressure(mat.eos, rho_e) + c * c * (rho_a - rho_e) : Real(0);
     const Sym3 D = sym_part(Lpred);
     const ViscosityParams visc = state.predicted_viscosity(mat, T_pred, D);
+    // Without the Tait pressure (the partitioned scheme, incompressible) the polymer sees the isochoric part
+    // of the gradient: a particle's divergence there is what the per-cell constraint leaves, not a
+    // compression (docs/derivations.md, "The polymer sees the projected, isochoric motion").
+    const Mat3 Lpoly = with_pressure ? Lpred : isochoric_part(Lpred);
     Real mu_eff = solid ? Real(0) : visc.fv * visc.mu;
     Sym3 s0 = solid ? neo_hookean_deviatoric(matmul(identity3() + dF, [&] {
       Mat3 F;
@@ -152,7 +156,7 @@ bool SemiImplicitStepper::implicit_coefficients(Real dt, bool with_pressure, Ste
       }
       const Sym3 spred = gs4_predict(gs, sn, rn, dt);
       Sym3 rate;
-      const int status = nonlocal_stress_rate(visc, spred, Lpred, rate);
+      const int status = nonlocal_stress_rate(visc, spred, Lpoly, rate);
       if (status != kStressOk) {
 #pragma omp critical(rheompm_bad_implicit_stress)
         if (p < bad) {
@@ -174,7 +178,7 @@ bool SemiImplicitStepper::implicit_coefficients(Real dt, bool with_pressure, Ste
         f = std::max(f, Real(0));
       }
       const Real k = f / visc.lambda_b;
-      const Sym3 E = rate - (2 * visc.g0) * D + k * spred;
+      const Sym3 E = rate - (2 * visc.g0) * sym_part(Lpoly) + k * spred;
       const Real den = gs.W1L6 + k * s_gain;
       ds0 = (1 / den) * (E - k * spred - rn);
       ds_gain = 2 * visc.g0 / den;
@@ -599,16 +603,21 @@ void SemiImplicitStepper::implicit_smoothing_defect(const std::vector<Real>& aba
 }
 
 // ---- phase: after the solve, abar on the nodes; stresses, density and outputs on the particles --
-void SemiImplicitStepper::implicit_finish(Real dt, bool update_density) {
+void SemiImplicitStepper::implicit_finish(Real dt) {
+  implicit_particles_finish(dt, false);
+  implicit_node_accelerations(dt);
+}
+
+// sigma_NL, rho and the outputs from the algorithmic velocity w = implicit_.x on the unknowns (the
+// partitioned step calls it after its pressure solve, with w corrected: pressure_finish). Incompressible
+// (the partitioned scheme): the density is not integrated and the polymer sees the isochoric part of
+// grad w, as in implicit_coefficients.
+void SemiImplicitStepper::implicit_particles_finish(Real dt, bool incompressible) {
   ImplicitWork& w = implicit_;
-  const Gs4Second& g = state.params.dynamics;
   const Gs4First& gs = state.params.stress;
-  const int64_t nd = int64_t(w.node_of.size());
-  const Real inv = g.W1L6 / (g.W2L5 * dt);
   const size_t np = state.particles.size();
   const bool density_from_J = state.params.density_mode == kDensityFromJ;
   const Real s_gain = gs.W2L5 * dt;
-  // sigma_NL, rho and the outputs first: they read w through the dof map, before abar overwrites v~.
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < int64_t(np); ++p) {
     const Stencil s = state.transfer_stencil(p);
@@ -619,7 +628,7 @@ void SemiImplicitStepper::implicit_finish(Real dt, bool update_density) {
     });
     const Sym3 D = sym_part(L);
     const Real div = trace(D);
-    if (!density_from_J && update_density)
+    if (!density_from_J && !incompressible)
       continuity_update(gs, state.particles.density[p], state.particles.density_rate[p], div, dt);
     state.particles.pressure[p] = w.p0[p] - w.bulk[p] * div;
     Sym3 snl_alg = zero_sym();
@@ -630,7 +639,7 @@ void SemiImplicitStepper::implicit_finish(Real dt, bool update_density) {
         rn.s[q] = state.particles.sigma_nl_rate[6 * p + q];
         ds.s[q] = w.ds0[6 * p + q];
       }
-      ds = ds + w.ds_gain[p] * D;
+      ds = ds + w.ds_gain[p] * (incompressible ? sym_part(isochoric_part(L)) : D);
       snl_alg = gs4_predict(gs, sn, rn, dt) + s_gain * ds;
       gs4_update(gs, sn, rn, ds, dt);
       for (int q = 0; q < 6; ++q) {
@@ -638,7 +647,7 @@ void SemiImplicitStepper::implicit_finish(Real dt, bool update_density) {
         state.particles.sigma_nl_rate[6 * p + q] = rn.s[q];
       }
     }
-    // The local viscous stress that acted (the solid's deviatoric stress is explicit, in s0).
+    // The local viscous stress of w (the solid's deviatoric stress is explicit, in s0).
     const bool solid = w.solid[p];
     Sym3 sl;
     if (solid) {
@@ -649,6 +658,13 @@ void SemiImplicitStepper::implicit_finish(Real dt, bool update_density) {
     for (int q = 0; q < 6; ++q) state.particles.sigma_l[6 * p + q] = sl.s[q];
     if (state.heat_ && state.params.viscous_heating) state.viscous_power_[p] = solid ? Real(0) : w.vol[p] * ddot(sl + snl_alg, D);
   }
+}
+
+void SemiImplicitStepper::implicit_node_accelerations(Real dt) {
+  const ImplicitWork& w = implicit_;
+  const Gs4Second& g = state.params.dynamics;
+  const int64_t nd = int64_t(w.node_of.size());
+  const Real inv = g.W1L6 / (g.W2L5 * dt);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     // abar = g + F(w) / m: the correction moved w only, it is not a force.
@@ -664,7 +680,7 @@ void SemiImplicitStepper::implicit_stress_and_force(Real dt, StepReport& report)
       size_t(std::find(state.phase_names().begin(), state.phase_names().end(), "stress") - state.phase_names().begin());
   ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, true, report)) return;
-  if (implicit_contact_solve(dt, report)) implicit_finish(dt, true);
+  if (implicit_contact_solve(dt, report)) implicit_finish(dt);
 }
 
 // The velocity solve, and again with the separate contacts its v^{n+1} enters held (implicit_hold_contacts).

@@ -16,8 +16,9 @@
 //                   L q = A^T P E (E^T M E)^-1 E^T P A q = -A^T u* / k       (eq. 26, discrete)
 //               SPD with a free surface; in a closed container singular (the constant), solved on the
 //               mean-free subspace; matrix free, CG with Jacobi or a two-level multigrid cycle
-//   finish      abar = abar_v + the pressure's part on the nodes; the particles' pressure p_p; the
-//               density stays (incompressible)
+//   finish      abar = abar_v + the pressure's part on the nodes; the particles' stresses from the w
+//               that abar gives (its isochoric part for the polymer), their pressure p_p; the density
+//               stays (incompressible)
 //   volume      L s = sum_p N V (1 - J det(I + grad f)): a gradient field added to the displacement f
 //               that moves the particles and updates F, so that their volume is kept (a position
 //               projection; the velocities are not changed)
@@ -489,19 +490,32 @@ bool PartitionedGs4Stepper::pressure_poisson(StepReport& report, Real abs_floor)
   return true;
 }
 
-// ---- phase: the pressure force into abar; the particles' pressure -------------------------------
+// ---- phase: the pressure force into abar; the stresses and the particles' pressure -------------
 // The density is not integrated: the liquid is incompressible, and the continuity equation with the
 // particle divergence (which the solve holds at zero only in the weak, cell-summed sense) would drift
 // by tens of percent at free surfaces and walls, taking the quadrature volumes V = m / rho with it.
-void PartitionedGs4Stepper::pressure_finish() {
+// The non-local stress is advanced with the algorithmic velocity w + W2L5 dt / W1L6 dabar that holds the
+// pressure's part, the velocity the liquid moves with, not with the viscous solve's w: that one carries
+// the divergence of v^n (the P2G of the particles' velocities), which at a sticky plate is about U / dx
+// every step; the polymer integrated it as a compression that the motion never made and its backbone
+// stretch Lambda^2 = 1 + tr(sigma_NL) / (3 G0) fell through zero (the XPP drop at 96 cells, issue 10).
+// What the weak constraint leaves of a particle's divergence the polymer does not see either (the isochoric
+// part; docs/derivations.md, "The polymer sees the projected, isochoric motion").
+void PartitionedGs4Stepper::pressure_finish(Real dt) {
   PressureWork& P = pressure_;
-  const ImplicitWork& w = implicit_;
+  ImplicitWork& w = implicit_;
+  const Gs4Second& g = state.params.dynamics;
   const int64_t nd = int64_t(w.node_of.size());
+  const Real w_per_abar = g.W2L5 * dt / g.W1L6;
   pressure_apply_gradient(P.q, P.force);
   pressure_velocity_change(P.force);
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d)
-    for (int a = 0; a < 3; ++a) state.nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
+    for (int a = 0; a < 3; ++a) {
+      state.nodes_[w.node_of[d]].abar[a] += P.force[3 * d + a];
+      w.x[3 * d + a] += w_per_abar * P.force[3 * d + a];
+    }
+  implicit_particles_finish(dt, true);
   const int64_t np = int64_t(state.particles.size());
 #pragma omp parallel for schedule(static)
   for (int64_t p = 0; p < np; ++p) state.particles.pressure[p] = pressure_at(p, P.q);
@@ -622,11 +636,11 @@ void PartitionedGs4Stepper::partitioned_stress_and_force(Real dt, StepReport& re
   ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, false, report)) return;
   if (!implicit_contact_solve(dt, report)) return;
-  implicit_finish(dt, false);
+  implicit_node_accelerations(dt);  // abar_v; the particles' stresses wait for the pressure (pressure_finish)
   pressure_unknowns();
   pressure_.shift.clear();
   if (!pressure_solve(dt, report)) return;
-  pressure_finish();
+  pressure_finish(dt);
   if (!partitioned_volume_correction(dt, report)) return;
 }
 

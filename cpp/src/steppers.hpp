@@ -65,7 +65,9 @@ class SemiImplicitStepper : public Stepper {
     return n.a[a] + inv * (implicit_.x[3 * d + a] - n.v_pred[a]) - implicit_.correction[3 * d + a] / n.m;
   }
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
-  void implicit_finish(Real dt, bool update_density);
+  void implicit_finish(Real dt);  // implicit_particles_finish (compressible), then implicit_node_accelerations
+  void implicit_particles_finish(Real dt, bool incompressible);  // sigma_NL, rho, outputs from the velocity implicit_.x
+  void implicit_node_accelerations(Real dt);  // abar from the solve (overwrites v~: after the particles' part)
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
   void mirror_ghosts(std::vector<Real>& u) const;  // ghost unknowns = sign * their images
   void fold_ghosts(std::vector<Real>& y) const;    // the transpose: ghost rows onto their images
@@ -116,7 +118,7 @@ class PartitionedGs4Stepper final : public SemiImplicitStepper {
   Real pressure_at(size_t p, const std::vector<Real>& q) const;  // p_p = sum N q
   bool pressure_project(const std::vector<Real>& u, Real k, StepReport& report);
   void partitioned_initial_projection(StepReport& report);
-  void pressure_finish();
+  void pressure_finish(Real dt);
   template <class Body>
   void for_each_pressure_unknown(const PressureStencil& ls, Body&& body) const;  // body(d, N): partitioned_step.cpp
   PressureStencil pressure_stencil(size_t p) const {

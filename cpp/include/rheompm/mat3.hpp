@@ -83,6 +83,13 @@ RHEOMPM_HD Sym3 sym_part(const Mat3& L) {
   return {{L(0, 0), L(1, 1), L(2, 2), Real(0.5) * (L(0, 1) + L(1, 0)), Real(0.5) * (L(0, 2) + L(2, 0)),
            Real(0.5) * (L(1, 2) + L(2, 1))}};
 }
+// L - tr(L)/3 I: the volume-preserving part of a velocity gradient.
+RHEOMPM_HD Mat3 isochoric_part(const Mat3& L) {
+  Mat3 r = L;
+  const Real third = (L(0, 0) + L(1, 1) + L(2, 2)) / 3;
+  for (int a = 0; a < 3; ++a) r(a, a) -= third;
+  return r;
+}
 // L.S + S.L^T, the rotation/stretch part of the upper-convected derivative (symmetric).
 RHEOMPM_HD Sym3 convect(const Mat3& L, const Sym3& S) {
   Sym3 r;
