@@ -359,7 +359,7 @@ def test_polymer_of_an_incompressible_drop_on_a_sticky_plate_keeps_det_a():
     """The upper-convected conformation A = I + sigma_NL / G0 has d ln det A / dt = 2 div v - (relaxation): in an
     incompressible liquid, with lambda_b = 1 s over 12 ms, det A stays 1. The partitioned scheme advanced the
     polymer with the viscous solve's w, which holds the divergence of v^n (the P2G of the particles' velocities,
-    about U / dx at the sticky plate every step): A lost its positive definiteness in 5 steps (mean ln det A
+    about U / dx at the sticky plate every step): A lost its positive definiteness in 7 steps (mean ln det A
     -3.9 at 32 cells, min det A -0.54), and the XPP drop at 96 cells failed with Lambda^2 <= 0 (issue 10). With
     the pressure-corrected w (-0.13) and its isochoric part (measured +0.006, det A 0.60-1.5 from the step's
     size, not from a compression; docs/derivations.md, "The polymer sees the projected, isochoric motion")."""
@@ -378,10 +378,10 @@ def test_xpp_drop_at_96_cells_passes_the_impact():
     """Issue 10's regression: the XPP drop (scenes/droplet_xpp.toml) at 96 cells failed at t = 0.0155 s with
     "backbone stretch Lambda^2 <= 0" at every halving of the step, its plate particles' Lambda^2 falling from
     0.87 to 0.09 between t = 5 and 15 ms. In an incompressible flow Lambda^2 = tr A / 3 >= (det A)^(1/3), about 1:
-    measured now min Lambda^2 >= 1.0 to t = 0.02 s (about 2 min at 2 threads)."""
+    measured now min Lambda^2 1.00 to t = 0.02 s (about 1 min at 2 threads)."""
     g0 = (1 - 1 / 9) * 4.0 / 0.02
     sim = drop_on_sticky_plate(96, 0.02)
-    lowest = 1.0
+    lowest = math.inf
     while sim.frame < sim.model.num_frames:
         sim.advance_frame()
         lowest = min(lowest, float((np.trace(conformation(sim, g0), axis1=1, axis2=2) / 3).min()))
