@@ -218,6 +218,20 @@ void MpmState::constrain_node(size_t i, bool with_friction, Real v[3]) const {
   constrain_at_walls(int(count), type, friction, normals, with_friction, v);
 }
 
+void MpmState::constrain_contacts(size_t i, Real v[3]) const {
+  if (wall_set_of_[i]) constrain_node(i, true, v);
+  const int c = colliders_.empty() ? 0 : collider_of_[i];
+  if (!c) return;
+  const Collider& col = colliders_[c - 1];
+  const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
+  Real normal[3], vc[3];
+  col.sdf(xi, Real(0.5) * grid_.dx, normal);
+  col.velocity_at(xi, vc);
+  for (int a = 0; a < 3; ++a) v[a] -= vc[a];
+  contact_velocity(col.type, col.friction, normal, v);
+  for (int a = 0; a < 3; ++a) v[a] += vc[a];
+}
+
 // ---- phase: walls, ground and colliders ---------------------------------------------------------
 // The node's new velocity v^{n+1} = v + l4 dt a + l5 dt (abar - a)/W1L6 is constrained, and abar is
 // replaced by the value that produces the constrained velocity, so that every particle update
@@ -234,17 +248,7 @@ void MpmState::apply_boundaries(Real dt) {
     Real vn[3];
     for (int a = 0; a < 3; ++a)
       vn[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * gs4_acceleration_increment(g, n.abar[a], n.a[a]);
-    if (b) constrain_node(i, true, vn);
-    if (c) {
-      const Collider& col = colliders_[c - 1];
-      const Real xi[3] = {node_position(i, 0), node_position(i, 1), node_position(i, 2)};
-      Real normal[3], vc[3];
-      col.sdf(xi, Real(0.5) * grid_.dx, normal);
-      col.velocity_at(xi, vc);
-      for (int a = 0; a < 3; ++a) vn[a] -= vc[a];
-      contact_velocity(col.type, col.friction, normal, vn);
-      for (int a = 0; a < 3; ++a) vn[a] += vc[a];
-    }
+    constrain_contacts(i, vn);
     for (int a = 0; a < 3; ++a)
       n.abar[a] = n.a[a] + g.W1L6 * (vn[a] - n.v[a] - g.l4 * dt * n.a[a]) / (g.l5 * dt);
   });

@@ -224,6 +224,7 @@ void SemiImplicitStepper::implicit_unknowns(Real dt) {
   }
   const int64_t nd = int64_t(w.node_of.size());
   w.fix.assign(nd, 0);
+  w.frictional.assign(nd, 0);
   w.normal.assign(3 * nd, 0);
   w.wfix.assign(3 * nd, 0);
   w.mass.resize(nd);
@@ -248,6 +249,7 @@ void SemiImplicitStepper::implicit_unknowns(Real dt) {
     int type = kContactSlip;
     Real normal[3], vs[3] = {0, 0, 0};
     uint8_t fix = 0;
+    bool frictional = false;  // a closing separate contact with friction acts (a sticky one leaves nothing to rub)
     // Separate contacts act where v~ moves into the solid, or where the solve without them moved
     // v^{n+1} into it (held: implicit_hold_contacts).
     const bool held = !w.held.empty() && w.held[d];
@@ -261,13 +263,16 @@ void SemiImplicitStepper::implicit_unknowns(Real dt) {
       col.velocity_at(xi, vs);
       type = col.type;
       if (type != kContactSeparate || closing(normal)) fix = type == kContactSticky ? 2 : 1;
+      frictional = fix && type == kContactSeparate && col.friction > 0;
     } else {
       const uint16_t set = state.wall_set_of_[i];
       for (uint32_t q = state.wall_set_start_[set]; q < state.wall_set_start_[set + 1] && fix != 2; ++q) {
         const Boundary& wall = state.boundaries_[state.wall_set_walls_[q]];
         if (wall.type == kContactSeparate && !closing(wall.normal)) continue;
+        frictional = frictional || (wall.type == kContactSeparate && wall.friction > 0);
         if (wall.type == kContactSticky) {
           fix = 2;
+          frictional = false;
         } else if (fix == 0) {
           fix = 1;
           for (int a = 0; a < 3; ++a) normal[a] = wall.normal[a];
@@ -287,6 +292,7 @@ void SemiImplicitStepper::implicit_unknowns(Real dt) {
     }
     if (!fix) continue;
     w.fix[d] = fix;
+    w.frictional[d] = frictional;
     Real* wf = &w.wfix[3 * d];
     for (int a = 0; a < 3; ++a) {
       w.normal[3 * d + a] = fix == 2 ? Real(0) : normal[a];
@@ -664,7 +670,61 @@ void SemiImplicitStepper::implicit_stress_and_force(Real dt, StepReport& report)
       size_t(std::find(state.phase_names().begin(), state.phase_names().end(), "stress") - state.phase_names().begin());
   ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, true, report)) return;
-  if (implicit_contact_solve(dt, report)) implicit_finish(dt, true);
+  if (!implicit_contact_solve(dt, report)) return;
+  implicit_contact_friction(dt);
+  implicit_finish(dt, true);
+}
+
+// Coulomb friction on a separate contact limits the tangential velocity change by friction times the normal
+// one. The explicit step's abar = g + f/m moves a resting node into the contact, and apply_boundaries takes
+// the normal velocity out again and the tangential by friction times it. A contact the solve prescribes is
+// met by w already: its abar = g + (f + R)/m holds the contact's reaction R, apply_boundaries found no
+// normal velocity to take out, and the contact had no friction at all (docs/derivations.md, "Friction of the
+// contacts the solve prescribes"). Here R = (I - P)(A w - b) on the frictional unknowns, and where it
+// pushes the liquid off every separate contact of the node (a pulling one is not released: the solve's
+// stresses held it), the node's new velocity without R goes through apply_boundaries' rule
+// (constrain_contacts) and w takes the result, so that the density, sigma_NL and abar of implicit_finish
+// follow the velocity the particles get.
+void SemiImplicitStepper::implicit_contact_friction(Real dt) {
+  ImplicitWork& w = implicit_;
+  if (std::none_of(w.frictional.begin(), w.frictional.end(), [](uint8_t f) { return f != 0; })) return;
+  const Gs4Second& g = state.params.dynamics;
+  const int64_t nd = int64_t(w.node_of.size());
+  const Real inv = g.W1L6 / (g.W2L5 * dt), k = g.l5 * dt / g.W1L6, w_per_v = g.W2L5 / g.l5;
+  implicit_apply(w.x, w.ax);  // w.x holds the ghosts' mirror values (implicit_velocity_solve)
+  fold_ghosts(w.ax);
+#pragma omp parallel for schedule(static)
+  for (int64_t d = 0; d < nd; ++d) {
+    if (!w.frictional[d]) continue;
+    Real r[3], rc[3];
+    for (int a = 0; a < 3; ++a) r[a] = rc[a] = w.ax[3 * d + a] - w.b[3 * d + a];
+    project(w.fix[d], &w.normal[3 * d], r);  // the free part, zero after the solve but for its tolerance
+    for (int a = 0; a < 3; ++a) rc[a] -= r[a];
+    const auto along = [&](const Real* n) { return rc[0] * n[0] + rc[1] * n[1] + rc[2] * n[2]; };
+    const Real tol = Real(1e-9) * std::sqrt(along(rc));
+    const size_t i = w.node_of[d];
+    const int c = state.colliders_.empty() ? 0 : state.collider_of_[i];
+    bool pushes = along(rc) > 0;
+    if (c) {
+      pushes = pushes && along(&w.normal[3 * d]) > 0;  // fix 1: the collider's normal
+    } else {
+      const uint16_t set = state.wall_set_of_[i];
+      for (uint32_t q = state.wall_set_start_[set]; q < state.wall_set_start_[set + 1] && pushes; ++q) {
+        const Boundary& wall = state.boundaries_[state.wall_set_walls_[q]];
+        pushes = wall.type != kContactSeparate || along(wall.normal) >= -tol;
+      }
+    }
+    if (!pushes) continue;
+    const Node& n = state.nodes_[i];
+    Real v1[3], v0[3];
+    for (int a = 0; a < 3; ++a) {
+      v1[a] = n.v[a] + g.l4 * dt * n.a[a] + g.l5 * dt * gs4_acceleration_increment(g, solved_acceleration(n, d, a, inv), n.a[a]);
+      v0[a] = v1[a] - k * rc[a] / n.m;
+    }
+    state.constrain_contacts(i, v0);
+    for (int a = 0; a < 3; ++a) w.x[3 * d + a] += w_per_v * (v0[a] - v1[a]);
+  }
+  mirror_ghosts(w.x);
 }
 
 // The velocity solve, and again with the separate contacts its v^{n+1} enters held (implicit_hold_contacts).
@@ -770,6 +830,12 @@ bool SemiImplicitStepper::implicit_velocity_solve(Real dt, StepReport& report) {
     Real t[3] = {w.x[3 * d], w.x[3 * d + 1], w.x[3 * d + 2]};
     project(w.fix[d], &w.normal[3 * d], t);
     for (int a = 0; a < 3; ++a) xc[3 * d + a] = w.x[3 * d + a] - t[a];
+  }
+  // b before the constraints enter it: the contacts' reactions are A w - b on their components.
+  const bool reactions = std::any_of(w.frictional.begin(), w.frictional.end(), [](uint8_t f) { return f != 0; });
+  if (reactions) {
+    w.b = w.rhs;
+    fold_ghosts(w.b);
   }
   mirror_ghosts(w.x);
   mirror_ghosts(xc);  // a ghost of a prescribed component is prescribed too: E x_c
@@ -887,6 +953,8 @@ bool SemiImplicitStepper::implicit_velocity_solve(Real dt, StepReport& report) {
   implicit_smoothing_defect(w.ax, w.correction);
   w.tmp = w.correction;  // the nodes' own defects stay in w.correction (implicit_finish takes them out)
   fold_ghosts(w.tmp);
+  if (reactions)
+    for (int64_t e = 0; e < 3 * nd; ++e) w.b[e] += w.tmp[e];
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d) {
     Real c[3] = {w.tmp[3 * d], w.tmp[3 * d + 1], w.tmp[3 * d + 2]};

@@ -69,6 +69,9 @@ struct ImplicitWork {
   std::vector<Real> normal, wfix;       // 3 per unknown
   // Per unknown: its separate contacts held closed in this step's re-solve (implicit_hold_contacts).
   std::vector<uint8_t> held;
+  // Per unknown: a separate contact with friction prescribes part of w (its Coulomb friction needs the
+  // contact's normal reaction: implicit_contact_friction).
+  std::vector<uint8_t> frictional;
   // Ghost unknowns (wall_ghosts): their mirrored components are w_ghost = sign w_image (image -1: zero),
   // eliminated from the system (implicit_step.cpp, mirror_ghosts / fold_ghosts).
   std::vector<int32_t> ghost_dof, ghost_image;
@@ -77,6 +80,7 @@ struct ImplicitWork {
   std::vector<Real> block;              // 6 per unknown: the inverse of the preconditioner's block
   std::vector<Real> rhs, x, xc, tmp, ax;  // 3 per unknown
   std::vector<Real> correction;           // 3 per unknown: M (S - I) abar0 (implicit_smoothing_defect)
+  std::vector<Real> b;                    // 3 per unknown: the right-hand side without the constraints (folded)
   KrylovWork krylov;
   // The multigrid preconditioner: per unknown sum_p N V mu and sum_p N V (mu + bulk) (its face weights),
   // one hierarchy per velocity component on the box of the unknowns, and each unknown's box point.

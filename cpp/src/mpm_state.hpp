@@ -388,6 +388,9 @@ class MpmState {
   std::vector<uint32_t> wall_set_start_;
   std::vector<uint8_t> wall_set_walls_;
   void constrain_node(size_t node, bool with_friction, Real v[3]) const;
+  // The new velocity v of node i (with mass, not a ghost) as its walls and then its collider allow, with
+  // friction (apply_boundaries' rule for one node).
+  void constrain_contacts(size_t i, Real v[3]) const;
   // Ghost nodes (outside sticky/slip domain walls) mirror their image's velocity (find_ghost_nodes).
   struct Ghost {
     uint32_t mirror;

@@ -66,6 +66,8 @@ class SemiImplicitStepper : public Stepper {
   }
   void implicit_apply(const std::vector<Real>& u, std::vector<Real>& y);  // y = (c_m M + K) u
   void implicit_finish(Real dt, bool update_density);
+  // Coulomb friction of the separate contacts the solve prescribed, from their reactions, into w.
+  void implicit_contact_friction(Real dt);
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
   void mirror_ghosts(std::vector<Real>& u) const;  // ghost unknowns = sign * their images
   void fold_ghosts(std::vector<Real>& y) const;    // the transpose: ghost rows onto their images
