@@ -35,22 +35,33 @@ sound_speed = 20.0
 [[bodies]]
 shape = "box"
 material = "syrup"
-center = [0.12, 0.025, 0.1]
+center = [0.12, {height}, 0.1]
 size = [0.15, 0.05, 0.1]
 velocity = [0.5, 0.0, 0.0]
 
-[boundaries]
-y_min = {{ type = "separate", friction = {friction} }}
+{floor}
 
 [output]
 preview = false
 """
+# The floor: the domain's y_min wall, or a box collider's top face 5 cm up.
+FLOORS = {
+    "wall": (0.025, """[boundaries]
+y_min = {{ type = "separate", friction = {friction} }}"""),
+    "collider": (0.075, """[[colliders]]
+shape = "box"
+size = [0.4, 0.1, 0.2]
+center = [0.2, 0.0, 0.1]
+type = "separate"
+friction = {friction}"""),
+}
 
 
-def _momentum_change(tmp_path, scheme, friction):
+def _momentum_change(tmp_path, scheme, friction, floor):
     set_threads(1)
     path = tmp_path / "slab.toml"
-    path.write_text(SLAB.format(scheme=scheme, friction=friction))
+    height, text = FLOORS[floor]
+    path.write_text(SLAB.format(scheme=scheme, height=height, floor=text.format(friction=friction)))
     sim = Simulation.from_scene(load_scene(path))
     m = sim.particles["mass"]
     p0 = m @ sim.particles["v"]
@@ -60,13 +71,14 @@ def _momentum_change(tmp_path, scheme, friction):
     return dp[0], normal_impulse, m.sum() * 9.81 * t
 
 
-@pytest.mark.parametrize("scheme", ["explicit-gs4", "semi-implicit-gs4", "semi-implicit-be"])
-def test_a_sliding_slab_loses_momentum_at_friction_times_the_floors_normal_impulse(tmp_path, scheme):
-    """Measured dP_x / (-mu J_n) at t = 0.1 s: explicit 0.996, semi-implicit GS4 0.976, BE 0.967 (before: 0 for
-    both implicit schemes). J_n is 0.96-0.97 of M g t (the slab's settling)."""
+@pytest.mark.parametrize("scheme,floor", [("explicit-gs4", "wall"), ("semi-implicit-gs4", "wall"),
+                                          ("semi-implicit-be", "wall"), ("semi-implicit-gs4", "collider")])
+def test_a_sliding_slab_loses_momentum_at_friction_times_the_floors_normal_impulse(tmp_path, scheme, floor):
+    """Measured dP_x / (-mu J_n) at t = 0.1 s: explicit 0.996, semi-implicit GS4 0.976 (on the collider too), BE
+    0.967 (before: 0 for both implicit schemes). J_n is 0.96-0.97 of M g t (the slab's settling)."""
     friction = 0.3
-    dpx, impulse, weight = _momentum_change(tmp_path, scheme, friction)
+    dpx, impulse, weight = _momentum_change(tmp_path, scheme, friction, floor)
     assert 0.9 * weight < impulse < 1.1 * weight
     assert dpx / (-friction * impulse) == pytest.approx(1, abs=0.05)
-    dpx_free, _, _ = _momentum_change(tmp_path, scheme, 0.0)  # and without friction none is lost
+    dpx_free, _, _ = _momentum_change(tmp_path, scheme, 0.0, floor)  # and without friction none is lost
     assert abs(dpx_free) < 1e-3 * friction * weight
