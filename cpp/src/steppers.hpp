@@ -68,6 +68,8 @@ class SemiImplicitStepper : public Stepper {
   void implicit_finish(Real dt);  // implicit_particles_finish (compressible), then implicit_node_accelerations
   void implicit_particles_finish(Real dt, bool incompressible);  // sigma_NL, rho, outputs from the velocity implicit_.x
   void implicit_node_accelerations(Real dt);  // abar from the solve (overwrites v~: after the particles' part)
+  // Coulomb friction of the separate contacts the solve prescribed, from their reactions, into w.
+  void implicit_contact_friction(Real dt);
   void implicit_smoothing_defect(const std::vector<Real>& abar, std::vector<Real>& out);  // M (S - I) abar
   void mirror_ghosts(std::vector<Real>& u) const;  // ghost unknowns = sign * their images
   void fold_ghosts(std::vector<Real>& y) const;    // the transpose: ghost rows onto their images
