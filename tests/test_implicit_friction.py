@@ -71,14 +71,17 @@ def _momentum_change(tmp_path, scheme, friction, floor):
     return dp[0], normal_impulse, m.sum() * 9.81 * t
 
 
-@pytest.mark.parametrize("scheme,floor", [("explicit-gs4", "wall"), ("semi-implicit-gs4", "wall"),
-                                          ("semi-implicit-be", "wall"), ("semi-implicit-gs4", "collider")])
-def test_a_sliding_slab_loses_momentum_at_friction_times_the_floors_normal_impulse(tmp_path, scheme, floor):
+@pytest.mark.parametrize("scheme,floor,share", [("explicit-gs4", "wall", 1), ("semi-implicit-gs4", "wall", 1),
+                                                ("semi-implicit-be", "wall", 1), ("semi-implicit-gs4", "collider", 1),
+                                                ("partitioned-gs4", "wall", 0.83), ("partitioned-gs4", "collider", 0.83)])
+def test_a_sliding_slab_loses_momentum_at_friction_times_the_floors_normal_impulse(tmp_path, scheme, floor, share):
     """Measured dP_x / (-mu J_n) at t = 0.1 s: explicit 0.996, semi-implicit GS4 0.976 (on the collider too), BE
-    0.967 (before: 0 for both implicit schemes). J_n is 0.96-0.97 of M g t (the slab's settling)."""
+    0.967, partitioned GS4 0.833 (before: 0 for every implicit scheme). J_n is 0.95-0.97 of M g t (the slab's
+    settling). The partitioned share is its viscous solve's part of the floor's reaction: the pressure solve's
+    part gives no friction (docs/derivations.md, "Friction of the contacts the solve prescribes")."""
     friction = 0.3
     dpx, impulse, weight = _momentum_change(tmp_path, scheme, friction, floor)
     assert 0.9 * weight < impulse < 1.1 * weight
-    assert dpx / (-friction * impulse) == pytest.approx(1, abs=0.05)
+    assert dpx / (-friction * impulse) == pytest.approx(share, abs=0.05)
     dpx_free, _, _ = _momentum_change(tmp_path, scheme, 0.0, floor)  # and without friction none is lost
     assert abs(dpx_free) < 1e-3 * friction * weight

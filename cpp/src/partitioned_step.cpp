@@ -638,6 +638,7 @@ void PartitionedGs4Stepper::partitioned_stress_and_force(Real dt, StepReport& re
   ScopedSeconds timer(state.phase_seconds_[stress_phase]);
   if (!implicit_coefficients(dt, false, report)) return;
   if (!implicit_contact_solve(dt, report)) return;
+  implicit_contact_friction(dt);
   implicit_node_accelerations(dt);  // abar_v; the particles' stresses wait for the pressure (pressure_finish)
   pressure_unknowns();
   pressure_.shift.clear();
