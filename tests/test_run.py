@@ -324,3 +324,34 @@ def test_resume_uses_the_thread_count_the_run_recorded(tmp_path, capsys):
         assert ", 1 threads, " in capsys.readouterr().out
     finally:
         set_threads(default)
+
+
+def test_without_threads_the_count_follows_the_particles_and_resume_keeps_that(tmp_path):
+    """A run without --threads treats the chosen count as a cap: a few particles run on one thread
+    (barrier wake-ups would cost more than a second thread gains); an explicit count is kept."""
+    from rheompm.runtime.cpus import PARTICLES_PER_THREAD, threads_for_work, usable_cpus
+    from rheompm.runtime.runner import Run
+    from rheompm.simulation import set_threads
+
+    assert threads_for_work(PARTICLES_PER_THREAD - 1, 2) == 1 and threads_for_work(2 * PARTICLES_PER_THREAD, 2) == 2
+    assert threads_for_work(10 ** 7, 3) == 3 and threads_for_work(0, 4) == 1
+    tiny = Path(__file__).parent / "bad_inputs" / "tiny.toml"
+    default = set_threads(None)
+    try:
+        run = Run.start(tiny, tmp_path / "fit", threads=2, fit_threads=True)
+        assert run.sim.num_particles < PARTICLES_PER_THREAD and set_threads(None) == 1
+        run.run_to(2)
+        run.close()
+        info = json.loads((tmp_path / "fit" / "run.json").read_text())
+        assert info["threads"] == 2 and info["threads_fit_to_work"] is True
+        set_threads(2)
+        resumed = Run.resume(tmp_path / "fit")
+        assert resumed.thread_cap == min(2, usable_cpus()) and set_threads(None) == 1
+        resumed.close()
+        fixed = Run.start(tiny, tmp_path / "fixed", threads=2)
+        fixed.run_to(1)
+        fixed.close()
+        assert fixed.thread_cap is None and set_threads(None) == 2
+        assert json.loads((tmp_path / "fixed" / "run.json").read_text())["threads_fit_to_work"] is False
+    finally:
+        set_threads(default)

@@ -32,7 +32,8 @@ def register(sub):
                                               "time; more frames than time.end holds simulate past it, with a warning)")
     p.add_argument("--grid", type=int, metavar="N", help="cells along the longest axis (overrides domain.cells)")
     p.add_argument("--threads", type=int, help="OpenMP threads (default: the CPUs this process may use that other "
-                                               "processes leave idle; capped at the CPUs it may use)")
+                                               "processes leave idle, at most one per 8192 particles; capped at "
+                                               "the CPUs it may use)")
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (always at the first and the last frame; 0: only those)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
@@ -87,14 +88,18 @@ def print_header(run, frames: int, out) -> None:
     estimate, available = run.memory
     free = f" of {format_bytes(available)} available" if available is not None else ""
     print(f"rheompm: {run.sim.num_particles} particles, grid {tuple(run.sim.solver.nodes)} nodes, "
-          f"dx = {run.sim.model.dx:.4g} m, {frames} frames, {threads_in_use()} threads, memory "
+          f"dx = {run.sim.model.dx:.4g} m, {frames} frames, {threads_text(run)}, memory "
           f"{format_bytes(estimate.bytes)} (estimate{free}) -> {out}/")
 
 
-def threads_in_use() -> int:
+def threads_text(run) -> str:
+    from ..runtime.cpus import PARTICLES_PER_THREAD
     from ..simulation import set_threads
 
-    return set_threads(None)
+    used = set_threads(None)
+    if run.thread_cap is not None and used < run.thread_cap:
+        return f"{used} threads (of {run.thread_cap}: more from {PARTICLES_PER_THREAD * (used + 1)} particles)"
+    return f"{used} threads"
 
 
 def run_frames(run, frames: int | None, quiet: bool):
@@ -131,7 +136,8 @@ def main(args) -> int:
         choose_threads(args.threads)  # the same message as later, before the scene is read
     try:
         run = Run.start(scene_path, out, overrides, threads=lambda: choose_threads(args.threads),
-                        allow_large_memory=args.allow_large_memory, frames=args.frames)
+                        allow_large_memory=args.allow_large_memory, frames=args.frames,
+                        fit_threads=args.threads is None)
     except Interrupted as err:
         if (out / "diagnostics.csv").exists():
             err.resume_hint = f"no checkpoint was written yet: delete {out} and run again"

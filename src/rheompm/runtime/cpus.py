@@ -109,6 +109,17 @@ def default_threads() -> int:
     return max(1, min(usable, math.floor(usable - busy_elsewhere() + 0.5)))
 
 
+#: Particles per thread below which a second thread costs more than it gains: each of the step's ~10
+#: barriers wakes sleeping threads (passive waiting), ~0.1 ms per step. Measured on 2 cores
+#: (docs/performance.md, "Quiet sitting 2026-12-25"): 8,192 particles run faster on one thread, 16,384 on two.
+PARTICLES_PER_THREAD = 8192
+
+
+def threads_for_work(particles: int, cap: int) -> int:
+    """Threads worth using for ``particles`` particles, at most ``cap`` (the count chosen for the run)."""
+    return max(1, min(cap, particles // PARTICLES_PER_THREAD))
+
+
 def choose_threads(requested: int | None) -> int:
     """The thread count for a run: ``requested`` capped at the usable CPUs (with a warning), or the
     default above when None."""

@@ -112,15 +112,18 @@ def check_frames(frames: int | None, scene_frames: int, frame_dt: float, start_f
                       "their end as usual", stacklevel=3)
 
 
-def recorded_threads(out: Path) -> int | None:
-    """The thread count run.json recorded, capped at the CPUs usable now; None if unknown."""
+def recorded_threads(out: Path) -> tuple[int | None, bool]:
+    """The thread count run.json recorded, capped at the CPUs usable now (None if unknown), and whether
+    the run fitted it to its particle count (the user chose no --threads)."""
     from .cpus import usable_cpus
 
     try:
-        threads = json.loads((out / "run.json").read_text())["threads"]
+        info = json.loads((out / "run.json").read_text())
+        threads = info["threads"]
     except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return min(int(threads), usable_cpus()) if isinstance(threads, int) and threads >= 1 else None
+        return None, False
+    fit = info.get("threads_fit_to_work") is True
+    return (min(int(threads), usable_cpus()) if isinstance(threads, int) and threads >= 1 else None), fit
 
 
 class Run:
@@ -142,6 +145,7 @@ class Run:
         self.export = plan_for_scene(scene, self.out, extra_formats, output.surface, output.surface_smoothing) \
             if extra_formats or output.surface else None
         self._lock = None
+        self.thread_cap: int | None = None  # set: fit the thread count to the work each frame
         self.memory = None  # (MemoryEstimate, available bytes or None), set by start and resume
         self.extra_columns = (EXTRA_COLUMNS + (THERMAL_COLUMNS if sim.thermal else ())
                               + (IMPLICIT_COLUMNS if sim.model.implicit else ()))
@@ -160,11 +164,13 @@ class Run:
     # ---- creation ----------------------------------------------------------------------------------
     @classmethod
     def start(cls, scene_path, out_dir, overrides=None, command=None, threads=None,
-              allow_large_memory: bool = False, frames: int | None = None) -> "Run":
+              allow_large_memory: bool = False, frames: int | None = None, fit_threads: bool = False) -> "Run":
         """Validate everything (``frames``: the --frames the run will go to), then lock DIR and write
         frame 0 and the first checkpoint. Nothing is written to DIR before the scene, the memory
         estimate and the particles are known to be good. ``threads`` may be a callable choosing the
-        count (rheompm.runtime.cpus.choose_threads), called once the scene is known to be valid."""
+        count (rheompm.runtime.cpus.choose_threads), called once the scene is known to be valid.
+        ``fit_threads``: ``threads`` is a cap (the user chose none); each frame uses as many of them as
+        its particle count is worth (rheompm.runtime.cpus.threads_for_work)."""
         scene = load_scene(scene_path, overrides)
         out = Path(out_dir)
         _refuse_existing_run(out)
@@ -174,6 +180,8 @@ class Run:
         used = set_threads(threads() if callable(threads) else threads)
         sim = Simulation.from_model(model_from_scene(scene))
         run = cls(scene, out, sim, scene.resolved_toml())
+        run.thread_cap = used if fit_threads else None
+        run.fit_threads_to_work()
         if run.export:
             run.export.check_libraries()
         run.memory = (estimate, available)
@@ -193,7 +201,7 @@ class Run:
             run.export.prepare()
         atomic_write(out / "scene.resolved.toml", run.scene_toml)
         write_run_json(out / "run.json", command or sys.argv, used,
-                       extra=dict(particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx,
+                       extra=dict(threads_fit_to_work=fit_threads, particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx,
                                   memory_estimate_bytes=estimate.bytes))
         run.diagnostics = DiagnosticsCSV(out / "diagnostics.csv", run.extra_columns)
         run._write_frame(FrameStats(0, 0.0, 0, 0.0, 0.0, 0), 0.0)
@@ -216,7 +224,8 @@ class Run:
         available = check_fits(estimate, allow_large_memory)
         lock = RunLock.acquire(out)
         remove_stale_temporaries(out)
-        set_threads(threads if threads is not None else recorded_threads(out))
+        recorded, fit = recorded_threads(out)
+        used = set_threads(threads if threads is not None else recorded)
         sim = Simulation(model_from_scene(scene))
         checkpoints = list_checkpoints(out / "checkpoints")  # as the lock found them
         damaged = []
@@ -234,6 +243,8 @@ class Run:
         for path in damaged:  # out of the way of the checkpoints this run writes, kept for inspection
             path.rename(path.with_name(path.name + ".damaged"))
         run = cls(scene, out, sim, scene_file.read_text())
+        run.thread_cap = used if threads is None and fit else None
+        run.fit_threads_to_work()
         if run.export:
             run.export.prepare()
         run._lock = lock
@@ -265,6 +276,7 @@ class Run:
         iterations, residual = 0, 0.0
         while self.sim.frame < total:
             t0 = time.perf_counter()
+            self.fit_threads_to_work()  # emitters add particles
             stats = self.sim.advance_frame()
             substeps += stats.substeps
             clamped += stats.clamped
@@ -283,6 +295,13 @@ class Run:
         return RunSummary(self.out, self.sim.frame - first, self.sim.time, time.perf_counter() - wall0, substeps,
                           self.sim.num_particles, clamped, self.scene.output.preview, retries,
                           tuple(self.scene.output.formats), self.scene.output.surface, iterations, residual)
+
+    def fit_threads_to_work(self) -> None:
+        """With a thread cap (no --threads given), use as many threads as the particle count is worth."""
+        if self.thread_cap is not None:
+            from .cpus import threads_for_work
+
+            set_threads(threads_for_work(self.sim.num_particles, self.thread_cap))
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
         sim, output = self.sim, self.scene.output
