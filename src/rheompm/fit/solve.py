@@ -171,7 +171,8 @@ def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: i
         tried.append({"start": space.values(x0), "end": space.values(res.x), "cost": float(res.cost)})
         if best is None or res.cost < best.cost:
             best = res
-    theta, J = best.x, best.jac
+    theta = best.x
+    J = _jacobian(obj, theta, lo, hi)
     raw = obj.raw(theta)
     n, m = len(theta), obj.m
     names = list(space.free)
@@ -228,6 +229,22 @@ def fit(datasets: list[Dataset], space: ParameterSpace, starts: int = 6, seed: i
         start += g.rows.size
     return FitResult(space, theta, space.values(theta), intervals, not_id, (corr_names, corr), float(best.cost),
                      obj.groups, pred, rms, obj.excluded, tried, dof, interval_method)
+
+
+def _jacobian(obj: Objective, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Forward differences of the weighted residuals at theta, each step pointing into the admissible box.
+    Not least_squares' own ``jac``: scipy >= 1.17 returns zero columns for parameters on an active bound,
+    which would read as "these data do not depend on it" for a parameter the fit merely pushed to a bound."""
+    r0 = obj(theta)
+    J = np.empty((r0.size, theta.size))
+    for i in range(theta.size):
+        h = 1e-7 * max(1.0, abs(theta[i]))
+        if theta[i] + h > hi[i]:
+            h = -h
+        x = theta.copy()
+        x[i] += h
+        J[:, i] = (obj(x) - r0) / h
+    return J
 
 
 def _wald(name: str, t: float, half: float):
