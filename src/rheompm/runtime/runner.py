@@ -201,7 +201,8 @@ class Run:
             run.export.prepare()
         atomic_write(out / "scene.resolved.toml", run.scene_toml)
         write_run_json(out / "run.json", command or sys.argv, used,
-                       extra=dict(threads_fit_to_work=fit_threads, particles=sim.num_particles, nodes=list(sim.solver.nodes), dx=sim.model.dx,
+                       extra=dict(threads_fit_to_work=fit_threads, particles=sim.num_particles,
+                                  nodes=list(sim.solver.nodes), dx=sim.model.dx,
                                   memory_estimate_bytes=estimate.bytes))
         run.diagnostics = DiagnosticsCSV(out / "diagnostics.csv", run.extra_columns)
         run._write_frame(FrameStats(0, 0.0, 0, 0.0, 0.0, 0), 0.0)
