@@ -76,17 +76,20 @@ class StudyOutput:
         self.files.append(filename)
 
     @contextlib.contextmanager
-    def figure(self, filename: str, ncols: int = 1, width: float = 5.5, height: float = 4.0):
-        """Yield (fig, axes); the PNG is saved on exit at a resolution that keeps it small (< 200 KB)."""
+    def figure(self, filename: str, ncols: int = 1, width: float = 5.5, height: float = 4.0, nrows: int = 1,
+               legend_space: float = 0.0):
+        """Yield (fig, axes): a row of axes, or with nrows > 1 their 2D array; ``legend_space``: the bottom
+        fraction of the figure left free for a figure legend. The PNG is saved on exit at a resolution that
+        keeps it small (< 200 KB)."""
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, axes = plt.subplots(1, ncols, figsize=(width * ncols, height), squeeze=False)
+        fig, axes = plt.subplots(nrows, ncols, figsize=(width * ncols, height * nrows), squeeze=False)
         try:
-            yield fig, axes[0]
-            fig.tight_layout()
+            yield fig, axes[0] if nrows == 1 else axes
+            fig.tight_layout(rect=(0.0, legend_space, 1.0, 1.0))
             with atomic_path(self.dir / filename, suffix=".png") as tmp:
                 fig.savefig(tmp, dpi=90, format="png")
         finally:

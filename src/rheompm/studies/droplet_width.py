@@ -90,6 +90,37 @@ def width_history(case: str, scheme: str, cells: int, end: float, solver: dict |
             "particles": sim.num_particles, "steps": steps}
 
 
+def plot_histories(out, runs: dict, schemes: list[str], cells: list[int]) -> None:
+    """Wetted width (top row) and spread diameter (bottom row) of each case (columns) against t U / D:
+    colour by scheme, finer grids drawn darker and thicker, the VOF statements as black crosses."""
+    from matplotlib.lines import Line2D
+
+    colours = {s: f"C{i}" for i, s in enumerate(schemes)}
+    shade = {c: (0.3 + 0.7 * k / max(1, len(cells) - 1), 0.7 + 1.1 * k / max(1, len(cells) - 1))
+             for k, c in enumerate(cells)}  # (alpha, line width)
+    with out.figure("droplet_width.png", ncols=len(CASES), nrows=2, height=3.3, legend_space=0.06) as (fig, axes):
+        for col, case in enumerate(CASES):
+            for row, (key, what) in enumerate((("width", "wetted width (particles within dx of the plate)"),
+                                               ("diameter", "spread diameter (whole drop)"))):
+                ax = axes[row][col]
+                for (c, scheme, n), h in runs.items():
+                    if c == case:
+                        alpha, lw = shade[n]
+                        ax.plot(h["t"] * h["U"] / h["D"], h[key] / h["D"], color=colours[scheme], alpha=alpha, lw=lw)
+                vof = VOF.get(case, {})
+                if vof:
+                    ax.plot(list(vof), list(vof.values()), ls="none", marker="X", ms=8, color="k")
+                ax.set_xlabel("dimensionless time t U / D")
+                ax.set_ylabel(f"{key} / D")
+                ax.set_title(f"{case} droplet, Re = 5, Fr = 2.26{'' if case == 'newtonian' else ', Wi = 1'}: "
+                             f"{what}", fontsize=8)
+                ax.grid(alpha=0.3)
+        handles = [Line2D([], [], color=colours[s], lw=1.8, label=s) for s in schemes]
+        handles += [Line2D([], [], color="0.3", alpha=shade[n][0], lw=shade[n][1], label=f"{n} cells") for n in cells]
+        handles.append(Line2D([], [], ls="none", marker="X", ms=8, color="k", label="independent VOF, 64 cells (issue 11)"))
+        fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+
+
 def run(out, quick: bool, schemes: list[str]) -> dict:
     cfg = QUICK if quick else FULL
     runs: dict = {}
@@ -110,24 +141,7 @@ def run(out, quick: bool, schemes: list[str]) -> dict:
     out.write_csv("droplet_width.csv", ["case", "scheme", "cells", "dx_m", "t_s", "width_m", "t_U_over_D",
                                         "width_over_D", "diameter_over_D"], rows)
 
-    with out.figure("droplet_width.png", ncols=len(CASES)) as (fig, axes):
-        for ax, case in zip(axes, CASES):
-            for (c, scheme, cells), h in runs.items():
-                if c != case:
-                    continue
-                line, = ax.plot(h["t"] * h["U"] / h["D"], h["width"] / h["D"], marker="o", ms=2.5,
-                                label=f"{scheme}, {cells} cells (D/dx = {h['D'] / h['dx']:.1f}): wetted width")
-                ax.plot(h["t"] * h["U"] / h["D"], h["diameter"] / h["D"], ls="--", color=line.get_color(),
-                        label="  spread diameter")
-            vof = VOF.get(case, {})
-            if vof:
-                ax.plot(list(vof), list(vof.values()), ls="none", marker="X", ms=8, color="k",
-                        label="independent VOF, 64 cells (issue 11)")
-            ax.set_xlabel("dimensionless time t U / D")
-            ax.set_ylabel("width / D (solid: particles within dx of the plate; dashed: whole drop)")
-            ax.set_title(f"{case} droplet, Re = 5, Fr = 2.26" + ("" if case == "newtonian" else ", Wi = 1"))
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+    plot_histories(out, runs, schemes, cfg["cells"])
 
     summary = {"end_s": cfg["end"], "cells": list(cfg["cells"]), "schemes": schemes,
                "width_definition": "mean x/z extent of particles with y < floor + dx, plus one particle spacing",
