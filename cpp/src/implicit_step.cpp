@@ -28,6 +28,7 @@
 #include <string>
 
 #include "mpm_solver.hpp"
+#include "solver_internal.hpp"
 #include "steppers.hpp"
 #include "rheompm/bspline.hpp"
 #include "rheompm/heat.hpp"
@@ -541,11 +542,13 @@ void SemiImplicitStepper::implicit_apply(const std::vector<Real>& u, std::vector
 #pragma omp parallel for schedule(static)
   for (int64_t d = 0; d < nd; ++d)
     for (int a = 0; a < 3; ++a) y[3 * d + a] = w.mass[d] * u[3 * d + a];
+  // Velocity gradient and stress by columns in 4-lane registers (the row index in the lanes), as the
+  // transfers' sums: a third of the scalar multiply-adds of the gather and of the scatter.
   state.for_each_block_colored([&](uint32_t p) {
     const Stencil s = state.transfer_stencil(p);
     int32_t dofs[27];
     Real gws[27][3];
-    Mat3 L = zero3();
+    Lanes L_col[3] = {};
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) {
@@ -557,18 +560,24 @@ void SemiImplicitStepper::implicit_apply(const std::vector<Real>& u, std::vector
           gw[1] = s.w[0][i] * s.dw[1][j] * s.w[2][k];
           gw[2] = s.w[0][i] * s.w[1][j] * s.dw[2][k];
           if (d < 0) continue;
-          for (int r = 0; r < 3; ++r)
-            for (int c = 0; c < 3; ++c) L(r, c) += u[3 * d + r] * gw[c];
+          const Lanes ud = {u[3 * d], u[3 * d + 1], u[3 * d + 2], Real(0)};
+          for (int c = 0; c < 3; ++c) L_col[c] += ud * gw[c];
         }
-    const Real V = w.vol[p], mu = w.mu[p], div = L(0, 0) + L(1, 1) + L(2, 2);
-    Real S[3][3];
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) S[r][c] = V * (mu * (L(r, c) + L(c, r)) + (r == c ? w.bulk[p] * div : Real(0)));
+    const Real V = w.vol[p], mu = w.mu[p], div = L_col[0][0] + L_col[1][1] + L_col[2][2];
+    Lanes S_col[3];
+    const Real bulk_div = w.bulk[p] * div;
+    for (int c = 0; c < 3; ++c) {
+      const Lanes row_c = {L_col[0][c], L_col[1][c], L_col[2][c], Real(0)};  // row c of L: column c of L^T
+      const Lanes diagonal = {c == 0 ? bulk_div : Real(0), c == 1 ? bulk_div : Real(0), c == 2 ? bulk_div : Real(0),
+                              Real(0)};
+      S_col[c] = V * (mu * (L_col[c] + row_c) + diagonal);
+    }
     for (int e = 0; e < 27; ++e) {
       const int32_t d = dofs[e];
       if (d < 0) continue;
       const Real* gw = gws[e];
-      for (int r = 0; r < 3; ++r) y[3 * d + r] += S[r][0] * gw[0] + S[r][1] * gw[1] + S[r][2] * gw[2];
+      const Lanes f = S_col[0] * gw[0] + S_col[1] * gw[1] + S_col[2] * gw[2];
+      for (int r = 0; r < 3; ++r) y[3 * d + r] += f[r];
     }
   });
 }

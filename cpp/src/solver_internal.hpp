@@ -1,5 +1,5 @@
 // Constants and small helpers the solver's translation units share (mpm_solver.cpp, transfers.cpp,
-// explicit_step.cpp, heat_coupling.cpp, grid_constraints.cpp): not part of the Solver's interface.
+// explicit_step.cpp, heat_coupling.cpp, grid_constraints.cpp, implicit_step.cpp): not part of the Solver's interface.
 #pragma once
 #include <omp.h>
 
