@@ -44,8 +44,9 @@ PICTURES = ROOT / "docs" / "gallery" / "paper"
 RESULTS = ROOT / "docs" / "gallery" / "paper_scale.json"
 SECTION = ROOT / "docs" / "gallery" / "paper_scale.md"
 
-#: Buckling at Table 3's 2.4-2.8M particles needs about 7 GB and minutes per step here: timed at 1M.
-LARGEST_PRACTICAL = {"buckling_1": 1_000_000, "buckling_2": 1_000_000}
+#: Particle counts below Table 3's where a scene would not fit this machine (none since 2026-12-25: buckling
+#: at 2.4-2.8M particles needed about 7 GB before the grid followed the material, and was timed at 1M).
+LARGEST_PRACTICAL: dict[str, int] = {}
 
 #: Runs stepped from t = 0 (picture at the end, measurements on the way): grid, end [s], fps, measure.
 RUNS = {
@@ -100,7 +101,7 @@ def bench_one(name: str, threads: int, steps: int, warmup: int) -> dict:
                 s_per_step=result["seconds"] / steps, cpu_s_per_step=result["cpu_seconds"] / steps,
                 cpu_s_per_particle_step=result["cpu_seconds"] / (steps * particles),
                 dt=result["dt"], occupied_nodes=result["occupied_nodes"], build_s=build_s, build_cpu_s=build_cpu,
-                load_1min=[load_before, os.getloadavg()[0]])
+                load_1min=[load_before, os.getloadavg()[0]], date=time.strftime("%Y-%m-%d", time.gmtime()))
 
 
 # ---- runs from t = 0 ----------------------------------------------------------------------------------
@@ -253,8 +254,9 @@ def write_section(results: dict) -> None:
              "stand-in of their end state, marked \\*), **pictures and measurements** from runs stepped from "
              "t = 0 at the resolution this machine affords (stated with each). Table 3's times are from the "
              "paper's Machine 2, a 4-core Xeon E5-1620 v4 at 3.5 GHz; ours from 2 threads on a 2-core machine "
-             "shared with other jobs (the 1-minute load is given), so the CPU time per particle-step is the "
-             "steadier figure. docs/validation.md, \"The paper's phenomena\", defines the measurements.", ""]
+             "(the 1-minute load is given: above 2, other jobs shared the cores, and the CPU time per "
+             "particle-step is the steadier figure). docs/validation.md, \"The paper's phenomena\", defines "
+             "the measurements.", ""]
     bench = results.get("bench", {})
     if bench:
         lines += ["| scene | particles: Table 3 / here | grid: Table 3 / occupied nodes here | s/step: Table 3 / "
@@ -271,8 +273,10 @@ def write_section(results: dict) -> None:
                          f"{paper_s:g} / {r['s_per_step']:.3g} ({max(r['load_1min']):.1f}) | "
                          f"{paper * 1e6:.2f} / {ours * 1e6:.2f} ({ours / paper:.2f}) | "
                          f"{cpu * 1e6:.2f} / {paper_core * 1e6:.2f} ({cpu / paper_core:.2f}) |")
-        lines += ["", f"Wall per particle-step: seconds per step / particles, ours on 2 threads of a loaded "
-                  f"2-core machine (the load says how much of them we got), Table 3's on the paper's "
+        dates = sorted({r["date"] for r in bench.values() if "date" in r})
+        when = f" (measured {', '.join(dates)})" if dates else ""
+        lines += ["", f"Wall per particle-step: seconds per step / particles, ours on 2 threads of a "
+                  f"2-core machine{when} (the load says how much of them we got), Table 3's on the paper's "
                   f"{PAPER_CORES} cores. CPU per particle-step: ours measured (both threads' CPU time); the "
                   f"paper's is at most {PAPER_CORES} x its wall time (all cores busy), so the last ratio is a "
                   "lower bound of how our CPU cost compares with its. \\* timed on a stand-in of the end state "
