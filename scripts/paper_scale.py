@@ -4,7 +4,7 @@ affords. Results go to docs/gallery/paper_scale.json; every command then writes 
 from them and rewrites docs/gallery.md (scripts/make_gallery.py's index, which closes with that section).
 
     python3 scripts/paper_scale.py bench [--only NAME ...] [--threads 2] [--steps 3]
-    python3 scripts/paper_scale.py runs  [--only NAME ...] [--threads 1]
+    python3 scripts/paper_scale.py runs  [--only NAME ...] [--threads 1] [--grid N] [--end SECONDS]
     python3 scripts/paper_scale.py write
 
 `bench` builds each scene at the grid whose particle count matches Table 3 (the count grows as cells^3)
@@ -105,8 +105,8 @@ def bench_one(name: str, threads: int, steps: int, warmup: int) -> dict:
 
 
 # ---- runs from t = 0 ----------------------------------------------------------------------------------
-def run_one(name: str, threads: int, work: Path) -> dict:
-    spec = RUNS[name]
+def run_one(name: str, threads: int, work: Path, grid: int | None = None, end: float | None = None) -> dict:
+    spec = dict(RUNS[name], **({"grid": grid} if grid else {}), **({"end": end} if end else {}))
     path = resolve_scene(name)
     overrides = {**grid_override(spec["grid"]), "time.end": spec["end"], "time.fps": spec["fps"],
                  "output.preview_resolution": [640, 480], "output.checkpoint_every": 0, "output.preview": False,
@@ -129,7 +129,8 @@ def run_one(name: str, threads: int, work: Path) -> dict:
     surface = reconstruct_surface(sim.particles["x"], SurfaceSettings.for_scene(scene))
     shutil.copyfile(run.write_preview(sim.frame, surface), PICTURES / f"{name}.png")
     result = dict(cells=spec["grid"], dx=scene.domain.cell_size, t=sim.time, particles=sim.num_particles,
-                  steps=substeps, wall_s=wall, cpu_s=cpu, threads=threads, load_1min=os.getloadavg()[0])
+                  steps=substeps, wall_s=wall, cpu_s=cpu, threads=threads, load_1min=os.getloadavg()[0],
+                  date=time.strftime("%Y-%m-%d", time.gmtime()))
     if measure:
         result["measured"] = measure.finish(state, scene, name)
     run.close()
@@ -225,6 +226,9 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--steps", type=int, default=3)
     parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--grid", type=int, default=None,
+                        help="runs: cells along the longest axis for every scene run (default: each scene's in RUNS)")
+    parser.add_argument("--end", type=float, default=None, help="runs: simulated seconds (default: each scene's in RUNS)")
     args = parser.parse_args()
     results = load_results()
     if args.what == "bench":
@@ -237,7 +241,7 @@ def main() -> None:
     elif args.what == "runs":
         with tempfile.TemporaryDirectory() as tmp:
             for name in args.only or RUNS:
-                results["runs"][name] = r = run_one(name, args.threads or 1, Path(tmp))
+                results["runs"][name] = r = run_one(name, args.threads or 1, Path(tmp), args.grid, args.end)
                 save_results(results)
                 print(f"{name}: {json.dumps(r)}", flush=True)
     write_section(results)
@@ -287,8 +291,7 @@ def write_section(results: dict) -> None:
     if missing:
         spent = sum(r["cpu_s"] for r in runs.values()) / 60
         lines += ["Not run here (pictured above at their default resolution only; the runs below took "
-                  f"{spent:.0f} CPU-minutes, and on a machine shared under a load of 5-11 about three times "
-                  "that in wall time, spent on the scenes whose phenomena are measured): "
+                  f"{spent:.0f} CPU-minutes in all, spent on the scenes whose phenomena are measured): "
                   + ", ".join(missing) + ".", ""]
     bounces = {n: r["measured"] for n, r in sorted(runs.items()) if "centroid" in r.get("measured", {})}
     if bounces:
@@ -309,7 +312,8 @@ def write_section(results: dict) -> None:
         lines += [f"### {name} at {r['cells']} cells", "",
                   f"*dx = {r['dx'] * 100:.3g} cm, {r['particles']:,} particles at t = {r['t']:.2f} s, "
                   f"{r['steps']:,} steps from t = 0, {r['cpu_s']:.0f} CPU-s ({r['wall_s']:.0f} s wall, "
-                  f"{r['threads']} thread, load {r['load_1min']:.1f}).*", "",
+                  f"{r['threads']} thread{'s' if r['threads'] > 1 else ''}, load {r['load_1min']:.1f}"
+                  + (f", {r['date']}" if "date" in r else "") + ").*", "",
                   f"![{name}](gallery/paper/{name}.png)", ""]
         m = r.get("measured")
         if m is None:
