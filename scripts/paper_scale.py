@@ -44,10 +44,6 @@ PICTURES = ROOT / "docs" / "gallery" / "paper"
 RESULTS = ROOT / "docs" / "gallery" / "paper_scale.json"
 SECTION = ROOT / "docs" / "gallery" / "paper_scale.md"
 
-#: Particle counts below Table 3's where a scene would not fit this machine (none since 2026-12-25: buckling
-#: at 2.4-2.8M particles needed about 7 GB before the grid followed the material, and was timed at 1M).
-LARGEST_PRACTICAL: dict[str, int] = {}
-
 #: Runs stepped from t = 0 (picture at the end, measurements on the way): grid, end [s], fps, measure.
 RUNS = {
     "cube_impact_1": dict(grid=48, end=1.0, fps=60, measure="rebound"),
@@ -81,7 +77,9 @@ def scene_data(name: str) -> tuple[dict, Path]:
 
 # ---- timing at paper scale -------------------------------------------------------------------------------
 def bench_one(name: str, threads: int, steps: int, warmup: int) -> dict:
-    target = LARGEST_PRACTICAL.get(name, TABLE3[name][1])
+    # Every scene at Table 3's count (buckling, 2.4-2.8M particles, was capped at 1M until 2026-12-25:
+    # about 7 GB before the grid followed the material, 1.6 GB since).
+    target = TABLE3[name][1]
     cells = paper_grid(name, target)
     data, path = scene_data(name)
     data = apply_overrides(data, grid_override(cells))
