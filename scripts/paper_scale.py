@@ -226,7 +226,8 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--grid", type=int, default=None,
                         help="runs: cells along the longest axis for every scene run (default: each scene's in RUNS)")
-    parser.add_argument("--end", type=float, default=None, help="runs: simulated seconds (default: each scene's in RUNS)")
+    parser.add_argument("--end", type=float, default=None,
+                        help="runs: simulated seconds (default: each scene's in RUNS)")
     args = parser.parse_args()
     results = load_results()
     if args.what == "bench":

@@ -117,7 +117,8 @@ def plot_histories(out, runs: dict, schemes: list[str], cells: list[int]) -> Non
                 ax.grid(alpha=0.3)
         handles = [Line2D([], [], color=colours[s], lw=1.8, label=s) for s in schemes]
         handles += [Line2D([], [], color="0.3", alpha=shade[n][0], lw=shade[n][1], label=f"{n} cells") for n in cells]
-        handles.append(Line2D([], [], ls="none", marker="X", ms=8, color="k", label="independent VOF, 64 cells (issue 11)"))
+        handles.append(Line2D([], [], ls="none", marker="X", ms=8, color="k",
+                              label="independent VOF, 64 cells (issue 11)"))
         fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
 
 
