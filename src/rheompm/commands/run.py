@@ -4,7 +4,7 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-from ..runtime.cpus import choose_threads
+from ..runtime.cpus import PARTICLES_PER_THREAD, choose_threads
 from ..errors import Interrupted, InputError
 from ..io.run_lock import remove_stale_temporaries
 from ..runtime.memory import OVERRIDE_ENV, format_bytes
@@ -32,8 +32,8 @@ def register(sub):
                                               "time; more frames than time.end holds simulate past it, with a warning)")
     p.add_argument("--grid", type=int, metavar="N", help="cells along the longest axis (overrides domain.cells)")
     p.add_argument("--threads", type=int, help="OpenMP threads (default: the CPUs this process may use that other "
-                                               "processes leave idle, at most one per 8192 particles; capped at "
-                                               "the CPUs it may use)")
+                                               f"processes leave idle, at most one per {PARTICLES_PER_THREAD} "
+                                               "particles; capped at the CPUs it may use)")
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="checkpoint every K frames (always at the first and the last frame; 0: only those)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE",
@@ -93,7 +93,6 @@ def print_header(run, frames: int, out) -> None:
 
 
 def threads_text(run) -> str:
-    from ..runtime.cpus import PARTICLES_PER_THREAD
     from ..simulation import set_threads
 
     used = set_threads(None)

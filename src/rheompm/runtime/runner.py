@@ -24,6 +24,7 @@ from ..io.export import plan_for_scene
 from ..io import DiagnosticsCSV, atomic_write, write_particles_ply, write_run_json
 from ..io.frame import SYM6_COMPONENTS, frame_from_simulation
 from ..io.run_lock import RunLock, remove_stale_temporaries
+from .cpus import threads_for_work, usable_cpus
 from .memory import check_fits, estimate_scene
 from ..scene import load_scene
 from ..scene.to_model import model_from_scene
@@ -115,8 +116,6 @@ def check_frames(frames: int | None, scene_frames: int, frame_dt: float, start_f
 def recorded_threads(out: Path) -> tuple[int | None, bool]:
     """The thread count run.json recorded, capped at the CPUs usable now (None if unknown), and whether
     the run fitted it to its particle count (the user chose no --threads)."""
-    from .cpus import usable_cpus
-
     try:
         info = json.loads((out / "run.json").read_text())
         threads = info["threads"]
@@ -300,8 +299,6 @@ class Run:
     def fit_threads_to_work(self) -> None:
         """With a thread cap (no --threads given), use as many threads as the particle count is worth."""
         if self.thread_cap is not None:
-            from .cpus import threads_for_work
-
             set_threads(threads_for_work(self.sim.num_particles, self.thread_cap))
 
     def _write_frame(self, stats: FrameStats, wall_s: float) -> None:
