@@ -3,9 +3,10 @@ the peer of issue 14's goal 1, so it can run in the same sitting as `rheompm ben
 
     python benchmarks/taichi_mpm3d.py [--grid 128] [--threads 2] [--steps 50] [--json]
 
-Needs `pip install taichi` (not a dependency of rheompm). The example's source is read from the installed
-package and run as shipped except for three settings: the CPU backend with the given thread count, the
-grid size (the example's own 3D line, `n_particles = n_grid**3 / 4`: 524,288 particles at 128), and no GUI.
+Needs taichi 1.7 (`pip install ".[peer-bench]"`; not a dependency of rheompm itself). The example's
+source is read from the installed package and run as shipped except for three settings: the CPU backend
+with the given thread count, the grid size (the example's own 3D line, `n_particles = n_grid**3 / 4`:
+524,288 particles at 128), and no GUI.
 Its default type is float32; the step is one `substep()` kernel call, synchronised before timing.
 """
 from __future__ import annotations
@@ -23,8 +24,8 @@ def example_source(grid: int, threads: int) -> str:
     try:
         import taichi
     except ImportError:
-        raise SystemExit("benchmarks/taichi_mpm3d.py needs taichi, the peer it times: pip install taichi "
-                         "(not a dependency of rheompm)") from None
+        raise SystemExit("benchmarks/taichi_mpm3d.py needs taichi 1.7, the peer it times: "
+                         "pip install \".[peer-bench]\" (not a dependency of rheompm itself)") from None
 
     path = Path(taichi.__file__).parent / "examples" / "simulation" / "mpm3d.py"
     src = path.read_text()
