@@ -173,8 +173,8 @@ class Swell:
 
 
 class Coiling:
-    SINCE = 0.8  # s: the rope has landed and a pile has formed
-    FALLING = 1.0  # m/s: faster than the nozzle's 0.3 m/s and than anything in the pile
+    SINCE = 0.7  # s: the rope has landed (at about 0.3 s) and the nozzle's jolt (0.5-0.6 s) has passed
+    FALLING = 0.5  # m/s: the rope just above the pile (it lands at about 0.6 m/s); the pile is slower
 
     @staticmethod
     def start(scene):
@@ -194,6 +194,7 @@ class Coiling:
     @staticmethod
     def finish(state, scene, name):
         m = phenomena.coiling_frequency(state["samples"])
+        wave = phenomena.contact_oscillation(state["samples"])
         height = float(np.median([s.height for s in state["samples"]]))
         nu = COILING_MU[name] / scene.materials[0].density
         scales = phenomena.coiling_scales(state["rate"], m.contact_speed, state["nozzle"] - height, nu)
@@ -201,7 +202,8 @@ class Coiling:
                     samples=m.samples, duration=m.duration, contact_height=height, fall_height=state["nozzle"] - height,
                     nu=nu, rope_radius=scales.rope_radius, coils=m.coils(scales.rope_radius),
                     omega_viscous=scales.viscous, omega_gravitational=scales.gravitational,
-                    omega_inertial=scales.inertial)
+                    omega_inertial=scales.inertial, oscillation=wave.frequency, polarization=wave.polarization,
+                    amplitude=wave.amplitude, kind=wave.kind(scales.rope_radius))
 
 
 MEASURES = {"rebound": Rebound, "swell": Swell, "coiling": Coiling}
@@ -342,8 +344,16 @@ def write_section(results: dict) -> None:
                       f"{m['omega_viscous']:.3g}, Omega_G = {m['omega_gravitational']:.3g}, Omega_I = "
                       f"{m['omega_inertial']:.3g} rad/s; gravitational coil radius (nu a1^2 U1 / g)^(1/4) = "
                       f"{m['coil_radius'] * 100:.2f} cm. "
-                      + ("**Coiling.**" if m["coils"] else "**No coiling** at this resolution (fewer than 2 net "
-                                                          "turns, or the contact within a1 of the axis)."), ""]
+                      + ("**Coiling.**" if m["coils"] else "**No steady coiling about the axis** (fewer than 2 "
+                                                          "net turns, or the contact within a1 of it).")]
+            if "oscillation" in m:
+                sense = {"coiling": "one sense dominates: coils", "folding": "both senses alike: folds",
+                         "none": "less than a1 / 2: the rope stands"}[m["kind"]]
+                lines += ["", f"The contact's sideways motion about its own running centre (0.25 s mean): "
+                          f"dominant omega = {m['oscillation']:.3g} rad/s ({m['oscillation'] / m['omega_gravitational']:.2f} "
+                          f"Omega_G), polarization {m['polarization']:+.2f} (+-1 a coil, 0 a fold), rms amplitude "
+                          f"{m['amplitude'] * 100:.2f} cm ({sense}: **{m['kind']}**)."]
+            lines.append("")
     SECTION.write_text("\n".join(lines))
 
 

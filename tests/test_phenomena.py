@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from rheompm.studies.phenomena import (coiling_frequency, coiling_scales, jet_radius, lowest_rope_segment,
-                                       rebound, swell_ratio)
+from rheompm.studies.phenomena import (coiling_frequency, coiling_scales, contact_oscillation, jet_radius,
+                                       lowest_rope_segment, rebound, swell_ratio)
 
 RNG = np.random.default_rng(7)
 
@@ -15,13 +15,15 @@ def disk(n, radius, y, centre=(0.0, 0.0)):
     return np.column_stack([centre[0] + r * np.cos(phi), np.full(n, y), centre[1] + r * np.sin(phi)])
 
 
-def rope_frame(t, omega, coil_radius, axis=(0.01, -0.02), speed=2.0, sway=0.0):
+def rope_frame(t, omega, coil_radius, axis=(0.01, -0.02), speed=2.0, sway=0.0, drift=0.0):
     """A rope falling at ``speed`` whose contact point circles the axis at ``omega`` (or, with sway > 0,
-    swings back and forth along x without turning), landing on a resting pile."""
+    swings back and forth along x without turning), landing on a resting pile; the centre of that motion
+    moves along z at ``drift`` m/s."""
     if sway:
         cx, cz = axis[0] + sway * np.sin(omega * t), axis[1]
     else:
         cx, cz = axis[0] + coil_radius * np.cos(omega * t), axis[1] + coil_radius * np.sin(omega * t)
+    cz += drift * t
     rope = np.vstack([disk(20, 0.004, y, (cx + 0.2 * (y - 0.05) * (axis[0] - cx), cz)) for y in
                       np.linspace(0.05, 0.5, 20)])
     pile = np.vstack([disk(200, 0.05, y) for y in np.linspace(0.0, 0.045, 5)])
@@ -50,6 +52,33 @@ def test_a_rope_folding_back_and_forth_does_not_coil():
     m = coiling_frequency(samples)
     assert abs(m.turns) < 1.0
     assert not m.coils(rope_radius=0.004)
+
+
+@pytest.mark.parametrize("omega", [40.0, -90.0])
+def test_contact_oscillation_of_a_coil_on_a_drifting_pile(omega):
+    times = np.arange(0, 1.2, 1 / 300)
+    samples = [lowest_rope_segment(t, *rope_frame(t, omega, 0.01, drift=0.03), axis_xz=(0.01, -0.02),
+                                   falling_speed=1.0) for t in times]
+    m = contact_oscillation(samples)
+    assert m.frequency == pytest.approx(abs(omega), rel=0.05)
+    assert m.polarization == pytest.approx(np.sign(omega), abs=0.1)
+    assert m.amplitude == pytest.approx(0.01, rel=0.25)
+    assert m.kind(rope_radius=0.004) == "coiling"
+
+
+def test_contact_oscillation_of_a_fold_and_of_a_still_rope():
+    times = np.arange(0, 1.2, 1 / 300)
+    fold = [lowest_rope_segment(t, *rope_frame(t, 60.0, 0.0, sway=0.01), axis_xz=(0.01, -0.02),
+                                falling_speed=1.0) for t in times]
+    m = contact_oscillation(fold)
+    assert m.frequency == pytest.approx(60.0, rel=0.05)
+    assert abs(m.polarization) < 0.2
+    assert m.kind(rope_radius=0.004) == "folding"
+    still = [lowest_rope_segment(t, *rope_frame(t, 60.0, 0.0005), axis_xz=(0.01, -0.02), falling_speed=1.0)
+             for t in times]
+    assert contact_oscillation(still).kind(rope_radius=0.004) == "none"
+    with pytest.raises(ValueError, match="at least 16 frames"):
+        contact_oscillation(still[:5])
 
 
 def test_no_falling_rope_means_no_sample():

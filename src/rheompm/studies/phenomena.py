@@ -38,6 +38,49 @@ def lowest_rope_segment(t: float, x: np.ndarray, v: np.ndarray, axis_xz, falling
 
 
 @dataclass(frozen=True)
+class ContactOscillation:
+    """The lowest rope segment's sideways motion about its own slowly drifting centre, as one complex signal
+    s = dx + i dz: a coil is a single frequency of one sign (s ~ exp(i Omega t)), a fold swinging back and
+    forth in a plane has equal powers at +omega and -omega."""
+
+    frequency: float  # the dominant angular frequency |omega| [rad/s]
+    polarization: float  # (P+ - P-) / (P+ + P-) at it: +1 a coil turning from +x towards +z, -1 the other sense, 0 a fold
+    amplitude: float  # rms distance of the segment from its running centre [m]
+
+    def kind(self, rope_radius: float) -> str:
+        """The motion's kind: "coiling", "folding", or "none" (the segment sways less than half the rope's radius)."""
+        if self.amplitude < 0.5 * rope_radius:
+            return "none"
+        return "coiling" if abs(self.polarization) >= 0.5 else "folding"
+
+
+def contact_oscillation(samples: list[RopeSample], centre_window: float = 0.25) -> ContactOscillation:
+    """Dominant frequency and sense of the segment's motion: the running mean over ``centre_window`` seconds
+    (longer than a few periods) is taken out, so a pile that drifts sideways does not count, then the peak of
+    the Hann-windowed spectrum of s = dx + i dz among periods shorter than the window. The samples must be
+    equally spaced in time (one per frame)."""
+    if len(samples) < 16:
+        raise ValueError(f"need at least 16 frames with a falling rope to measure its oscillation, got {len(samples)}")
+    t = np.array([s.t for s in samples])
+    step = float(np.median(np.diff(t)))
+    s = np.array([complex(r.dx, r.dz) for r in samples])
+    half = max(1, int(round(0.5 * centre_window / step)))
+    kernel = np.ones(2 * half + 1) / (2 * half + 1)
+    padded = np.concatenate([np.full(half, s[0]), s, np.full(half, s[-1])])
+    centre = np.convolve(padded, kernel, mode="valid")
+    d = s - centre
+    spectrum = np.abs(np.fft.fft(d * np.hanning(len(d)))) ** 2
+    freq = 2 * np.pi * np.fft.fftfreq(len(d), step)
+    usable = np.abs(freq) >= 2 * np.pi / centre_window
+    if not usable.any():
+        raise ValueError("the frames span too short a time to find a period shorter than the centre window")
+    peak = abs(float(freq[usable][np.argmax(spectrum[usable])]))
+    plus, minus = (float(spectrum[np.argmin(np.abs(freq - w))]) for w in (peak, -peak))
+    polarization = float((plus - minus) / (plus + minus)) if plus + minus > 0 else 0.0
+    return ContactOscillation(peak, polarization, float(np.sqrt(np.mean(np.abs(d) ** 2))))
+
+
+@dataclass(frozen=True)
 class CoilingMeasurement:
     frequency: float  # mean angular velocity of the lowest segment about the axis [rad/s], signed
     turns: float  # net turns about the axis over the window
