@@ -121,6 +121,9 @@ def run_one(name: str, threads: int, work: Path, grid: int | None = None, end: f
         substeps += sim.advance_frame().substeps
         if measure:
             measure.sample(state, sim)
+        if sim.frame % max(1, last // 20) == 0:
+            print(f"  {name}: t = {sim.time:.3f} s, {sim.num_particles:,} particles, {substeps:,} steps, "
+                  f"{time.perf_counter() - t0:.0f} s wall", flush=True)
     wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
     run.preview_dir.mkdir(parents=True, exist_ok=True)
     PICTURES.mkdir(parents=True, exist_ok=True)

@@ -206,3 +206,21 @@ def test_cli_saos(tmp_path):
     g_storage, g_loss = maxwell_moduli(data[:, 0], 1.0, 1.0, 0.0)
     assert np.allclose(data[:, 1], g_storage, rtol=1e-3) and np.allclose(data[:, 2], g_loss, rtol=1e-3)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("alpha, stretches", [(0.1, False), (1.0, True)])
+def test_xpp_compressed_direction_stretches_only_beyond_the_anisotropys_range(alpha, stretches):
+    """Biaxial extension in y, z (uniaxial compression along x at 40 /s, as at a spreading stream's tip):
+    a molecule's orientation along the compressed x can only shrink, c_xx = 1 + sigma_NL,xx / G0 <= 1.
+    With hourglass_2's lambda_b / lambda_0s and q the XPP model keeps that for alpha <= 0.1 and breaks it
+    for alpha >= 0.2 (its f turns negative: the exact ODE does it too, docs/derivations.md, "XPP: the
+    anisotropy's admissible range"); hourglass_2 takes alpha = 0.1 instead of Table 4's 1 for this."""
+    v = materials.viscosity("hourglass-2", alpha=alpha)
+    r = rheometer.startup(v, "extension", -40.0, t_end=0.3, dt=1e-4)
+    local_xx = 2 * v.fv * v.mu * -40.0
+    c_xx = 1 + (r["sxx"] - local_xx) / v.g0
+    assert np.all(np.isfinite(c_xx))
+    if stretches:
+        assert c_xx.max() > 10
+    else:
+        assert c_xx.max() <= 1 + 1e-9 and c_xx.min() >= -1e-9
