@@ -57,6 +57,9 @@ RUNS = {
     "coiling_3": dict(grid=64, end=2.5, fps=300, measure="coiling"),
     "ball_impact_1": dict(grid=64, end=0.3, fps=30, measure=None),
     "ball_impact_2": dict(grid=64, end=0.3, fps=30, measure=None),
+    "bunny_impact": dict(grid=48, end=0.3, fps=30, measure=None),
+    "bunny_melting_1": dict(grid=32, end=1.0, fps=30, measure=None),
+    "3d_printing": dict(grid=24, end=3.5, fps=30, measure=None),
 }
 #: Zero-shear viscosity [Pa s] of the coiling liquids (Table 4's mu; scenes/coiling_*.toml).
 COILING_MU = {"coiling_1": 61.25, "coiling_2": 3063.0, "coiling_3": 3063.0}

@@ -41,6 +41,6 @@ def test_honey_rope_buckles_at_the_gravitational_frequency():
     # It buckles: the contact swings sideways by more than the rope's radius (the old scene: it stayed within 0.2 a1 of the axis) ...
     assert wave.amplitude > scales.rope_radius, (wave.amplitude, scales.rope_radius)
     # ... at a frequency of the gravitational scale (g Q^3 / (nu a1^8))^(1/4), far from the viscous U1 / H
-    # and the inertial scale (measured: 0.54 Omega_G at 64 cells, 0.6-0.9 at 100 cells).
+    # and the inertial scale (measured: 0.54 Omega_G at 64 cells, 0.78 at 100, 0.76 at 140).
     assert 0.3 * scales.gravitational < wave.frequency < 1.5 * scales.gravitational, (wave, scales)
     assert wave.frequency > 3 * scales.viscous and wave.frequency < scales.inertial
