@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from rheompm.geometry.surface import SurfaceSettings, reconstruct_surface
+from rheompm.physics.materials import viscosity
 from rheompm.runtime.bench import time_steps
 from rheompm.runtime.memory import check_fits, estimate_scene
 from rheompm.runtime.runner import Run
@@ -61,8 +62,6 @@ RUNS = {
     "bunny_melting_1": dict(grid=32, end=1.0, fps=30, measure=None),
     "3d_printing": dict(grid=24, end=3.5, fps=30, measure=None),
 }
-#: Zero-shear viscosity [Pa s] of the coiling liquids (Table 4's mu; scenes/coiling_*.toml).
-COILING_MU = {"coiling_1": 61.25, "coiling_2": 3063.0, "coiling_3": 3063.0}
 #: The hourglass throat (scenes/hourglass_*.toml): the collider's centre plus the profile's narrowest point.
 THROAT_Y = 0.37
 
@@ -201,11 +200,11 @@ class Coiling:
     def finish(state, scene, name):
         m = phenomena.coiling_frequency(state["samples"])
         wave = phenomena.contact_oscillation(state["samples"])
-        height = float(np.median([s.height for s in state["samples"]]))
-        nu = COILING_MU[name] / scene.materials[0].density
-        scales = phenomena.coiling_scales(state["rate"], m.contact_speed, state["nozzle"] - height, nu)
+        material = scene.materials[0]
+        nu = viscosity(**material.viscosity_fields()).mu / material.density  # the zero-shear viscosity
+        scales, fall = phenomena.rope_scales(state["samples"], state["rate"], state["nozzle"], nu)
         return dict(frequency=m.frequency, turns=m.turns, offset=m.offset, contact_speed=m.contact_speed,
-                    samples=m.samples, duration=m.duration, contact_height=height, fall_height=state["nozzle"] - height,
+                    samples=m.samples, duration=m.duration, contact_height=state["nozzle"] - fall, fall_height=fall,
                     nu=nu, rope_radius=scales.rope_radius, coils=m.coils(scales.rope_radius),
                     omega_viscous=scales.viscous, omega_gravitational=scales.gravitational,
                     omega_inertial=scales.inertial, oscillation=wave.frequency, polarization=wave.polarization,

@@ -5,14 +5,14 @@ cells: its contact stayed within 2 mm of the axis (docs/validation.md, "Rope coi
 amplitude bound below. Run at 64 cells to t = 0.7 s (about 30 s of CPU)."""
 import warnings
 
-import numpy as np
 import pytest
 
+from rheompm.physics.materials import viscosity
 from rheompm.scene import load_scene
 from rheompm.scene.library import resolve_scene
 from rheompm.scene.loader import grid_override
 from rheompm.simulation import Simulation
-from rheompm.studies.phenomena import coiling_scales, contact_oscillation, lowest_rope_segment
+from rheompm.studies.phenomena import contact_oscillation, lowest_rope_segment, rope_scales
 
 FALLING = 0.5  # m/s: the rope just above the pile (it lands at about 0.6 m/s)
 
@@ -34,9 +34,9 @@ def test_honey_rope_buckles_at_the_gravitational_frequency():
                 samples.append(s)
     assert len(samples) >= 0.9 * 0.35 * 300
     wave = contact_oscillation(samples)
-    u1 = float(np.median([s.speed for s in samples]))
-    fall = emitter.path[0].position[1] - float(np.median([s.height for s in samples]))
-    scales = coiling_scales(emitter.rate, u1, fall, 61.25 / scene.materials[0].density)
+    material = scene.materials[0]
+    nu = viscosity(**material.viscosity_fields()).mu / material.density
+    scales, _ = rope_scales(samples, emitter.rate, emitter.path[0].position[1], nu)
     print(wave, scales)
     # It buckles: the contact swings sideways by more than the rope's radius (the old scene: it stayed within 0.2 a1 of the axis) ...
     assert wave.amplitude > scales.rope_radius, (wave.amplitude, scales.rope_radius)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from rheompm.studies.phenomena import (coiling_frequency, coiling_scales, contact_oscillation, jet_radius,
-                                       lowest_rope_segment, rebound, swell_ratio)
+                                       lowest_rope_segment, rebound, rope_scales, swell_ratio)
 
 RNG = np.random.default_rng(7)
 
@@ -43,6 +43,9 @@ def test_coiling_frequency_of_a_circling_rope(omega):
     assert m.offset == pytest.approx(0.01, rel=0.2)
     assert m.contact_speed == pytest.approx(2.0)
     assert m.coils(rope_radius=0.004)
+    scales, fall = rope_scales(samples, 3.77e-4, 0.6, 0.06)
+    assert fall == pytest.approx(0.6 - np.median([s.height for s in samples]))
+    assert scales == coiling_scales(3.77e-4, 2.0, fall, 0.06)
 
 
 def test_a_rope_folding_back_and_forth_does_not_coil():

@@ -135,6 +135,13 @@ def coiling_scales(flow_rate: float, contact_speed: float, fall_height: float, n
                          (nu * a1 * a1 * contact_speed / g) ** 0.25)
 
 
+def rope_scales(samples: list[RopeSample], flow_rate: float, nozzle_height: float, nu: float) -> tuple[CoilingScales, float]:
+    """Ribe's scales for the rope the samples saw, and its fall height: U1 the segments' median speed, H the
+    nozzle's height above their median height."""
+    fall = nozzle_height - float(np.median([s.height for s in samples]))
+    return coiling_scales(flow_rate, float(np.median([s.speed for s in samples])), fall, nu), fall
+
+
 # ---- die swell ------------------------------------------------------------------------------------------
 def jet_radius(x: np.ndarray, y_lo: float, y_hi: float, min_count: int = 8) -> float:
     """Radius of the liquid crossing the slab y_lo <= y < y_hi, as a filled disk's: sqrt(2 <r^2>) about the
